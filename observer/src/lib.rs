@@ -1,0 +1,213 @@
+//! The ocean-current observer (6), exactly discretised at the sample time.
+//!
+//! Owns: the observer state (x̂, ŷ, V̂_x, V̂_y), its discretisation and the saturation of
+//! Assumption 8 on the estimate that leaves the observer (Remark 6: outside the loop).
+//! Must not: do I/O (the `observer` binary does), or read the plant's truth.
+//!
+//! # Discretisation
+//!
+//! Per axis, (6) reads x̂̇ = a + V̂ + k1 x̃, V̂̇ = k2 x̃ with a = cos ψ u_r − sin ψ v_r the
+//! measured relative-velocity term. The discrete observer is the same structure on the
+//! sampled model x_{k+1} = x_k + h a_k + h V (V constant, Assumption 5):
+//!
+//! ```text
+//! x̂_{k+1} = x̂_k + h a_k + h V̂_k + L1 (x_k − x̂_k)
+//! V̂_{k+1} = V̂_k + L2 (x_k − x̂_k)
+//! ```
+//!
+//! with the gains chosen by pole matching: the error matrix [1−L1, h; −L2, 1] gets the
+//! eigenvalues e^{λ h} of the continuous error dynamics [−k1, 1; −k2, 0], i.e.
+//! L1 = 2 − tr e^{Ah} and L2 = (e^{−k1 h} − 1 + L1)/h. For h → 0, L1 → k1 h and L2 → k2 h
+//! (forward Euler of (6)); for any positive gains and any h > 0 the poles lie inside the
+//! unit circle (forward Euler itself needs h < 2/λ_max ≈ 0.5 s for the paper's gains), and a
+//! constant current is estimated without bias. h a_k uses the midpoint heading ψ_k + r_k h/2,
+//! a second-order approximation of ∫ R(ψ) ν_r dt over the interval.
+
+use nalgebra::{Matrix2, Vector2};
+use protocol::{Estimate, Measurement, Scenario};
+
+/// One axis of (6): z = [position estimate, current estimate].
+#[derive(Debug, Clone)]
+struct Axis {
+    /// Pole-matched gains L1 (dimensionless) and L2 (1/s).
+    l1: f64,
+    l2: f64,
+    h: f64,
+    z: Vector2<f64>,
+    /// Innovation x_k − x̂_k of the last update, m.
+    innovation: f64,
+}
+
+impl Axis {
+    fn new(k1: f64, k2: f64, h: f64, position0: f64) -> Axis {
+        let a = Matrix2::new(-k1, 1.0, -k2, 0.0);
+        let phi = (a * h).exp();
+        let l1 = 2.0 - phi.trace();
+        let l2 = ((-k1 * h).exp() - 1.0 + l1) / h;
+        Axis {
+            l1,
+            l2,
+            h,
+            z: Vector2::new(position0, 0.0),
+            innovation: 0.0,
+        }
+    }
+
+    /// Error matrix of the discrete observer (its eigenvalues are e^{λh}).
+    #[cfg(test)]
+    fn error_matrix(&self) -> Matrix2<f64> {
+        Matrix2::new(1.0 - self.l1, self.h, -self.l2, 1.0)
+    }
+
+    fn advance(&mut self, position: f64, velocity_term: f64) {
+        let e = position - self.z[0];
+        self.innovation = e;
+        self.z = Vector2::new(
+            self.z[0] + self.h * (velocity_term + self.z[1]) + self.l1 * e,
+            self.z[1] + self.l2 * e,
+        );
+    }
+
+    /// Rate of V̂ over the last interval: (V̂_{k+1} − V̂_k)/h = L2 (x_k − x̂_k)/h, m/s².
+    fn current_rate(&self) -> f64 {
+        self.l2 * self.innovation / self.h
+    }
+}
+
+/// The current observer (6).
+#[derive(Debug, Clone)]
+pub struct Observer {
+    x: Axis,
+    y: Axis,
+    v_max: f64,
+}
+
+impl Observer {
+    /// The observer of a scenario, started at x̂ = x(0), ŷ = y(0), V̂ = 0 (ERRATA E6).
+    pub fn new(scenario: &Scenario) -> Observer {
+        let i = &scenario.initial;
+        Observer {
+            x: Axis::new(scenario.k_x1, scenario.k_x2, scenario.h, i.x),
+            y: Axis::new(scenario.k_y1, scenario.k_y2, scenario.h, i.y),
+            v_max: scenario.v_max,
+        }
+    }
+
+    /// Unsaturated state [x̂, ŷ, V̂_x, V̂_y].
+    pub fn raw_state(&self) -> [f64; 4] {
+        [self.x.z[0], self.y.z[0], self.x.z[1], self.y.z[1]]
+    }
+
+    /// The estimate for the current step, saturated per Assumption 8:
+    /// √(V̂_x² + V̂_y²) ≤ V_max (a radial projection), with the time derivative of the
+    /// saturated estimate by the chain rule.
+    pub fn estimate(&self) -> Estimate {
+        let v = Vector2::new(self.x.z[1], self.y.z[1]);
+        let v_dot = Vector2::new(self.x.current_rate(), self.y.current_rate());
+        let norm = v.norm();
+        let (v_out, v_dot_out, saturated) = if norm > self.v_max && norm > 0.0 {
+            let scale = self.v_max / norm;
+            // d/dt (V V_max/|V|) = V_max/|V| (V̇ − (V·V̇) V/|V|²)
+            let radial = v * (v.dot(&v_dot) / (norm * norm));
+            (v * scale, (v_dot - radial) * scale, true)
+        } else {
+            (v, v_dot, false)
+        };
+        Estimate {
+            x_hat: self.x.z[0],
+            y_hat: self.y.z[0],
+            vx_hat: v_out[0],
+            vy_hat: v_out[1],
+            vx_hat_dot: v_dot_out[0],
+            vy_hat_dot: v_dot_out[1],
+            saturated,
+        }
+    }
+
+    /// Advance over [t_k, t_k+1] with measurement k held.
+    pub fn update(&mut self, m: &Measurement) {
+        let (sin, cos) = (m.psi + 0.5 * m.r * self.x.h).sin_cos();
+        self.x.advance(m.x, cos * m.u_r - sin * m.v_r);
+        self.y.advance(m.y, sin * m.u_r + cos * m.v_r);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn scenario(k1: f64, k2: f64, h: f64, v_max: f64) -> Scenario {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenarios/paper-line.toml"
+        ))
+        .unwrap();
+        let mut s = Scenario::from_toml(&text, "paper-line.toml").unwrap();
+        (s.k_x1, s.k_y1, s.k_x2, s.k_y2, s.h, s.v_max) = (k1, k1, k2, k2, h, v_max);
+        s
+    }
+
+    /// Run the observer against a ship turning at constant rate in a constant current;
+    /// return |Ṽ| at the start and after `t_end`.
+    fn current_error(s: &Scenario, t_end: f64) -> (f64, f64) {
+        let (vx, vy) = (-1.0, 1.2);
+        let mut obs = Observer::new(s);
+        let steps = (t_end / s.h).round() as usize;
+        let (u_r, v_r, r) = (5.0, 0.3, 0.0);
+        let (mut x, mut y, mut psi) = (s.initial.x, s.initial.y, 0.3);
+        for _ in 0..steps {
+            obs.update(&Measurement { x, y, psi, u_r, v_r, r });
+            // exact motion for r = 0
+            x += s.h * (psi.cos() * u_r - psi.sin() * v_r + vx);
+            y += s.h * (psi.sin() * u_r + psi.cos() * v_r + vy);
+            psi += r * s.h;
+        }
+        let e = obs.estimate();
+        (f64::hypot(vx, vy), f64::hypot(e.vx_hat - vx, e.vy_hat - vy))
+    }
+
+    proptest! {
+        /// For any positive gains and sample time the discrete observer is stable and its
+        /// current error decays.
+        #[test]
+        fn error_decays_for_any_positive_gains(k1 in 0.05f64..50.0, k2 in 0.005f64..5.0, h in 0.001f64..1.0) {
+            let s = scenario(k1, k2, h, 100.0);
+            let obs = Observer::new(&s);
+            let eig = obs.x.error_matrix().complex_eigenvalues();
+            prop_assert!(eig.iter().all(|l| l.norm() < 1.0), "eig Φ = {eig:?}");
+            // Steps for the slowest discrete mode to shrink by 200.
+            let rho = eig.iter().map(|l| l.norm()).fold(0.0, f64::max);
+            let steps = 0.005f64.ln() / rho.ln();
+            prop_assume!(steps < 300_000.0);
+            let t_end = steps.max(20.0) * h;
+            let (e0, e_end) = current_error(&s, t_end);
+            prop_assert!(e_end < 0.05 * e0, "|Ṽ| {e0} → {e_end} after {t_end} s");
+        }
+    }
+
+    #[test]
+    fn paper_gains_converge_to_the_current() {
+        let s = scenario(4.0, 0.05, 0.05, 4.0);
+        let (_, e) = current_error(&s, 800.0);
+        // Slowest pole: λ ≈ −0.0125 1/s, so |Ṽ| ≈ 1.56 e^{−10} after 800 s.
+        assert!(e < 2e-4, "{e}");
+    }
+
+    #[test]
+    fn saturation_projects_onto_v_max() {
+        let s = scenario(4.0, 0.05, 0.05, 0.5);
+        let mut obs = Observer::new(&s);
+        for i in 0..16000 {
+            let t = f64::from(i) * 0.05;
+            obs.update(&Measurement { x: -1.0 * t, y: 200.0 + 1.2 * t, ..Measurement::default() });
+        }
+        let e = obs.estimate();
+        assert!(e.saturated);
+        assert!((e.vx_hat.hypot(e.vy_hat) - 0.5).abs() < 1e-12);
+        // Direction kept: V̂ ∥ (−1, 1.2).
+        assert!((e.vy_hat / e.vx_hat - -1.2).abs() < 1e-6);
+        let raw = obs.raw_state();
+        assert!(raw[2].hypot(raw[3]) > 1.5, "the loop itself is not saturated (Remark 6)");
+    }
+}

@@ -1,0 +1,179 @@
+//! The plant: the true ship, simulated.
+//!
+//! Owns: the 3-DOF model (2)–(3) ([`model`]), its fixed-step RK4 integration under a
+//! zero-order-hold command, the true current and actuator saturation ([`Plant`]).
+//! Must not: do I/O (the `plant` binary does, over zenoh), or know about guidance.
+
+pub mod model;
+pub mod rk4;
+
+pub use model::VesselModel;
+
+use nalgebra::{Vector3, Vector6};
+use protocol::{Command, Measurement, Scenario, Truth};
+
+/// State [x, y, ψ, u_r, v_r, r] in SI units and radians.
+pub type State = Vector6<f64>;
+
+/// The simulated ship with its true current.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    model: VesselModel,
+    state: State,
+    current_x: f64,
+    current_y: f64,
+    h: f64,
+    substeps: u32,
+    /// Actuators applied over the last interval (after saturation).
+    applied: (f64, f64),
+    saturated: (bool, bool),
+    held: bool,
+}
+
+impl Plant {
+    /// The plant of a scenario, at its initial state.
+    pub fn new(scenario: &Scenario) -> Plant {
+        let i = &scenario.initial;
+        Plant {
+            model: VesselModel::new(scenario.vessel),
+            state: State::new(i.x, i.y, i.psi, i.u_r, i.v_r, i.r),
+            current_x: scenario.current_x,
+            current_y: scenario.current_y,
+            h: scenario.h,
+            substeps: scenario.substeps,
+            applied: (0.0, 0.0),
+            saturated: (false, false),
+            held: false,
+        }
+    }
+
+    pub fn state(&self) -> &State {
+        &self.state
+    }
+
+    pub fn model(&self) -> &VesselModel {
+        &self.model
+    }
+
+    /// What the sensors report now (perfect sensors).
+    pub fn measurement(&self) -> Measurement {
+        let s = &self.state;
+        Measurement {
+            x: s[0],
+            y: s[1],
+            psi: s[2],
+            u_r: s[3],
+            v_r: s[4],
+            r: s[5],
+        }
+    }
+
+    /// Ground truth now, with the actuators applied over the last interval.
+    pub fn truth(&self) -> Truth {
+        Truth {
+            state: self.measurement(),
+            current_x: self.current_x,
+            current_y: self.current_y,
+            thrust: self.applied.0,
+            rudder: self.applied.1,
+            thrust_saturated: self.saturated.0,
+            rudder_saturated: self.saturated.1,
+            command_held: self.held,
+        }
+    }
+
+    /// (2): η̇ = R(ψ) ν_r + [V_x, V_y, 0]ᵀ and M ν̇_r + C(ν_r) ν_r + D ν_r = B f.
+    pub fn derivative(&self, s: &State, thrust: f64, rudder: f64) -> State {
+        let (sin, cos) = s[2].sin_cos();
+        let (u_r, v_r, r) = (s[3], s[4], s[5]);
+        let nu_dot = self.model.nu_r_dot(&Vector3::new(u_r, v_r, r), thrust, rudder);
+        State::new(
+            cos * u_r - sin * v_r + self.current_x,
+            sin * u_r + cos * v_r + self.current_y,
+            r,
+            nu_dot[0],
+            nu_dot[1],
+            nu_dot[2],
+        )
+    }
+
+    /// Apply a command over one control interval [t_k, t_k + h] (zero-order hold), after
+    /// clipping it to the plant's actuator limits. `held` marks a command repeated from an
+    /// earlier step because the new one missed its deadline.
+    pub fn advance(&mut self, command: &Command, held: bool) {
+        let p = self.model.params();
+        let thrust = command.thrust.clamp(p.thrust_min, p.thrust_max);
+        let rudder = command.rudder.clamp(p.rudder_min, p.rudder_max);
+        self.saturated = (thrust != command.thrust, rudder != command.rudder);
+        self.applied = (thrust, rudder);
+        self.held = held;
+        let dt = self.h / f64::from(self.substeps);
+        for _ in 0..self.substeps {
+            self.state = rk4::step(|s| self.derivative(s, thrust, rudder), &self.state, dt);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::VesselParams;
+
+    fn scenario() -> Scenario {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenarios/paper-line.toml"
+        ))
+        .unwrap();
+        Scenario::from_toml(&text, "paper-line.toml").unwrap()
+    }
+
+    #[test]
+    fn steady_surge_needs_d11_u_thrust() {
+        // T = d11·U gives u_r → U with no rudder (ERRATA E5: 20 N at 5 m/s).
+        let mut s = scenario();
+        s.initial.u_r = 5.0;
+        s.current_x = 0.0;
+        s.current_y = 0.0;
+        let mut plant = Plant::new(&s);
+        let cmd = Command {
+            thrust: VesselParams::moe2014().d11 * 5.0,
+            ..Command::default()
+        };
+        for _ in 0..100 {
+            plant.advance(&cmd, false);
+        }
+        let m = plant.measurement();
+        assert!((m.u_r - 5.0).abs() < 1e-12, "{}", m.u_r);
+        // Heading 0 (ψ from north) with x along north: 100 steps of 0.05 s at 5 m/s.
+        assert!((m.x - (s.initial.x + 25.0)).abs() < 1e-9, "{}", m.x);
+    }
+
+    #[test]
+    fn actuators_are_clipped_and_flagged() {
+        let mut plant = Plant::new(&scenario());
+        plant.advance(
+            &Command {
+                thrust: 100.0,
+                rudder: -1.0,
+                ..Command::default()
+            },
+            false,
+        );
+        let t = plant.truth();
+        assert_eq!(t.thrust, 60.0);
+        assert_eq!(t.rudder, -35f64.to_radians());
+        assert!(t.thrust_saturated && t.rudder_saturated);
+    }
+
+    #[test]
+    fn current_drifts_the_ship() {
+        let mut plant = Plant::new(&scenario());
+        for _ in 0..20 {
+            plant.advance(&Command::default(), false);
+        }
+        let m = plant.measurement();
+        // At rest with no command: pure drift with V_c = (−1, 1.2) for 1 s.
+        assert!((m.x - -1.0).abs() < 1e-12 && (m.y - 201.2).abs() < 1e-12, "{m:?}");
+    }
+}

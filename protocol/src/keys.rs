@@ -1,0 +1,195 @@
+//! Zenoh key expressions, defined here once. Everything of a run lives under
+//! `cosim/<run-id>/`, so two runs with different ids never see each other's traffic, and
+//! `cosim/<run-id>/**` is all of a run's data.
+//!
+//! | key expression | body | publisher |
+//! |---|---|---|
+//! | `cosim/<run>/plant/measurement` | [`Measurement`](crate::Measurement) | plant |
+//! | `cosim/<run>/plant/truth` | [`Truth`](crate::Truth) | plant |
+//! | `cosim/<run>/plant/end` | [`EndOfRun`](crate::EndOfRun) | plant |
+//! | `cosim/<run>/observer/estimate` | [`Estimate`](crate::Estimate) | observer |
+//! | `cosim/<run>/controller/command` | [`Command`](crate::Command) | controller |
+//! | `cosim/<run>/controller/guidance` | [`Guidance`](crate::Guidance) | controller |
+//! | `cosim/<run>/events/<node>` | [`Event`](crate::Event) | any node |
+//! | `cosim/<run>/launcher/stop` | [`StopRequest`](crate::StopRequest) | launcher |
+//! | `cosim/<run>/scenario` | queryable → [`ScenarioText`](crate::ScenarioText) | launcher or plant |
+//! | `cosim/<run>/alive/<node>` | liveliness token | every node |
+//!
+//! All payloads are `Envelope<Body>` in postcard (see [`crate::wire`]).
+
+use std::fmt;
+
+/// First chunk of every key expression.
+pub const ROOT: &str = "cosim";
+
+/// A data topic of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Topic {
+    Measurement,
+    Truth,
+    End,
+    Estimate,
+    Command,
+    Guidance,
+    Stop,
+}
+
+impl Topic {
+    /// Every data topic except events.
+    pub const ALL: [Topic; 7] = [
+        Topic::Measurement,
+        Topic::Truth,
+        Topic::End,
+        Topic::Estimate,
+        Topic::Command,
+        Topic::Guidance,
+        Topic::Stop,
+    ];
+
+    /// Key expression suffix after `cosim/<run>/`.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Topic::Measurement => "plant/measurement",
+            Topic::Truth => "plant/truth",
+            Topic::End => "plant/end",
+            Topic::Estimate => "observer/estimate",
+            Topic::Command => "controller/command",
+            Topic::Guidance => "controller/guidance",
+            Topic::Stop => "launcher/stop",
+        }
+    }
+
+    /// Full key expression for a run.
+    pub fn key(self, run_id: &RunId) -> String {
+        format!("{ROOT}/{run_id}/{}", self.suffix())
+    }
+}
+
+/// The nodes of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Node {
+    Plant,
+    Observer,
+    Controller,
+    /// The launcher's trace sink (or a standalone `cosim sink`).
+    Trace,
+    Recorder,
+}
+
+impl Node {
+    pub fn name(self) -> &'static str {
+        match self {
+            Node::Plant => "plant",
+            Node::Observer => "observer",
+            Node::Controller => "controller",
+            Node::Trace => "trace",
+            Node::Recorder => "recorder",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Node> {
+        [
+            Node::Plant,
+            Node::Observer,
+            Node::Controller,
+            Node::Trace,
+            Node::Recorder,
+        ]
+        .into_iter()
+        .find(|n| n.name() == name)
+    }
+}
+
+impl fmt::Display for Node {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A validated run id: one key-expression chunk of `[A-Za-z0-9_-]`, 1 to 64 characters.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RunId(String);
+
+/// A run id that cannot be used in a key expression.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("run id {0:?} is not usable: use 1 to 64 characters from A-Z a-z 0-9 _ -")]
+pub struct BadRunId(pub String);
+
+impl RunId {
+    pub fn new(id: &str) -> Result<RunId, BadRunId> {
+        let ok = !id.is_empty()
+            && id.len() <= 64
+            && id
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if ok {
+            Ok(RunId(id.to_string()))
+        } else {
+            Err(BadRunId(id.to_string()))
+        }
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// `cosim/<run>/**`: all of a run's data.
+    pub fn all(&self) -> String {
+        format!("{ROOT}/{}/**", self.0)
+    }
+
+    /// `cosim/<run>/events/<node>`.
+    pub fn events(&self, node: Node) -> String {
+        format!("{ROOT}/{}/events/{node}", self.0)
+    }
+
+    /// `cosim/<run>/events/*`.
+    pub fn all_events(&self) -> String {
+        format!("{ROOT}/{}/events/*", self.0)
+    }
+
+    /// `cosim/<run>/scenario` (queryable).
+    pub fn scenario(&self) -> String {
+        format!("{ROOT}/{}/scenario", self.0)
+    }
+
+    /// `cosim/<run>/alive/<node>` (liveliness token).
+    pub fn alive(&self, node: Node) -> String {
+        format!("{ROOT}/{}/alive/{node}", self.0)
+    }
+
+    /// `cosim/<run>/alive/*`.
+    pub fn all_alive(&self) -> String {
+        format!("{ROOT}/{}/alive/*", self.0)
+    }
+}
+
+impl fmt::Display for RunId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_under_the_run() {
+        let run = RunId::new("abc-1").unwrap();
+        assert_eq!(Topic::Measurement.key(&run), "cosim/abc-1/plant/measurement");
+        assert_eq!(run.alive(Node::Controller), "cosim/abc-1/alive/controller");
+        assert_eq!(run.all(), "cosim/abc-1/**");
+        for t in Topic::ALL {
+            assert!(t.key(&run).starts_with("cosim/abc-1/"));
+        }
+    }
+
+    #[test]
+    fn bad_run_ids_are_rejected() {
+        for bad in ["", "a/b", "a*", "x y", &"a".repeat(65)] {
+            let err = RunId::new(bad).unwrap_err();
+            assert!(err.to_string().contains("A-Z a-z 0-9 _ -"), "{err}");
+        }
+    }
+}

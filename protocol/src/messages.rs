@@ -1,0 +1,203 @@
+//! Message bodies, grouped by link. Every body travels inside an
+//! [`Envelope`](crate::wire::Envelope) that carries the step index k and t_k.
+//!
+//! Field order is wire format (see [`crate::wire`]).
+
+use serde::{Deserialize, Serialize};
+
+// ---------------------------------------------------------------- plant → observer, controller
+
+/// What the plant's sensors give at t_k: η = (x, y, ψ) and ν_r = (u_r, v_r, r)
+/// (Section IV-D: position, heading and relative velocity are measured).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    /// North position x, m.
+    pub x: f64,
+    /// East position y, m.
+    pub y: f64,
+    /// Heading ψ from north towards east, rad (not wrapped: it is the integral of r).
+    pub psi: f64,
+    /// Relative surge velocity u_r, m/s.
+    pub u_r: f64,
+    /// Relative sway velocity v_r, m/s.
+    pub v_r: f64,
+    /// Yaw rate r, rad/s.
+    pub r: f64,
+}
+
+// ---------------------------------------------------------------- plant → recorder/analysis
+
+/// Ground truth at t_k, for analysis only: no controller or observer may read it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Truth {
+    /// True state at t_k (same as the measurement while sensors are perfect).
+    pub state: Measurement,
+    /// True current V_x (north), m/s.
+    pub current_x: f64,
+    /// True current V_y (east), m/s.
+    pub current_y: f64,
+    /// Thrust T applied over [t_{k-1}, t_k] after the plant's saturation, N.
+    pub thrust: f64,
+    /// Rudder angle δ applied over [t_{k-1}, t_k] after the plant's saturation, rad.
+    pub rudder: f64,
+    /// The plant clipped the commanded T.
+    pub thrust_saturated: bool,
+    /// The plant clipped the commanded δ.
+    pub rudder_saturated: bool,
+    /// The command applied over [t_{k-1}, t_k] was held from an earlier step (deadline miss).
+    pub command_held: bool,
+}
+
+// ---------------------------------------------------------------- observer → controller
+
+/// Current estimate for step k, saturated per Assumption 8 (Remark 6: after the loop).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// x̂, m.
+    pub x_hat: f64,
+    /// ŷ, m.
+    pub y_hat: f64,
+    /// V̂_x after saturation, m/s.
+    pub vx_hat: f64,
+    /// V̂_y after saturation, m/s.
+    pub vy_hat: f64,
+    /// d/dt of the saturated V̂_x at t_k, m/s².
+    pub vx_hat_dot: f64,
+    /// d/dt of the saturated V̂_y at t_k, m/s².
+    pub vy_hat_dot: f64,
+    /// The saturation √(V̂_x²+V̂_y²) ≤ V_max was active.
+    pub saturated: bool,
+}
+
+// ---------------------------------------------------------------- controller → plant
+
+/// Actuator command for [t_k, t_{k+1}], held constant (zero-order hold).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Thrust T after the controller's saturation, N.
+    pub thrust: f64,
+    /// Rudder angle δ after the controller's saturation, rad.
+    pub rudder: f64,
+    /// Surge control τ_u of (13) before saturation, m/s².
+    pub tau_u: f64,
+    /// Yaw control τ_r of (14) before saturation, rad/s².
+    pub tau_r: f64,
+    /// T was clipped to its limits.
+    pub thrust_saturated: bool,
+    /// δ was clipped to its limits.
+    pub rudder_saturated: bool,
+}
+
+// ---------------------------------------------------------------- controller → recorder/analysis
+
+/// Guidance internals at step k.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Guidance {
+    /// Path variable s (arc length), m.
+    pub s: f64,
+    /// ṡ from the update law (8), m/s.
+    pub s_dot: f64,
+    /// Along-track error x_b/f, m.
+    pub x_bf: f64,
+    /// Cross-track error y_b/f, m.
+    pub y_bf: f64,
+    /// Path heading ψ_f(s), rad.
+    pub psi_f: f64,
+    /// Desired heading ψ_d = ψ_ref of (9), rad (continuous, not wrapped).
+    pub psi_d: f64,
+    /// ψ̇_d, rad/s.
+    pub psi_d_dot: f64,
+    /// ψ̈_d, rad/s².
+    pub psi_d_ddot: f64,
+    /// g of (10)–(12) (ERRATA E2), m.
+    pub g: f64,
+    /// Path curvature κ(s), 1/m.
+    pub kappa: f64,
+}
+
+// ---------------------------------------------------------------- any node → everyone
+
+/// The kind of a run event.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub enum EventKind {
+    /// A command did not arrive before its deadline; the plant held the last one.
+    DeadlineMiss,
+    /// Bytes on a topic could not be decoded.
+    DecodeError,
+    /// A node's liveliness token appeared.
+    NodeJoined,
+    /// A node's liveliness token disappeared.
+    NodeLeft,
+    /// A message arrived for a step that is already past.
+    StaleMessage,
+    /// An actuator command was clipped.
+    Saturation,
+    /// An injected fault (reserved for the fault-injection layer).
+    Fault,
+}
+
+impl EventKind {
+    /// Stable snake_case name for logs and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            EventKind::DeadlineMiss => "deadline_miss",
+            EventKind::DecodeError => "decode_error",
+            EventKind::NodeJoined => "node_joined",
+            EventKind::NodeLeft => "node_left",
+            EventKind::StaleMessage => "stale_message",
+            EventKind::Saturation => "saturation",
+            EventKind::Fault => "fault",
+        }
+    }
+}
+
+/// Something worth recording that is not a sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    /// What happened.
+    pub kind: EventKind,
+    /// Name of the node reporting it.
+    pub node: String,
+    /// Human-readable detail.
+    pub detail: String,
+}
+
+// ---------------------------------------------------------------- plant → everyone
+
+/// Why a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum EndReason {
+    /// The scenario's duration was reached.
+    Completed,
+    /// The user asked for a stop (Ctrl-C).
+    Stopped,
+    /// A node failed or left; see the events.
+    Failed,
+}
+
+/// Published once by the plant after its last measurement.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EndOfRun {
+    /// Number of measurements the plant published (steps 0..steps).
+    pub steps: u64,
+    /// Number of commands that missed their deadline and were held.
+    pub deadline_misses: u64,
+    /// Why the run ended.
+    pub reason: EndReason,
+}
+
+// ---------------------------------------------------------------- launcher/plant → nodes (query)
+
+/// The scenario as served on the scenario queryable: the TOML text itself, so that every
+/// node parses exactly the same file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScenarioText {
+    /// Where the text came from (file name), for error messages.
+    pub origin: String,
+    /// The TOML source.
+    pub toml: String,
+}
+
+/// A launcher → node request to stop early (Ctrl-C).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StopRequest;

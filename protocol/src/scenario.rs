@@ -1,0 +1,757 @@
+//! Scenario files (TOML) and the resolved [`Scenario`] every node runs from.
+//!
+//! A scenario is read once from TOML text; unknown keys, wrong types and impossible values are
+//! errors that name the file, the line and the key. The paper's Assumptions (6, 7, 9, 10) are
+//! checked elsewhere (`controller::assumptions`): this module only rejects values that make no
+//! sense at all (a negative sample time, a substep that does not divide it, …).
+//!
+//! See `scenarios/paper-circle.toml` for a commented example of every field.
+
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// Vessel parameters of the 3-DOF model (2)–(3), SI units, rudder limits in rad.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct VesselParams {
+    /// m11 (mass + added mass in surge), kg.
+    pub m11: f64,
+    /// m22, kg.
+    pub m22: f64,
+    /// m23, kg·m.
+    pub m23: f64,
+    /// m33, kg·m².
+    pub m33: f64,
+    /// d11, kg/s.
+    pub d11: f64,
+    /// d22, kg/s.
+    pub d22: f64,
+    /// d23, kg·m/s.
+    pub d23: f64,
+    /// d32, kg·m/s.
+    pub d32: f64,
+    /// d33, kg·m²/s.
+    pub d33: f64,
+    /// b11, thrust to surge force (T in N).
+    pub b11: f64,
+    /// b22, rudder to sway force, N/rad.
+    pub b22: f64,
+    /// b32, rudder to yaw moment, N·m/rad.
+    pub b32: f64,
+    /// Lower thrust limit, N.
+    pub thrust_min: f64,
+    /// Upper thrust limit, N.
+    pub thrust_max: f64,
+    /// Lower rudder limit, rad.
+    pub rudder_min: f64,
+    /// Upper rudder limit, rad.
+    pub rudder_max: f64,
+}
+
+impl VesselParams {
+    /// The `moe2014` preset of ERRATA E5 (CyberShip-I-derived, diagonal M).
+    pub fn moe2014() -> VesselParams {
+        VesselParams {
+            m11: 19.0,
+            m22: 33.3567,
+            m23: 0.0,
+            m33: 4.2,
+            d11: 4.0,
+            d22: 12.5888,
+            d23: 0.0,
+            d32: -65.0,
+            d33: 110.0,
+            b11: 1.0,
+            b22: 0.0,
+            b32: 60.0,
+            thrust_min: -60.0,
+            thrust_max: 60.0,
+            rudder_min: -35.0_f64.to_radians(),
+            rudder_max: 35.0_f64.to_radians(),
+        }
+    }
+
+    /// Look up a preset by name.
+    pub fn preset(name: &str) -> Option<VesselParams> {
+        match name {
+            "moe2014" => Some(VesselParams::moe2014()),
+            _ => None,
+        }
+    }
+}
+
+/// Names of the vessel presets, for error messages.
+pub const VESSEL_PRESETS: &[&str] = &["moe2014"];
+
+/// The desired path C.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum PathSpec {
+    /// Straight line (23) through (origin_x, origin_y) with constant heading ψ_f.
+    Line {
+        /// Heading ψ_f, rad.
+        psi_f: f64,
+        /// Point at s = 0, north, m.
+        origin_x: f64,
+        /// Point at s = 0, east, m.
+        origin_y: f64,
+    },
+    /// Circle (24): x_f = R cos(s/R) + C1, y_f = R sin(s/R) + C2, ψ_f = s/R + π/2.
+    Circle {
+        /// Radius R, m.
+        radius: f64,
+        /// Centre C1 (north), m.
+        center_x: f64,
+        /// Centre C2 (east), m.
+        center_y: f64,
+    },
+    /// Straight legs between waypoints joined by circular arcs of radius `turn_radius`
+    /// tangent to both legs: C¹ (continuous tangent), curvature 0 or ±1/turn_radius.
+    Waypoints {
+        /// Waypoints (north, east), m; the path starts at the first.
+        points: Vec<[f64; 2]>,
+        /// Radius of the arcs at the inner waypoints, m.
+        turn_radius: f64,
+    },
+}
+
+/// A resolved, value-checked scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Scenario {
+    /// Scenario name (used for output file names).
+    pub name: String,
+    /// Simulated duration, s.
+    pub duration: f64,
+    /// Control and observer sample time h, s.
+    pub h: f64,
+    /// Plant RK4 substeps per control step (h / plant_substep).
+    pub substeps: u32,
+    /// The true ship, simulated by the plant.
+    pub vessel: VesselParams,
+    /// The controller's model of the ship (equal to `vessel` unless the file says otherwise).
+    pub controller_vessel: VesselParams,
+    /// True current V_x (north), m/s.
+    pub current_x: f64,
+    /// True current V_y (east), m/s.
+    pub current_y: f64,
+    /// Desired path.
+    pub path: PathSpec,
+    /// Desired relative surge velocity U_rd, m/s.
+    pub u_rd: f64,
+    /// Lookahead Δ of (8)–(10), m.
+    pub delta: f64,
+    /// Current bound V_max of Assumption 5/8, m/s.
+    pub v_max: f64,
+    /// Surge gain k_ur, 1/s.
+    pub k_ur: f64,
+    /// Yaw gain k_ψ, 1/s².
+    pub k_psi: f64,
+    /// Yaw-rate gain k_r, 1/s.
+    pub k_r: f64,
+    /// Observer gain k_x1, 1/s.
+    pub k_x1: f64,
+    /// Observer gain k_y1, 1/s.
+    pub k_y1: f64,
+    /// Observer gain k_x2, 1/s².
+    pub k_x2: f64,
+    /// Observer gain k_y2, 1/s².
+    pub k_y2: f64,
+    /// Initial state η(0), ν_r(0).
+    pub initial: InitialState,
+    /// Initial path variable s(0), m.
+    pub s0: f64,
+    /// How long the plant waits for its peers before giving up, s.
+    pub peer_timeout: f64,
+    /// How long a lockstep node waits for one message before giving up, s.
+    pub step_timeout: f64,
+}
+
+/// Initial state of the ship (ERRATA E6).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct InitialState {
+    /// x(0), m.
+    pub x: f64,
+    /// y(0), m.
+    pub y: f64,
+    /// ψ(0), rad.
+    pub psi: f64,
+    /// u_r(0), m/s.
+    pub u_r: f64,
+    /// v_r(0), m/s.
+    pub v_r: f64,
+    /// r(0), rad/s.
+    pub r: f64,
+}
+
+impl Scenario {
+    /// Number of control steps k = 0..steps (the plant publishes steps + 1 measurements,
+    /// t_0 … t_steps; commands are computed for k = 0..steps-1 plus one at the last sample).
+    pub fn steps(&self) -> u64 {
+        (self.duration / self.h).round() as u64
+    }
+
+    /// Plant substep, s.
+    pub fn plant_substep(&self) -> f64 {
+        self.h / f64::from(self.substeps)
+    }
+
+    /// Parse and check TOML text; `origin` (a file name) is used in error messages.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| line_of(text, s.start)).unwrap_or(0);
+            let message = e.message().replace('\n', " ");
+            let key = key_on_line(text, line);
+            ScenarioError {
+                origin: origin.to_string(),
+                line,
+                key,
+                message,
+            }
+        })?;
+        file.resolve().map_err(|(key, message)| ScenarioError {
+            origin: origin.to_string(),
+            line: line_of_key(text, &key),
+            key,
+            message,
+        })
+    }
+
+    /// Read and check a scenario file.
+    pub fn from_file(path: &std::path::Path) -> Result<Scenario, ScenarioError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            origin: origin.clone(),
+            line: 0,
+            key: String::new(),
+            message: format!("cannot read the scenario file: {e}"),
+        })?;
+        Scenario::from_toml(&text, &origin)
+    }
+}
+
+/// A scenario that cannot be used: file, line (1-based, 0 if unknown), key and what is wrong.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub struct ScenarioError {
+    pub origin: String,
+    pub line: usize,
+    pub key: String,
+    pub message: String,
+}
+
+impl std::fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.origin)?;
+        if self.line > 0 {
+            write!(f, ":{}", self.line)?;
+        }
+        if !self.key.is_empty() {
+            write!(f, ": key `{}`", self.key)?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+fn line_of(text: &str, byte: usize) -> usize {
+    text[..byte.min(text.len())].matches('\n').count() + 1
+}
+
+/// The key written on a 1-based line (`a = 1` → "a", `[t]` → "t").
+fn key_on_line(text: &str, line: usize) -> String {
+    let Some(l) = line.checked_sub(1).and_then(|i| text.lines().nth(i)) else {
+        return String::new();
+    };
+    let l = l.trim();
+    if let Some(h) = l.strip_prefix('[') {
+        return h.trim_end_matches(']').trim().to_string();
+    }
+    l.split('=').next().unwrap_or("").trim().to_string()
+}
+
+/// Line of a dotted key (`guidance.u_rd`) in the document, or of its nearest present parent.
+fn line_of_key(text: &str, dotted: &str) -> usize {
+    let Ok(doc) = text.parse::<toml_edit::ImDocument<String>>() else {
+        return 0;
+    };
+    let mut item: &toml_edit::Item = doc.as_item();
+    let mut line = 0;
+    for part in dotted.split('.') {
+        let Some(next) = item.get(part) else { break };
+        let span = match next {
+            toml_edit::Item::Table(t) => t.span(),
+            other => other.span(),
+        };
+        if let Some(span) = span {
+            line = line_of(text, span.start);
+        }
+        item = next;
+    }
+    line
+}
+
+// ------------------------------------------------------------------------------------ the file
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: String,
+    time: TimeSection,
+    #[serde(default)]
+    vessel: VesselSection,
+    current: CurrentSection,
+    path: PathSection,
+    guidance: GuidanceSection,
+    controller: ControllerSection,
+    observer: ObserverSection,
+    #[serde(default)]
+    initial: InitialSection,
+    #[serde(default)]
+    runtime: RuntimeSection,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TimeSection {
+    duration: f64,
+    h: f64,
+    plant_substep: f64,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VesselSection {
+    preset: Option<String>,
+    m11: Option<f64>,
+    m22: Option<f64>,
+    m23: Option<f64>,
+    m33: Option<f64>,
+    d11: Option<f64>,
+    d22: Option<f64>,
+    d23: Option<f64>,
+    d32: Option<f64>,
+    d33: Option<f64>,
+    b11: Option<f64>,
+    b22: Option<f64>,
+    b32: Option<f64>,
+    thrust_min: Option<f64>,
+    thrust_max: Option<f64>,
+    rudder_min_deg: Option<f64>,
+    rudder_max_deg: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CurrentSection {
+    v_x: f64,
+    v_y: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+enum PathSection {
+    Line {
+        psi_f_deg: f64,
+        #[serde(default)]
+        origin_x: f64,
+        #[serde(default)]
+        origin_y: f64,
+    },
+    Circle {
+        radius: f64,
+        center_x: f64,
+        center_y: f64,
+    },
+    Waypoints {
+        points: Vec<[f64; 2]>,
+        turn_radius: f64,
+    },
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GuidanceSection {
+    u_rd: f64,
+    delta: f64,
+    v_max: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ControllerSection {
+    k_ur: f64,
+    k_psi: f64,
+    k_r: f64,
+    vessel: Option<VesselSection>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObserverSection {
+    k_x1: f64,
+    k_y1: f64,
+    k_x2: f64,
+    k_y2: f64,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InitialSection {
+    #[serde(default)]
+    x: f64,
+    #[serde(default)]
+    y: f64,
+    #[serde(default)]
+    psi_deg: f64,
+    #[serde(default)]
+    u_r: f64,
+    #[serde(default)]
+    v_r: f64,
+    #[serde(default)]
+    r: f64,
+    #[serde(default)]
+    s: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RuntimeSection {
+    #[serde(default = "default_peer_timeout")]
+    peer_timeout: f64,
+    #[serde(default = "default_step_timeout")]
+    step_timeout: f64,
+}
+
+fn default_peer_timeout() -> f64 {
+    10.0
+}
+fn default_step_timeout() -> f64 {
+    10.0
+}
+
+impl Default for RuntimeSection {
+    fn default() -> Self {
+        RuntimeSection {
+            peer_timeout: default_peer_timeout(),
+            step_timeout: default_step_timeout(),
+        }
+    }
+}
+
+type Bad = (String, String);
+
+fn bad(key: &str, msg: impl Into<String>) -> Bad {
+    (key.to_string(), msg.into())
+}
+
+fn positive(key: &str, v: f64) -> Result<f64, Bad> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(bad(key, format!("must be a finite number > 0, got {v}")))
+    }
+}
+
+fn finite(key: &str, v: f64) -> Result<f64, Bad> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(bad(key, format!("must be a finite number, got {v}")))
+    }
+}
+
+impl VesselSection {
+    fn resolve(&self, table: &str) -> Result<VesselParams, Bad> {
+        let key = |k: &str| format!("{table}.{k}");
+        let base = match &self.preset {
+            Some(name) => Some(VesselParams::preset(name).ok_or_else(|| {
+                bad(
+                    &key("preset"),
+                    format!(
+                        "unknown vessel preset {name:?}: use one of {VESSEL_PRESETS:?} or give every parameter"
+                    ),
+                )
+            })?),
+            None => None,
+        };
+        let pick = |name: &str, v: Option<f64>, from: Option<f64>| -> Result<f64, Bad> {
+            match v.or(from) {
+                Some(x) => finite(&key(name), x),
+                None => Err(bad(
+                    &key(name),
+                    format!("missing: give `{name}` or a `preset` (one of {VESSEL_PRESETS:?})"),
+                )),
+            }
+        };
+        let b = base.as_ref();
+        let p = VesselParams {
+            m11: pick("m11", self.m11, b.map(|b| b.m11))?,
+            m22: pick("m22", self.m22, b.map(|b| b.m22))?,
+            m23: pick("m23", self.m23, b.map(|b| b.m23))?,
+            m33: pick("m33", self.m33, b.map(|b| b.m33))?,
+            d11: pick("d11", self.d11, b.map(|b| b.d11))?,
+            d22: pick("d22", self.d22, b.map(|b| b.d22))?,
+            d23: pick("d23", self.d23, b.map(|b| b.d23))?,
+            d32: pick("d32", self.d32, b.map(|b| b.d32))?,
+            d33: pick("d33", self.d33, b.map(|b| b.d33))?,
+            b11: pick("b11", self.b11, b.map(|b| b.b11))?,
+            b22: pick("b22", self.b22, b.map(|b| b.b22))?,
+            b32: pick("b32", self.b32, b.map(|b| b.b32))?,
+            thrust_min: pick("thrust_min", self.thrust_min, b.map(|b| b.thrust_min))?,
+            thrust_max: pick("thrust_max", self.thrust_max, b.map(|b| b.thrust_max))?,
+            rudder_min: pick(
+                "rudder_min_deg",
+                self.rudder_min_deg.map(f64::to_radians),
+                b.map(|b| b.rudder_min),
+            )?,
+            rudder_max: pick(
+                "rudder_max_deg",
+                self.rudder_max_deg.map(f64::to_radians),
+                b.map(|b| b.rudder_max),
+            )?,
+        };
+        positive(&key("m11"), p.m11)?;
+        positive(&key("m22"), p.m22)?;
+        positive(&key("m33"), p.m33)?;
+        if p.m22 * p.m33 - p.m23 * p.m23 <= 0.0 {
+            return Err(bad(
+                &key("m23"),
+                format!(
+                    "M is not positive definite: needs m22·m33 − m23² > 0, got {}",
+                    p.m22 * p.m33 - p.m23 * p.m23
+                ),
+            ));
+        }
+        positive(&key("d11"), p.d11)?;
+        positive(&key("b11"), p.b11)?;
+        // x_g* of Assumption 3: M⁻¹ B f has no sway component.
+        let sway = p.m33 * p.b22 - p.m23 * p.b32;
+        if sway.abs() > 1e-9 * (p.m33 * p.b22.abs() + p.m23.abs() * p.b32.abs()).max(1e-12) {
+            return Err(bad(
+                &key("b22"),
+                format!("the rudder must not act on sway (Assumption 3, x_g*): needs m33·b22 = m23·b32, got {} vs {}", p.m33 * p.b22, p.m23 * p.b32),
+            ));
+        }
+        if p.m22 * p.b32 - p.m23 * p.b22 == 0.0 {
+            return Err(bad(&key("b32"), "the rudder has no yaw authority (m22·b32 − m23·b22 = 0)"));
+        }
+        if p.thrust_min >= p.thrust_max {
+            return Err(bad(
+                &key("thrust_max"),
+                format!("must exceed thrust_min = {}", p.thrust_min),
+            ));
+        }
+        if p.rudder_min >= p.rudder_max {
+            return Err(bad(
+                &key("rudder_max_deg"),
+                format!("must exceed rudder_min_deg = {}", p.rudder_min.to_degrees()),
+            ));
+        }
+        Ok(p)
+    }
+}
+
+impl ScenarioFile {
+    fn resolve(self) -> Result<Scenario, Bad> {
+        if self.name.trim().is_empty() {
+            return Err(bad("name", "must not be empty"));
+        }
+        let duration = positive("time.duration", self.time.duration)?;
+        let h = positive("time.h", self.time.h)?;
+        let sub = positive("time.plant_substep", self.time.plant_substep)?;
+        let ratio = h / sub;
+        let substeps = ratio.round();
+        if substeps < 1.0 || (ratio - substeps).abs() > 1e-6 * ratio {
+            return Err(bad(
+                "time.plant_substep",
+                format!("must divide time.h = {h} s into a whole number of substeps, got h / plant_substep = {ratio}"),
+            ));
+        }
+        let steps = duration / h;
+        if (steps - steps.round()).abs() > 1e-6 * steps {
+            return Err(bad(
+                "time.duration",
+                format!("must be a whole number of steps of time.h = {h} s, got {steps} steps"),
+            ));
+        }
+        let vessel = self.vessel.resolve("vessel")?;
+        let controller_vessel = match &self.controller.vessel {
+            Some(v) => v.resolve("controller.vessel")?,
+            None => vessel,
+        };
+        let path = match self.path {
+            PathSection::Line {
+                psi_f_deg,
+                origin_x,
+                origin_y,
+            } => PathSpec::Line {
+                psi_f: finite("path.psi_f_deg", psi_f_deg)?.to_radians(),
+                origin_x: finite("path.origin_x", origin_x)?,
+                origin_y: finite("path.origin_y", origin_y)?,
+            },
+            PathSection::Circle {
+                radius,
+                center_x,
+                center_y,
+            } => PathSpec::Circle {
+                radius: positive("path.radius", radius)?,
+                center_x: finite("path.center_x", center_x)?,
+                center_y: finite("path.center_y", center_y)?,
+            },
+            PathSection::Waypoints {
+                points,
+                turn_radius,
+            } => {
+                if points.len() < 2 {
+                    return Err(bad("path.points", format!("needs at least 2 waypoints, got {}", points.len())));
+                }
+                for (i, p) in points.iter().enumerate() {
+                    if !p[0].is_finite() || !p[1].is_finite() {
+                        return Err(bad("path.points", format!("waypoint {i} is not finite: {p:?}")));
+                    }
+                }
+                for (i, w) in points.windows(2).enumerate() {
+                    if (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) < 1e-6 {
+                        return Err(bad("path.points", format!("waypoints {i} and {} coincide", i + 1)));
+                    }
+                }
+                PathSpec::Waypoints {
+                    points,
+                    turn_radius: positive("path.turn_radius", turn_radius)?,
+                }
+            }
+        };
+        let runtime = self.runtime;
+        Ok(Scenario {
+            name: self.name,
+            duration,
+            h,
+            substeps: substeps as u32,
+            vessel,
+            controller_vessel,
+            current_x: finite("current.v_x", self.current.v_x)?,
+            current_y: finite("current.v_y", self.current.v_y)?,
+            path,
+            u_rd: positive("guidance.u_rd", self.guidance.u_rd)?,
+            delta: positive("guidance.delta", self.guidance.delta)?,
+            v_max: {
+                let v = finite("guidance.v_max", self.guidance.v_max)?;
+                if v < 0.0 {
+                    return Err(bad("guidance.v_max", format!("must be ≥ 0, got {v}")));
+                }
+                v
+            },
+            k_ur: positive("controller.k_ur", self.controller.k_ur)?,
+            k_psi: positive("controller.k_psi", self.controller.k_psi)?,
+            k_r: positive("controller.k_r", self.controller.k_r)?,
+            k_x1: positive("observer.k_x1", self.observer.k_x1)?,
+            k_y1: positive("observer.k_y1", self.observer.k_y1)?,
+            k_x2: positive("observer.k_x2", self.observer.k_x2)?,
+            k_y2: positive("observer.k_y2", self.observer.k_y2)?,
+            initial: InitialState {
+                x: finite("initial.x", self.initial.x)?,
+                y: finite("initial.y", self.initial.y)?,
+                psi: finite("initial.psi_deg", self.initial.psi_deg)? * PI / 180.0,
+                u_r: finite("initial.u_r", self.initial.u_r)?,
+                v_r: finite("initial.v_r", self.initial.v_r)?,
+                r: finite("initial.r", self.initial.r)?,
+            },
+            s0: finite("initial.s", self.initial.s)?,
+            peer_timeout: positive("runtime.peer_timeout", runtime.peer_timeout)?,
+            step_timeout: positive("runtime.step_timeout", runtime.step_timeout)?,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) const CIRCLE: &str = r#"
+name = "t"
+[time]
+duration = 10.0
+h = 0.05
+plant_substep = 0.01
+[vessel]
+preset = "moe2014"
+[current]
+v_x = -1.0
+v_y = 1.2
+[path]
+kind = "circle"
+radius = 400.0
+center_x = 0.0
+center_y = 800.0
+[guidance]
+u_rd = 5.0
+delta = 50.0
+v_max = 4.0
+[controller]
+k_ur = 0.1
+k_psi = 0.04
+k_r = 0.1
+[observer]
+k_x1 = 4.0
+k_y1 = 4.0
+k_x2 = 0.05
+k_y2 = 0.05
+"#;
+
+    #[test]
+    fn parses_a_valid_scenario() {
+        let s = Scenario::from_toml(CIRCLE, "t.toml").unwrap();
+        assert_eq!(s.substeps, 5);
+        assert_eq!(s.steps(), 200);
+        assert_eq!(s.vessel, VesselParams::moe2014());
+        assert_eq!(s.controller_vessel, s.vessel);
+    }
+
+    #[test]
+    fn unknown_key_names_file_line_and_key() {
+        let text = CIRCLE.replace("u_rd = 5.0", "u_rdd = 5.0");
+        let err = Scenario::from_toml(&text, "t.toml").unwrap_err();
+        let line = text.lines().position(|l| l.starts_with("u_rdd")).unwrap() + 1;
+        assert_eq!(err.line, line);
+        let msg = err.to_string();
+        assert!(msg.starts_with(&format!("t.toml:{line}: key `u_rdd`: unknown field `u_rdd`")), "{msg}");
+        assert!(!msg.contains('\n'));
+    }
+
+    #[test]
+    fn wrong_type_names_the_key() {
+        let text = CIRCLE.replace("delta = 50.0", "delta = \"fifty\"");
+        let err = Scenario::from_toml(&text, "t.toml").unwrap_err();
+        assert_eq!(err.key, "delta");
+        assert!(err.message.contains("invalid type"), "{err}");
+    }
+
+    #[test]
+    fn bad_value_names_line_and_key() {
+        let text = CIRCLE.replace("plant_substep = 0.01", "plant_substep = 0.03");
+        let err = Scenario::from_toml(&text, "t.toml").unwrap_err();
+        let line = text.lines().position(|l| l.starts_with("plant_substep")).unwrap() + 1;
+        assert_eq!((err.line, err.key.as_str()), (line, "time.plant_substep"));
+        assert!(err.to_string().contains("whole number of substeps"), "{err}");
+
+        let text = CIRCLE.replace("k_psi = 0.04", "k_psi = -0.04");
+        let err = Scenario::from_toml(&text, "t.toml").unwrap_err();
+        assert_eq!(err.key, "controller.k_psi");
+        assert!(err.to_string().contains("> 0, got -0.04"), "{err}");
+    }
+
+    #[test]
+    fn unknown_preset_is_named() {
+        let text = CIRCLE.replace("preset = \"moe2014\"", "preset = \"titanic\"");
+        let err = Scenario::from_toml(&text, "t.toml").unwrap_err();
+        assert_eq!(err.key, "vessel.preset");
+        assert!(err.message.contains("\"titanic\""));
+    }
+
+    #[test]
+    fn preset_fields_can_be_overridden() {
+        let text = CIRCLE.replace(
+            "[controller]\n",
+            "[controller]\nvessel = { preset = \"moe2014\", d11 = 5.0 }\n",
+        );
+        let s = Scenario::from_toml(&text, "t.toml").unwrap();
+        assert_eq!(s.controller_vessel.d11, 5.0);
+        assert_eq!(s.vessel.d11, 4.0);
+    }
+}
