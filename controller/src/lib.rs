@@ -1,1 +1,31 @@
-//! placeholder
+//! The controller: everything between a measurement and an actuator command.
+//!
+//! Owns: the desired paths ([`path`]), the Serret-Frenet guidance and update law
+//! ([`guidance`]), the surge and yaw laws and the mapping to T, δ ([`control`]), the jets
+//! that differentiate ψ_d exactly ([`jet`]) and the paper's assumption checks
+//! ([`assumptions`]).
+//! Must not: do I/O (the `controller` binary does), or read the plant's truth (it sees
+//! measurements and the observer's estimate only; its vessel model is its own copy).
+//!
+//! # ψ̇_d and ψ̈_d
+//!
+//! ψ_d = ψ_ref of (9) depends on (x, y, s, v_r, V̂_x, V̂_y). Its time derivatives are taken
+//! along the model's vector field (4) with the estimated current and the observer's V̂̇,
+//! by forward-mode differentiation with second-order jets: no finite differences, no lag.
+//! ṡ and s̈ come from the update law (8) the same way. ψ̈_d depends on ṙ through v̈_r, so it
+//! is affine in ṙ (ERRATA E3); the yaw law is solved for ṙ exactly (two jet passes give the
+//! affine coefficients). u̇_r is the model's prediction under the saturated thrust.
+//!
+//! # The update law in discrete time
+//!
+//! s is advanced by explicit Euler of (8) over each control interval: s_{k+1} = s_k + h ṡ_k.
+//! At a constant along-path speed the fixed point is the continuous one (x_b/f = 0).
+
+pub mod assumptions;
+pub mod control;
+pub mod guidance;
+pub mod jet;
+pub mod path;
+
+pub use control::{wrap_angle, Controller};
+pub use path::{Path, PathError};

@@ -1,0 +1,105 @@
+//! One row per control step, and the trace CSV written from it. Both runners (in-process
+//! and distributed) fill [`StepRecord`]s and write them with the same [`TraceWriter`], so
+//! their files can be compared byte for byte.
+
+use protocol::{Command, Estimate, Guidance, Measurement};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Everything known about control step k.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRecord {
+    pub step: u64,
+    /// t_k, s.
+    pub t: f64,
+    pub measurement: Measurement,
+    pub estimate: Estimate,
+    pub guidance: Guidance,
+    pub command: Command,
+}
+
+/// Trace CSV header.
+pub const TRACE_HEADER: &str =
+    "t,x,y,psi,u_r,v_r,r,x_hat,y_hat,vx_hat,vy_hat,s,x_bf,y_bf,psi_d,thrust,rudder";
+
+impl StepRecord {
+    /// One CSV row; floats in Rust's shortest round-trip form.
+    pub fn csv_row(&self) -> String {
+        let m = &self.measurement;
+        let e = &self.estimate;
+        let g = &self.guidance;
+        let c = &self.command;
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            self.t,
+            m.x,
+            m.y,
+            m.psi,
+            m.u_r,
+            m.v_r,
+            m.r,
+            e.x_hat,
+            e.y_hat,
+            e.vx_hat,
+            e.vy_hat,
+            g.s,
+            g.x_bf,
+            g.y_bf,
+            g.psi_d,
+            c.thrust,
+            c.rudder
+        )
+    }
+}
+
+/// Writes a trace to a temporary file beside the target and renames it into place on
+/// [`TraceWriter::finish`], so a failed run leaves no partial trace behind.
+pub struct TraceWriter {
+    out: std::io::BufWriter<std::fs::File>,
+    tmp: PathBuf,
+    target: PathBuf,
+}
+
+impl TraceWriter {
+    pub fn create(target: &Path) -> std::io::Result<TraceWriter> {
+        let name = target
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "trace.csv".into());
+        let tmp = target.with_file_name(format!(".{name}.partial"));
+        let mut out = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        writeln!(out, "{TRACE_HEADER}")?;
+        Ok(TraceWriter {
+            out,
+            tmp,
+            target: target.to_path_buf(),
+        })
+    }
+
+    pub fn write(&mut self, r: &StepRecord) -> std::io::Result<()> {
+        writeln!(self.out, "{}", r.csv_row())
+    }
+
+    pub fn finish(mut self) -> std::io::Result<()> {
+        self.out.flush()?;
+        std::fs::rename(&self.tmp, &self.target)
+    }
+
+    /// Drop the partial file (a failed run).
+    pub fn abandon(self) {
+        let tmp = self.tmp.clone();
+        drop(self);
+        let _ = std::fs::remove_file(tmp);
+    }
+}
+
+/// Write a file atomically (temp file + rename).
+pub fn write_atomic(target: &Path, contents: &[u8]) -> std::io::Result<()> {
+    let name = target
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = target.with_file_name(format!(".{name}.partial"));
+    std::fs::write(&tmp, contents)?;
+    std::fs::rename(tmp, target)
+}
