@@ -31,6 +31,8 @@ pub struct Controller {
     h: f64,
     /// Path variable s, m.
     s: f64,
+    /// ṡ of the last step, m/s.
+    s_dot: f64,
 }
 
 impl Controller {
@@ -45,6 +47,7 @@ impl Controller {
             k_r: scenario.k_r,
             h: scenario.h,
             s: scenario.s0,
+            s_dot: 0.0,
         })
     }
 
@@ -170,7 +173,14 @@ impl Controller {
         };
         // Update law (8), explicit Euler over [t_k, t_k+1].
         self.s += self.h * s_dot;
+        self.s_dot = s_dot;
         (guidance, command)
+    }
+
+    /// Skip `steps` control steps without new measurements (a real-time controller that
+    /// fell behind jumps to the newest measurement): s keeps moving at the last ṡ.
+    pub fn coast(&mut self, steps: u64) {
+        self.s += steps as f64 * self.h * self.s_dot;
     }
 }
 

@@ -4,6 +4,7 @@
 //! the run summary ([`metrics`]) and the terminal progress line ([`progress`]).
 //! Must not: contain equations (they live in the node libraries).
 
+pub mod distributed;
 pub mod inprocess;
 pub mod metrics;
 pub mod progress;

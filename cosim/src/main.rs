@@ -45,6 +45,23 @@ struct RunArgs {
     /// No progress line.
     #[arg(long, short)]
     quiet: bool,
+    /// Run id (default: derived from the scenario name, process id and time).
+    #[arg(long)]
+    run_id: Option<String>,
+    /// Pace the run to wall time × RTF (default 1.0) instead of lockstep.
+    #[arg(long, value_name = "RTF", num_args = 0..=1, default_missing_value = "1.0")]
+    realtime: Option<f64>,
+    /// Folder with the plant, observer and controller binaries (default: next to cosim).
+    #[arg(long, value_name = "DIR")]
+    bin_dir: Option<PathBuf>,
+    /// Debug: the controller sleeps this long before each command (provokes deadline misses).
+    #[arg(long, value_name = "MS", hide = true)]
+    debug_controller_delay_ms: Option<f64>,
+    /// Debug: apply the controller delay to every N-th step only.
+    #[arg(long, value_name = "N", hide = true)]
+    debug_controller_delay_every: Option<u64>,
+    #[command(flatten)]
+    zenoh: bus::ZenohArgs,
 }
 
 fn main() -> ExitCode {
@@ -101,7 +118,10 @@ fn run_scenario(args: &RunArgs) -> Result<ExitCode> {
     let s = load(&args.scenario)?;
     assumptions::require(&s)?;
     if !args.in_process {
-        anyhow::bail!("the distributed runtime is not built yet: add --in-process");
+        return run_distributed(args, &s);
+    }
+    if args.realtime.is_some() {
+        anyhow::bail!("--realtime paces the distributed run; drop --in-process or --realtime");
     }
     let start = Instant::now();
     let mut trace = match &args.trace {
@@ -132,6 +152,98 @@ fn run_scenario(args: &RunArgs) -> Result<ExitCode> {
     let summary = summary.finish(start.elapsed().as_secs_f64(), 0);
     finish_outputs(args, trace, &summary)?;
     Ok(ExitCode::SUCCESS)
+}
+
+fn default_run_id(s: &Scenario) -> String {
+    let name: String = s
+        .name
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' })
+        .take(32)
+        .collect();
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    format!("{name}-{secs}-{}", std::process::id())
+}
+
+fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
+    use cosim::distributed;
+    if let Some(rtf) = args.realtime {
+        if !(rtf.is_finite() && rtf > 0.0) {
+            anyhow::bail!("--realtime {rtf}: the real-time factor must be > 0");
+        }
+    }
+    let run_id = protocol::RunId::new(&args.run_id.clone().unwrap_or_else(|| default_run_id(s)))?;
+    let text = protocol::ScenarioText {
+        origin: args.scenario.display().to_string(),
+        toml: std::fs::read_to_string(&args.scenario)
+            .with_context(|| format!("cannot read {}", args.scenario.display()))?,
+    };
+    let mut controller_args = Vec::new();
+    if let Some(ms) = args.debug_controller_delay_ms {
+        controller_args.extend(["--debug-delay-ms".to_string(), ms.to_string()]);
+    }
+    if let Some(n) = args.debug_controller_delay_every {
+        controller_args.extend(["--debug-delay-every".to_string(), n.to_string()]);
+    }
+    let opts = distributed::Options {
+        bin_dir: args.bin_dir.clone().unwrap_or_else(distributed::default_bin_dir),
+        run_id,
+        realtime: args.realtime,
+        zenoh: args.zenoh.clone(),
+        controller_args,
+        require: Vec::new(),
+        quiet: args.quiet,
+    };
+    // Fail before anything starts if a binary is missing.
+    for n in ["plant", "observer", "controller"] {
+        distributed::node_binary(&opts.bin_dir, n)?;
+    }
+    let mut trace = match &args.trace {
+        Some(p) => Some(TraceWriter::create(p).with_context(|| format!("cannot write the trace {}", p.display()))?),
+        None => None,
+    };
+    let start = Instant::now();
+    let outcome = match distributed::run(s, &text, &opts) {
+        Ok(o) => o,
+        Err(e) => {
+            if let Some(t) = trace {
+                t.abandon();
+            }
+            return Err(e);
+        }
+    };
+    let wall = start.elapsed().as_secs_f64();
+    let mut summary = SummaryBuilder::new(s, if args.realtime.is_some() { "distributed-realtime" } else { "distributed-lockstep" });
+    for r in &outcome.records {
+        summary.add(r);
+        if let Some(t) = trace.as_mut() {
+            t.write(r).context("cannot write the trace")?;
+        }
+    }
+    let misses = outcome.end.as_ref().map(|e| e.deadline_misses).unwrap_or(0);
+    let summary = summary.finish(wall, misses);
+    let statuses: Vec<String> = outcome
+        .children
+        .iter()
+        .map(|(n, st)| format!("{n} {}", st.map(|s| s.to_string()).unwrap_or_else(|| "killed".into())))
+        .collect();
+    eprintln!("run {}: {}", opts.run_id, statuses.join(", "));
+    if !outcome.events.is_empty() {
+        let ev: Vec<String> = outcome.events.iter().map(|(k, n)| format!("{} {n}", k.name())).collect();
+        eprintln!("events: {}", ev.join(", "));
+    }
+    finish_outputs(args, trace, &summary)?;
+    let all_ok = outcome.children.iter().all(|(_, s)| s.is_some_and(|s| s.success()));
+    Ok(if outcome.interrupted {
+        ExitCode::from(130)
+    } else if all_ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 fn finish_outputs(args: &RunArgs, trace: Option<TraceWriter>, summary: &Summary) -> Result<()> {

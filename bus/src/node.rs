@@ -1,0 +1,69 @@
+//! Command-line options and start-up shared by the node binaries.
+
+use crate::{Bus, BusError, ZenohArgs};
+use protocol::{Node, RunId, Scenario, ScenarioText};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Options every node binary takes.
+#[derive(Debug, Clone, clap::Args)]
+pub struct NodeArgs {
+    /// Run id: every key expression of the run is under `cosim/<run-id>/`.
+    #[arg(long, default_value = "default")]
+    pub run_id: String,
+    /// Scenario file. Without it the node fetches the scenario from the run's queryable
+    /// `cosim/<run-id>/scenario` (served by the launcher, or by a plant given the file).
+    #[arg(long, value_name = "FILE.toml")]
+    pub scenario: Option<PathBuf>,
+    /// How long to wait for the scenario from the network, s.
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
+    pub scenario_timeout: f64,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+/// Errors at node start-up.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error(transparent)]
+    RunId(#[from] protocol::keys::BadRunId),
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    #[error(transparent)]
+    Scenario(#[from] protocol::ScenarioError),
+}
+
+impl NodeArgs {
+    pub fn run_id(&self) -> Result<RunId, StartError> {
+        Ok(RunId::new(&self.run_id)?)
+    }
+
+    /// Open the bus for `node`.
+    pub fn open(&self, node: Node) -> Result<Bus, StartError> {
+        Ok(Bus::open(&self.zenoh, self.run_id()?, node)?)
+    }
+
+    /// The scenario text: from the file if given, else from the network.
+    pub fn scenario_text(&self, bus: &Bus) -> Result<ScenarioText, StartError> {
+        match &self.scenario {
+            Some(path) => {
+                let toml = std::fs::read_to_string(path).map_err(|e| protocol::ScenarioError {
+                    origin: path.display().to_string(),
+                    line: 0,
+                    key: String::new(),
+                    message: format!("cannot read the scenario file: {e}"),
+                })?;
+                Ok(ScenarioText {
+                    origin: path.display().to_string(),
+                    toml,
+                })
+            }
+            None => Ok(bus.fetch_scenario(Duration::from_secs_f64(self.scenario_timeout))?),
+        }
+    }
+
+    /// Parse a scenario text.
+    pub fn parse(text: &ScenarioText) -> Result<Scenario, StartError> {
+        Ok(Scenario::from_toml(&text.toml, &text.origin)?)
+    }
+}
