@@ -16,8 +16,13 @@ fn main() {
     let port: u16 = std::env::args().nth(2).unwrap().parse().unwrap();
     if role == "pong" {
         let b = zenoh::open(cfg(None, Some(port))).wait().unwrap();
-        let sub_b = b.declare_subscriber("t/ping").wait().unwrap();
         let pub_b = b.declare_publisher("t/pong").congestion_control(CongestionControl::Block).express(true).wait().unwrap();
+        if std::env::var("CB").is_ok() {
+            let _sub = b.declare_subscriber("t/ping").callback(move |s| { pub_b.put(s.payload().clone()).wait().unwrap(); }).wait().unwrap();
+            std::thread::sleep(Duration::from_secs(8));
+            return;
+        }
+        let sub_b = b.declare_subscriber("t/ping").wait().unwrap();
         while let Ok(Some(s)) = sub_b.recv_timeout(Duration::from_secs(3)) { pub_b.put(s.payload().clone()).wait().unwrap(); }
         return;
     }

@@ -21,6 +21,10 @@ pub struct ZenohArgs {
     /// Enable zenoh multicast scouting (off by default).
     #[arg(long)]
     pub multicast_scouting: bool,
+    /// zenoh's low-latency transport (no QoS priorities, no batching). Every peer of the
+    /// run, including foreign clients, must use it too.
+    #[arg(long)]
+    pub low_latency: bool,
 }
 
 fn json_list(items: &[String]) -> String {
@@ -54,6 +58,9 @@ impl ZenohArgs {
         }
         if self.multicast_scouting {
             out.push("--multicast-scouting".into());
+        }
+        if self.low_latency {
+            out.push("--low-latency".into());
         }
         out
     }
@@ -103,6 +110,14 @@ impl ZenohArgs {
                     if self.multicast_scouting { "true" } else { "false" },
                 )
                 .map_err(err("set multicast scouting"))?;
+        }
+        if self.low_latency {
+            config
+                .insert_json5("transport/unicast/lowlatency", "true")
+                .map_err(err("set low-latency transport"))?;
+            config
+                .insert_json5("transport/unicast/qos/enabled", "false")
+                .map_err(err("disable QoS for the low-latency transport"))?;
         }
         Ok(config)
     }

@@ -48,6 +48,8 @@ pub struct Outcome {
     pub plant_saturated_steps: u64,
     /// The user asked for a stop.
     pub interrupted: bool,
+    /// Wall time from the first measurement to the end of run as seen by the sink, s.
+    pub stepping_wall_s: f64,
 }
 
 /// Find a node binary next to the launcher (or in `bin_dir`).
@@ -179,6 +181,8 @@ struct Sink {
     last_measurement: Option<u64>,
     end: Option<EndOfRun>,
     decode_errors: u64,
+    first_measurement_at: Option<Instant>,
+    end_received_at: Option<Instant>,
 }
 
 impl Sink {
@@ -193,6 +197,8 @@ impl Sink {
             last_measurement: None,
             end: None,
             decode_errors: 0,
+            first_measurement_at: None,
+            end_received_at: None,
         }
     }
 
@@ -207,6 +213,7 @@ impl Sink {
             Topic::Measurement => {
                 if let Some(e) = bus.decode::<Measurement>(topic, payload) {
                     self.last_measurement = Some(e.step);
+                    self.first_measurement_at.get_or_insert_with(Instant::now);
                     Sink::put(&mut self.measurements, e.step, (e.t, e.body));
                 }
             }
@@ -235,6 +242,7 @@ impl Sink {
             Topic::End => {
                 if let Some(e) = bus.decode::<EndOfRun>(topic, payload) {
                     self.end = Some(e.body);
+                    self.end_received_at = Some(Instant::now());
                 }
             }
             Topic::Stop => {}
@@ -285,27 +293,7 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
 
     // The launcher's session: listens on loopback, children connect to it and find each
     // other by gossip.
-    let mut zenoh = opts.zenoh.clone();
-    let mut connect_to = zenoh.connect.clone();
-    if zenoh.listen.is_empty() {
-        let port = Bus::free_loopback_port().context("no free loopback port")?;
-        zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
-    }
-    connect_to.extend(zenoh.listen.iter().cloned());
-    let mut bus = Bus::open(&zenoh, opts.run_id.clone(), Node::Trace)?;
-    for t in [
-        Topic::Measurement,
-        Topic::Truth,
-        Topic::Estimate,
-        Topic::Guidance,
-        Topic::Command,
-        Topic::End,
-    ] {
-        bus.subscribe(t)?;
-    }
-    bus.subscribe_raw(&opts.run_id.all_events())?;
-    bus.watch_liveliness()?;
-    bus.advertise(Topic::Stop)?;
+    let (mut bus, connect_to) = open_sink(&opts.run_id, &opts.zenoh)?;
     bus.serve_scenario(text)?;
     bus.declare_alive()?;
 
@@ -314,6 +302,7 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
         listen: Vec::new(),
         zenoh_config: opts.zenoh.zenoh_config.clone(),
         multicast_scouting: opts.zenoh.multicast_scouting,
+        low_latency: opts.zenoh.low_latency,
     };
     let common: Vec<String> = ["--run-id".to_string(), opts.run_id.to_string()]
         .into_iter()
@@ -337,9 +326,70 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
         children.spawn(*node, binary, &args)?;
     }
 
+    collect(bus, scenario, children, stop, opts.quiet, &opts.run_id)
+}
+
+/// Open the trace sink's session and subscriptions (not yet declared alive). Returns the
+/// bus and the endpoints other nodes should connect to.
+fn open_sink(run_id: &RunId, zenoh: &ZenohArgs) -> Result<(Bus, Vec<String>)> {
+    let mut zenoh = zenoh.clone();
+    let mut connect_to = zenoh.connect.clone();
+    if zenoh.listen.is_empty() {
+        let port = Bus::free_loopback_port().context("no free loopback port")?;
+        zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
+    }
+    connect_to.extend(zenoh.listen.iter().cloned());
+    let mut bus = Bus::open(&zenoh, run_id.clone(), Node::Trace)?;
+    for t in [
+        Topic::Measurement,
+        Topic::Truth,
+        Topic::Estimate,
+        Topic::Guidance,
+        Topic::Command,
+        Topic::End,
+    ] {
+        bus.subscribe(t)?;
+    }
+    bus.subscribe_raw(&run_id.all_events())?;
+    bus.watch_liveliness()?;
+    bus.advertise(Topic::Stop)?;
+    Ok((bus, connect_to))
+}
+
+/// A trace sink only (`cosim trace`): joins run `run_id` as node `trace` and collects the
+/// run's records until the plant ends it. The plant must be started with `--require trace`.
+/// Without a scenario it is fetched from the run's queryable.
+pub fn sink_only(
+    scenario: Option<&Scenario>,
+    run_id: &RunId,
+    zenoh: &ZenohArgs,
+    quiet: bool,
+) -> Result<(Scenario, Outcome)> {
+    let stop = stop_flag();
+    let (mut bus, _) = open_sink(run_id, zenoh)?;
+    let scenario = match scenario {
+        Some(s) => s.clone(),
+        None => {
+            let text = bus.fetch_scenario(Duration::from_secs(10))?;
+            Scenario::from_toml(&text.toml, &text.origin)?
+        }
+    };
+    bus.declare_alive()?;
+    let outcome = collect(bus, &scenario, Children { list: Vec::new() }, stop, quiet, run_id)?;
+    Ok((scenario, outcome))
+}
+
+fn collect(
+    mut bus: Bus,
+    scenario: &Scenario,
+    mut children: Children,
+    stop: Arc<AtomicBool>,
+    quiet: bool,
+    run_id: &RunId,
+) -> Result<Outcome> {
     let rows = scenario.steps() as usize + 1;
     let mut sink = Sink::new(rows);
-    let mut progress = Progress::new(scenario.duration, opts.quiet);
+    let mut progress = Progress::new(scenario.duration, quiet);
     let mut stop_sent: Option<Instant> = None;
     let mut last_activity = Instant::now();
     let quiet_limit = Duration::from_secs_f64(scenario.peer_timeout + scenario.step_timeout + 5.0);
@@ -382,7 +432,7 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
                 children.kill_all();
                 break;
             }
-        } else if children.all_exited() {
+        } else if !children.list.is_empty() && children.all_exited() {
             failure = Some("every node exited but the plant published no end of run".into());
             break;
         }
@@ -390,7 +440,7 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
             failure = Some(format!(
                 "no traffic for {:.0} s on {}",
                 quiet_limit.as_secs_f64(),
-                opts.run_id.all()
+                run_id.all()
             ));
             continue;
         }
@@ -443,5 +493,9 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
         events: sink.events.clone(),
         plant_saturated_steps: sink.plant_saturated_steps,
         interrupted,
+        stepping_wall_s: match (sink.first_measurement_at, sink.end_received_at) {
+            (Some(a), Some(b)) => (b - a).as_secs_f64(),
+            _ => 0.0,
+        },
     })
 }

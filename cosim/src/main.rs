@@ -27,6 +27,30 @@ enum Cmd {
     },
     /// Run a scenario.
     Run(RunArgs),
+    /// Join a run as its trace sink (node `trace`) and write its trace and summary; for
+    /// nodes started by hand (start the plant with `--require trace`).
+    Trace(TraceArgs),
+}
+
+#[derive(clap::Args)]
+struct TraceArgs {
+    /// Run id of the run to join.
+    #[arg(long)]
+    run_id: String,
+    /// Scenario file (default: fetched from the run's queryable).
+    #[arg(long, value_name = "FILE.toml")]
+    scenario: Option<PathBuf>,
+    /// Write one CSV row per control step.
+    #[arg(long, value_name = "FILE.csv")]
+    trace: Option<PathBuf>,
+    /// Write the run summary as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    summary_json: Option<PathBuf>,
+    /// No progress line.
+    #[arg(long, short)]
+    quiet: bool,
+    #[command(flatten)]
+    zenoh: bus::ZenohArgs,
 }
 
 #[derive(clap::Args)]
@@ -79,6 +103,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Cmd::Check { scenario } => check(&scenario),
         Cmd::Run(args) => run_scenario(&args),
+        Cmd::Trace(args) => trace_only(&args),
     }
 }
 
@@ -150,7 +175,7 @@ fn run_scenario(args: &RunArgs) -> Result<ExitCode> {
         return Err(e).context("cannot write the trace");
     }
     let summary = summary.finish(start.elapsed().as_secs_f64(), 0);
-    finish_outputs(args, trace, &summary)?;
+    finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -235,7 +260,7 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         let ev: Vec<String> = outcome.events.iter().map(|(k, n)| format!("{} {n}", k.name())).collect();
         eprintln!("events: {}", ev.join(", "));
     }
-    finish_outputs(args, trace, &summary)?;
+    finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
     let all_ok = outcome.children.iter().all(|(_, s)| s.is_some_and(|s| s.success()));
     Ok(if outcome.interrupted {
         ExitCode::from(130)
@@ -246,11 +271,36 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
     })
 }
 
-fn finish_outputs(args: &RunArgs, trace: Option<TraceWriter>, summary: &Summary) -> Result<()> {
+fn trace_only(args: &TraceArgs) -> Result<ExitCode> {
+    let run_id = protocol::RunId::new(&args.run_id)?;
+    let scenario = match &args.scenario {
+        Some(p) => Some(load(p)?),
+        None => None,
+    };
+    let start = Instant::now();
+    let (s, outcome) = cosim::distributed::sink_only(scenario.as_ref(), &run_id, &args.zenoh, args.quiet)?;
+    let mut trace = match &args.trace {
+        Some(p) => Some(TraceWriter::create(p).with_context(|| format!("cannot write the trace {}", p.display()))?),
+        None => None,
+    };
+    let mut summary = SummaryBuilder::new(&s, "distributed-trace-sink");
+    for r in &outcome.records {
+        summary.add(r);
+        if let Some(t) = trace.as_mut() {
+            t.write(r).context("cannot write the trace")?;
+        }
+    }
+    let misses = outcome.end.as_ref().map(|e| e.deadline_misses).unwrap_or(0);
+    let summary = summary.finish(start.elapsed().as_secs_f64(), misses);
+    finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn finish_outputs(summary_json: Option<&std::path::Path>, trace: Option<TraceWriter>, summary: &Summary) -> Result<()> {
     if let Some(t) = trace {
         t.finish().context("cannot finish the trace")?;
     }
-    if let Some(p) = &args.summary_json {
+    if let Some(p) = summary_json {
         let json = serde_json::to_string_pretty(summary)?;
         write_atomic(p, json.as_bytes()).with_context(|| format!("cannot write {}", p.display()))?;
     }

@@ -1,0 +1,123 @@
+//! Lockstep steps/s of the paper circle with every node its own process on this machine,
+//! beside a zenoh ping-pong between two processes with the same session settings (the
+//! `bus` crate: peer mode, loopback TCP, CongestionControl::Block, express, one inbox).
+//!
+//! Needs the node binaries: `cargo build --release --workspace` first, then
+//! `cargo bench -p cosim --bench lockstep`. Target: lockstep ≥ 0.5 × ping-pong.
+
+use anyhow::{Context, Result};
+use bus::{Bus, Incoming, ZenohArgs};
+use protocol::{Command, Measurement, Node, RunId, Scenario, ScenarioText, Topic};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+const ROUND_TRIPS: u64 = 20_000;
+
+fn bin_dir() -> PathBuf {
+    // target/release/deps/lockstep-… → target/release
+    let exe = std::env::current_exe().expect("the bench knows its own path");
+    exe.parent().and_then(|p| p.parent()).map(PathBuf::from).expect("bench lives in target/<profile>/deps")
+}
+
+/// The echo side: answers every measurement with a command.
+fn pong(port: u16, run: &str) -> Result<()> {
+    let args = ZenohArgs::loopback(vec![format!("tcp/127.0.0.1:{port}")]);
+    let mut bus = Bus::open(&args, RunId::new(run)?, Node::Controller)?;
+    bus.subscribe(Topic::Measurement)?;
+    bus.advertise(Topic::Command)?;
+    bus.watch_liveliness()?;
+    bus.declare_alive()?;
+    loop {
+        match bus.recv_timeout(Duration::from_secs(5)) {
+            Some(Incoming::Data { payload, .. }) => {
+                let Some(env) = bus.decode::<Measurement>(Topic::Measurement, &payload) else { continue };
+                bus.publish(Topic::Command, env.step, env.t, &Command::default())?;
+                if env.step + 1 == ROUND_TRIPS {
+                    break;
+                }
+            }
+            Some(Incoming::Liveliness { key, alive }) => {
+                bus.note_liveliness(&key, alive)?;
+            }
+            Some(_) => {}
+            None => break,
+        }
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    bus.close();
+    Ok(())
+}
+
+/// Ping side: returns (round trips/s, p50 µs).
+fn ping() -> Result<(f64, f64)> {
+    let port = Bus::free_loopback_port()?;
+    let run = format!("pingpong-{}", std::process::id());
+    let args = ZenohArgs { listen: vec![format!("tcp/127.0.0.1:{port}")], ..ZenohArgs::default() };
+    let mut bus = Bus::open(&args, RunId::new(&run)?, Node::Plant)?;
+    bus.subscribe(Topic::Command)?;
+    bus.advertise(Topic::Measurement)?;
+    bus.watch_liveliness()?;
+    bus.declare_alive()?;
+    let mut child = std::process::Command::new(std::env::current_exe()?)
+        .args(["--pong", &port.to_string(), &run])
+        .spawn()
+        .context("start the pong process")?;
+    bus.wait_for_mesh(&[Node::Plant, Node::Controller], Duration::from_secs(10), |_| {})?;
+    let mut lat = Vec::with_capacity(ROUND_TRIPS as usize);
+    let start = Instant::now();
+    for k in 0..ROUND_TRIPS {
+        let t0 = Instant::now();
+        bus.publish(Topic::Measurement, k, 0.0, &Measurement::default())?;
+        loop {
+            match bus.recv_timeout(Duration::from_secs(5)) {
+                Some(Incoming::Data { .. }) => break,
+                Some(_) => {}
+                None => anyhow::bail!("pong stopped answering at round trip {k}"),
+            }
+        }
+        lat.push(t0.elapsed().as_secs_f64() * 1e6);
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let _ = child.wait();
+    bus.close();
+    lat.sort_by(f64::total_cmp);
+    Ok((ROUND_TRIPS as f64 / wall, lat[lat.len() / 2]))
+}
+
+fn lockstep() -> Result<(u64, f64, f64)> {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper-circle.toml");
+    let scenario = Scenario::from_file(std::path::Path::new(path))?;
+    let text = ScenarioText { origin: path.into(), toml: std::fs::read_to_string(path)? };
+    let opts = cosim::distributed::Options {
+        bin_dir: bin_dir(),
+        run_id: RunId::new(&format!("bench-{}", std::process::id()))?,
+        realtime: None,
+        zenoh: ZenohArgs::default(),
+        controller_args: Vec::new(),
+        require: Vec::new(),
+        quiet: true,
+    };
+    let t = Instant::now();
+    let out = cosim::distributed::run(&scenario, &text, &opts)?;
+    let total = t.elapsed().as_secs_f64();
+    Ok((out.records.len() as u64, out.stepping_wall_s, total))
+}
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(i) = args.iter().position(|a| a == "--pong") {
+        return pong(args[i + 1].parse()?, &args[i + 2]);
+    }
+    for n in ["plant", "observer", "controller"] {
+        cosim::distributed::node_binary(&bin_dir(), n)?;
+    }
+    let (rt_per_s, p50) = ping()?;
+    let (steps, stepping, total) = lockstep()?;
+    let steps_per_s = steps as f64 / stepping;
+    println!("| measurement | value |");
+    println!("|---|---:|");
+    println!("| zenoh ping-pong, 2 processes ({ROUND_TRIPS} round trips) | {rt_per_s:.0} round trips/s (p50 {p50:.0} µs) |");
+    println!("| lockstep paper circle, 3 node processes + launcher | {steps_per_s:.0} steps/s ({steps} steps in {stepping:.2} s; {total:.2} s with start-up) |");
+    println!("| ratio lockstep / ping-pong | {:.2} (target ≥ 0.5) |", steps_per_s / rt_per_s);
+    Ok(())
+}
