@@ -24,9 +24,11 @@
 
 mod node;
 mod session;
+mod signals;
 
 pub use node::{NodeArgs, StartError};
 pub use session::ZenohArgs;
+pub use signals::stop_flag;
 
 use protocol::{
     decode_envelope, encode, CodecError, Envelope, Event, EventKind, Node, RunId, Topic,
@@ -194,6 +196,26 @@ impl Bus {
         Ok(())
     }
 
+    /// Subscribe to a key expression and handle each sample in zenoh's receive thread (no
+    /// hand-over to the node's thread: the cheapest path for a node that only stores data).
+    /// The handler gets the key expression and the payload.
+    pub fn subscribe_raw_with<F>(&mut self, keyexpr: &str, handler: F) -> Result<(), BusError>
+    where
+        F: Fn(&str, &[u8]) + Send + Sync + 'static,
+    {
+        let sub = self
+            .session
+            .declare_subscriber(keyexpr.to_string())
+            .callback(move |sample| {
+                let payload = sample.payload().to_bytes();
+                handler(sample.key_expr().as_str(), &payload);
+            })
+            .wait()
+            .map_err(zerr(format!("subscribe to {keyexpr}")))?;
+        self.subscribers.push(sub);
+        Ok(())
+    }
+
     /// Watch every liveliness token of the run (with history).
     pub fn watch_liveliness(&mut self) -> Result<(), BusError> {
         let tx = self.tx.clone();
@@ -352,7 +374,7 @@ impl Bus {
                 .session
                 .declare_publisher(key.to_string())
                 .congestion_control(CongestionControl::Block)
-                .express(true)
+                .express(std::env::var_os("COSIM_NO_EXPRESS").is_none())
                 .wait()
                 .map_err(zerr(format!("declare publisher {key}")))?;
             self.publishers.insert(key.to_string(), p);

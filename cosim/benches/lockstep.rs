@@ -84,7 +84,7 @@ fn ping() -> Result<(f64, f64)> {
     Ok((ROUND_TRIPS as f64 / wall, lat[lat.len() / 2]))
 }
 
-fn lockstep() -> Result<(u64, f64, f64)> {
+fn lockstep(record: Option<PathBuf>) -> Result<(u64, f64, f64)> {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper-circle.toml");
     let scenario = Scenario::from_file(std::path::Path::new(path))?;
     let text = ScenarioText { origin: path.into(), toml: std::fs::read_to_string(path)? };
@@ -94,7 +94,8 @@ fn lockstep() -> Result<(u64, f64, f64)> {
         realtime: None,
         zenoh: ZenohArgs::default(),
         controller_args: Vec::new(),
-        require: Vec::new(),
+        record,
+        live: None,
         quiet: true,
     };
     let t = Instant::now();
@@ -108,16 +109,23 @@ fn main() -> Result<()> {
     if let Some(i) = args.iter().position(|a| a == "--pong") {
         return pong(args[i + 1].parse()?, &args[i + 2]);
     }
-    for n in ["plant", "observer", "controller"] {
+    for n in ["plant", "observer", "controller", "recorder"] {
         cosim::distributed::node_binary(&bin_dir(), n)?;
     }
     let (rt_per_s, p50) = ping()?;
-    let (steps, stepping, total) = lockstep()?;
+    let (steps, stepping, total) = lockstep(None)?;
     let steps_per_s = steps as f64 / stepping;
+    let mcap = std::env::temp_dir().join(format!("cosim-bench-{}.mcap", std::process::id()));
+    let (rsteps, rstepping, rtotal) = lockstep(Some(mcap.clone()))?;
+    let size = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
+    let _ = std::fs::remove_file(&mcap);
+    let rsteps_per_s = rsteps as f64 / rstepping;
     println!("| measurement | value |");
     println!("|---|---:|");
     println!("| zenoh ping-pong, 2 processes ({ROUND_TRIPS} round trips) | {rt_per_s:.0} round trips/s (p50 {p50:.0} µs) |");
     println!("| lockstep paper circle, 3 node processes + launcher | {steps_per_s:.0} steps/s ({steps} steps in {stepping:.2} s; {total:.2} s with start-up) |");
     println!("| ratio lockstep / ping-pong | {:.2} (target ≥ 0.5) |", steps_per_s / rt_per_s);
+    println!("| lockstep paper circle with the recorder | {rsteps_per_s:.0} steps/s ({rsteps} steps in {rstepping:.2} s; {rtotal:.2} s with start-up; {:.1} MB MCAP) |", size as f64 / 1e6);
+    println!("| slow-down by the recorder | {:+.1} % (target ≤ 10 %) |", 100.0 * (steps_per_s / rsteps_per_s - 1.0));
     Ok(())
 }

@@ -29,8 +29,10 @@ pub struct Options {
     pub zenoh: ZenohArgs,
     /// Extra arguments per node (debug options).
     pub controller_args: Vec<String>,
-    /// Extra nodes the plant must wait for (besides observer, controller and trace).
-    pub require: Vec<Node>,
+    /// Record the run into this MCAP file (starts the `recorder` node).
+    pub record: Option<PathBuf>,
+    /// Serve the Foxglove channels live on this port (needs `record`).
+    pub live: Option<u16>,
     pub quiet: bool,
 }
 
@@ -73,38 +75,9 @@ pub fn default_bin_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("."))
 }
 
-/// Set a flag on SIGINT or SIGTERM.
-pub fn stop_flag() -> Arc<AtomicBool> {
-    let flag = Arc::new(AtomicBool::new(false));
-    let f = flag.clone();
-    std::thread::spawn(move || {
-        let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else {
-            return;
-        };
-        rt.block_on(async move {
-            #[cfg(unix)]
-            {
-                use tokio::signal::unix::{signal, SignalKind};
-                let (Ok(mut int), Ok(mut term)) = (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) else {
-                    return;
-                };
-                loop {
-                    tokio::select! {
-                        _ = int.recv() => {}
-                        _ = term.recv() => {}
-                    }
-                    f.store(true, Ordering::SeqCst);
-                }
-            }
-            #[cfg(not(unix))]
-            {
-                while tokio::signal::ctrl_c().await.is_ok() {
-                    f.store(true, Ordering::SeqCst);
-                }
-            }
-        });
-    });
-    flag
+/// Is a program on the PATH?
+fn which(program: &str) -> bool {
+    std::env::var_os("PATH").is_some_and(|paths| std::env::split_paths(&paths).any(|d| d.join(program).is_file()))
 }
 
 struct Children {
@@ -113,7 +86,16 @@ struct Children {
 
 impl Children {
     fn spawn(&mut self, node: Node, binary: &Path, args: &[String]) -> Result<()> {
-        let mut cmd = std::process::Command::new(binary);
+        // The recorder is off the critical path of the lockstep loop and loses nothing when it
+        // runs late (publishers block rather than drop): give it a lower CPU priority so that
+        // on a small machine it takes the idle time rather than the loop's.
+        let mut cmd = if node == Node::Recorder && which("nice") {
+            let mut c = std::process::Command::new("nice");
+            c.arg("-n").arg("10").arg(binary);
+            c
+        } else {
+            std::process::Command::new(binary)
+        };
         cmd.args(args).stdin(Stdio::null());
         #[cfg(unix)]
         {
@@ -285,15 +267,22 @@ impl Sink {
 
 /// Run a scenario as separate processes; blocks until every child has exited.
 pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<Outcome> {
-    let binaries: Vec<(Node, PathBuf)> = [Node::Plant, Node::Observer, Node::Controller]
+    let mut nodes = Vec::new();
+    if opts.record.is_some() {
+        // First, so that it is up while the others start.
+        nodes.push(Node::Recorder);
+    }
+    nodes.extend([Node::Plant, Node::Observer, Node::Controller]);
+    let binaries: Vec<(Node, PathBuf)> = nodes
         .into_iter()
         .map(|n| node_binary(&opts.bin_dir, n.name()).map(|p| (n, p)))
         .collect::<Result<_>>()?;
-    let stop = stop_flag();
+    let stop = bus::stop_flag();
 
     // The launcher's session: listens on loopback, children connect to it and find each
     // other by gossip.
-    let (mut bus, connect_to) = open_sink(&opts.run_id, &opts.zenoh)?;
+    let full = opts.record.is_none();
+    let (mut bus, connect_to) = open_sink(&opts.run_id, &opts.zenoh, full)?;
     bus.serve_scenario(text)?;
     bus.declare_alive()?;
 
@@ -314,24 +303,51 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
         match node {
             Node::Plant => {
                 let mut require = vec!["trace".to_string()];
-                require.extend(opts.require.iter().map(|n| n.name().to_string()));
+                if opts.record.is_some() {
+                    require.push("recorder".into());
+                }
                 args.extend(["--require".into(), require.join(",")]);
                 if let Some(rtf) = opts.realtime {
                     args.extend(["--realtime".into(), rtf.to_string()]);
                 }
             }
             Node::Controller => args.extend(opts.controller_args.iter().cloned()),
+            Node::Recorder => {
+                if let Some(out) = &opts.record {
+                    args.extend(["--out".into(), out.display().to_string()]);
+                }
+                if let Some(port) = opts.live {
+                    args.extend(["--live".into(), port.to_string()]);
+                }
+            }
             _ => {}
         }
         children.spawn(*node, binary, &args)?;
     }
 
-    collect(bus, scenario, children, stop, opts.quiet, &opts.run_id)
+    let mut outcome = collect(bus, scenario, children, stop, opts.quiet, &opts.run_id, full)?;
+    if let Some(path) = &opts.record {
+        // The recorder subscribed like any other node: its file is what crossed the network.
+        let recorded = recorder::RecordedRun::open(path)?;
+        if !recorded.finished {
+            bail!("the recorder did not finish {}", path.display());
+        }
+        outcome.records = crate::record::records_from_log(&recorded);
+        outcome.plant_saturated_steps = recorded
+            .truths
+            .iter()
+            .filter(|t| t.body.thrust_saturated || t.body.rudder_saturated)
+            .count() as u64;
+    }
+    Ok(outcome)
 }
 
 /// Open the trace sink's session and subscriptions (not yet declared alive). Returns the
 /// bus and the endpoints other nodes should connect to.
-fn open_sink(run_id: &RunId, zenoh: &ZenohArgs) -> Result<(Bus, Vec<String>)> {
+///
+/// With `full` the sink subscribes to every data topic (it assembles the trace); without,
+/// only to measurements (progress) and the end of run: the recorder then holds the data.
+fn open_sink(run_id: &RunId, zenoh: &ZenohArgs, full: bool) -> Result<(Bus, Vec<String>)> {
     let mut zenoh = zenoh.clone();
     let mut connect_to = zenoh.connect.clone();
     if zenoh.listen.is_empty() {
@@ -340,14 +356,19 @@ fn open_sink(run_id: &RunId, zenoh: &ZenohArgs) -> Result<(Bus, Vec<String>)> {
     }
     connect_to.extend(zenoh.listen.iter().cloned());
     let mut bus = Bus::open(&zenoh, run_id.clone(), Node::Trace)?;
-    for t in [
-        Topic::Measurement,
-        Topic::Truth,
-        Topic::Estimate,
-        Topic::Guidance,
-        Topic::Command,
-        Topic::End,
-    ] {
+    let topics: &[Topic] = if full {
+        &[
+            Topic::Measurement,
+            Topic::Truth,
+            Topic::Estimate,
+            Topic::Guidance,
+            Topic::Command,
+            Topic::End,
+        ]
+    } else {
+        &[Topic::Measurement, Topic::End]
+    };
+    for &t in topics {
         bus.subscribe(t)?;
     }
     bus.subscribe_raw(&run_id.all_events())?;
@@ -365,8 +386,8 @@ pub fn sink_only(
     zenoh: &ZenohArgs,
     quiet: bool,
 ) -> Result<(Scenario, Outcome)> {
-    let stop = stop_flag();
-    let (mut bus, _) = open_sink(run_id, zenoh)?;
+    let stop = bus::stop_flag();
+    let (mut bus, _) = open_sink(run_id, zenoh, true)?;
     let scenario = match scenario {
         Some(s) => s.clone(),
         None => {
@@ -375,7 +396,7 @@ pub fn sink_only(
         }
     };
     bus.declare_alive()?;
-    let outcome = collect(bus, &scenario, Children { list: Vec::new() }, stop, quiet, run_id)?;
+    let outcome = collect(bus, &scenario, Children { list: Vec::new() }, stop, quiet, run_id, true)?;
     Ok((scenario, outcome))
 }
 
@@ -386,6 +407,7 @@ fn collect(
     stop: Arc<AtomicBool>,
     quiet: bool,
     run_id: &RunId,
+    full: bool,
 ) -> Result<Outcome> {
     let rows = scenario.steps() as usize + 1;
     let mut sink = Sink::new(rows);
@@ -424,7 +446,7 @@ fn collect(
         }
         if let Some(end) = &sink.end {
             let t = *end_at.get_or_insert_with(Instant::now);
-            let rows_done = sink.complete(end.steps);
+            let rows_done = !full || sink.complete(end.steps);
             if children.all_exited() && (rows_done || t.elapsed() > Duration::from_secs(2)) {
                 break;
             }

@@ -78,6 +78,15 @@ struct RunArgs {
     /// Folder with the plant, observer and controller binaries (default: next to cosim).
     #[arg(long, value_name = "DIR")]
     bin_dir: Option<PathBuf>,
+    /// Record every message into this MCAP file (default: runs/<scenario>-<time>.mcap).
+    #[arg(long, value_name = "FILE.mcap")]
+    out: Option<PathBuf>,
+    /// Do not start the recorder.
+    #[arg(long, conflicts_with = "out")]
+    no_record: bool,
+    /// Serve the Foxglove channels live over WebSocket while recording (default port 8765).
+    #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "8765")]
+    live: Option<u16>,
     /// Debug: the controller sleeps this long before each command (provokes deadline misses).
     #[arg(long, value_name = "MS", hide = true)]
     debug_controller_delay_ms: Option<f64>,
@@ -213,17 +222,36 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
     if let Some(n) = args.debug_controller_delay_every {
         controller_args.extend(["--debug-delay-every".to_string(), n.to_string()]);
     }
+    let record = if args.no_record {
+        if args.live.is_some() {
+            anyhow::bail!("--live serves the recorder's channels: drop --no-record");
+        }
+        None
+    } else {
+        Some(match &args.out {
+            Some(p) => p.clone(),
+            None => {
+                std::fs::create_dir_all("runs").context("cannot create the folder runs/")?;
+                let secs = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
+                PathBuf::from(format!("runs/{}-{secs}.mcap", s.name))
+            }
+        })
+    };
     let opts = distributed::Options {
         bin_dir: args.bin_dir.clone().unwrap_or_else(distributed::default_bin_dir),
         run_id,
         realtime: args.realtime,
         zenoh: args.zenoh.clone(),
         controller_args,
-        require: Vec::new(),
+        record: record.clone(),
+        live: args.live,
         quiet: args.quiet,
     };
     // Fail before anything starts if a binary is missing.
-    for n in ["plant", "observer", "controller"] {
+    for n in ["plant", "observer", "controller", "recorder"] {
         distributed::node_binary(&opts.bin_dir, n)?;
     }
     let mut trace = match &args.trace {
@@ -261,6 +289,9 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         eprintln!("events: {}", ev.join(", "));
     }
     finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
+    if let Some(r) = &record {
+        println!("  recorded to {} (open it in Foxglove; `cosim report {}` summarises it)", r.display(), r.display());
+    }
     let all_ok = outcome.children.iter().all(|(_, s)| s.is_some_and(|s| s.success()));
     Ok(if outcome.interrupted {
         ExitCode::from(130)

@@ -103,3 +103,37 @@ pub fn write_atomic(target: &Path, contents: &[u8]) -> std::io::Result<()> {
     std::fs::write(&tmp, contents)?;
     std::fs::rename(tmp, target)
 }
+
+/// The complete rows of a recorded run (steps with measurement, estimate, guidance and
+/// command), in step order: the same records a live trace sink assembles.
+pub fn records_from_log(run: &recorder::RecordedRun) -> Vec<StepRecord> {
+    use std::collections::BTreeMap;
+    let mut est = BTreeMap::new();
+    let mut gui = BTreeMap::new();
+    let mut cmd = BTreeMap::new();
+    for e in &run.estimates {
+        est.insert(e.step, e.body);
+    }
+    for e in &run.guidance {
+        gui.insert(e.step, e.body);
+    }
+    for e in &run.commands {
+        cmd.insert(e.step, e.body);
+    }
+    let mut meas = BTreeMap::new();
+    for m in &run.measurements {
+        meas.insert(m.step, (m.t, m.body));
+    }
+    meas.into_iter()
+        .filter_map(|(k, (t, measurement))| {
+            Some(StepRecord {
+                step: k,
+                t,
+                measurement,
+                estimate: *est.get(&k)?,
+                guidance: *gui.get(&k)?,
+                command: *cmd.get(&k)?,
+            })
+        })
+        .collect()
+}

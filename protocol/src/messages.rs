@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 /// What the plant's sensors give at t_k: η = (x, y, ψ) and ν_r = (u_r, v_r, r)
 /// (Section IV-D: position, heading and relative velocity are measured).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Measurement {
     /// North position x, m.
     pub x: f64,
@@ -28,10 +28,21 @@ pub struct Measurement {
 // ---------------------------------------------------------------- plant → recorder/analysis
 
 /// Ground truth at t_k, for analysis only: no controller or observer may read it.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+/// The state (x … r) equals the measurement while sensors are perfect.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Truth {
-    /// True state at t_k (same as the measurement while sensors are perfect).
-    pub state: Measurement,
+    /// True north position x, m.
+    pub x: f64,
+    /// True east position y, m.
+    pub y: f64,
+    /// True heading ψ, rad.
+    pub psi: f64,
+    /// True u_r, m/s.
+    pub u_r: f64,
+    /// True v_r, m/s.
+    pub v_r: f64,
+    /// True r, rad/s.
+    pub r: f64,
     /// True current V_x (north), m/s.
     pub current_x: f64,
     /// True current V_y (east), m/s.
@@ -51,7 +62,7 @@ pub struct Truth {
 // ---------------------------------------------------------------- observer → controller
 
 /// Current estimate for step k, saturated per Assumption 8 (Remark 6: after the loop).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Estimate {
     /// x̂, m.
     pub x_hat: f64,
@@ -72,7 +83,7 @@ pub struct Estimate {
 // ---------------------------------------------------------------- controller → plant
 
 /// Actuator command for [t_k, t_{k+1}], held constant (zero-order hold).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Command {
     /// Thrust T after the controller's saturation, N.
     pub thrust: f64,
@@ -91,7 +102,7 @@ pub struct Command {
 // ---------------------------------------------------------------- controller → recorder/analysis
 
 /// Guidance internals at step k.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Guidance {
     /// Path variable s (arc length), m.
     pub s: f64,
@@ -118,7 +129,8 @@ pub struct Guidance {
 // ---------------------------------------------------------------- any node → everyone
 
 /// The kind of a run event.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
 pub enum EventKind {
     /// A command did not arrive before its deadline; the plant held the last one.
     DeadlineMiss,
@@ -152,7 +164,7 @@ impl EventKind {
 }
 
 /// Something worth recording that is not a sample.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Event {
     /// What happened.
     pub kind: EventKind,
@@ -165,7 +177,8 @@ pub struct Event {
 // ---------------------------------------------------------------- plant → everyone
 
 /// Why a run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
 pub enum EndReason {
     /// The scenario's duration was reached.
     Completed,
@@ -176,7 +189,7 @@ pub enum EndReason {
 }
 
 /// Published once by the plant after its last measurement.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct EndOfRun {
     /// Number of measurements the plant published (steps 0..steps).
     pub steps: u64,
@@ -190,7 +203,7 @@ pub struct EndOfRun {
 
 /// The scenario as served on the scenario queryable: the TOML text itself, so that every
 /// node parses exactly the same file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ScenarioText {
     /// Where the text came from (file name), for error messages.
     pub origin: String,
@@ -199,5 +212,5 @@ pub struct ScenarioText {
 }
 
 /// A launcher → node request to stop early (Ctrl-C).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct StopRequest;

@@ -1,0 +1,146 @@
+//! JSON mirrors of the postcard channels, for Foxglove (which cannot decode postcard), with
+//! JSON schemas generated from the protocol types.
+
+use protocol::{
+    decode_envelope, Command, EndOfRun, Estimate, Event, Guidance, Measurement, StopRequest,
+    Truth,
+};
+use schemars::JsonSchema;
+use serde::Serialize;
+
+/// A message body with its step and simulation time, as written on a mirror channel.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct Stamped<T> {
+    /// Control step k.
+    pub step: u64,
+    /// Simulation time t_k, s.
+    pub t: f64,
+    #[serde(flatten)]
+    pub body: T,
+}
+
+/// What kind of data a key expression carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Kind {
+    Measurement,
+    Truth,
+    End,
+    Estimate,
+    Command,
+    Guidance,
+    Stop,
+    Event,
+}
+
+impl Kind {
+    /// Classify a key suffix (after `cosim/<run>/`).
+    pub fn of_suffix(suffix: &str) -> Option<Kind> {
+        Some(match suffix {
+            "plant/measurement" => Kind::Measurement,
+            "plant/truth" => Kind::Truth,
+            "plant/end" => Kind::End,
+            "observer/estimate" => Kind::Estimate,
+            "controller/command" => Kind::Command,
+            "controller/guidance" => Kind::Guidance,
+            "launcher/stop" => Kind::Stop,
+            s if s.starts_with("events/") => Kind::Event,
+            _ => return None,
+        })
+    }
+
+    /// Foxglove mirror topic.
+    pub fn mirror_topic(self) -> &'static str {
+        match self {
+            Kind::Measurement => "/plant/measurement",
+            Kind::Truth => "/plant/truth",
+            Kind::End => "/plant/end",
+            Kind::Estimate => "/observer/estimate",
+            Kind::Command => "/controller/command",
+            Kind::Guidance => "/controller/guidance",
+            Kind::Stop => "/launcher/stop",
+            Kind::Event => "/events",
+        }
+    }
+
+    /// Rust type of the body.
+    pub fn type_name(self) -> &'static str {
+        match self {
+            Kind::Measurement => "protocol::Measurement",
+            Kind::Truth => "protocol::Truth",
+            Kind::End => "protocol::EndOfRun",
+            Kind::Estimate => "protocol::Estimate",
+            Kind::Command => "protocol::Command",
+            Kind::Guidance => "protocol::Guidance",
+            Kind::Stop => "protocol::StopRequest",
+            Kind::Event => "protocol::Event",
+        }
+    }
+
+    /// JSON schema of the mirror message (generated with schemars).
+    pub fn json_schema(self) -> serde_json::Value {
+        let schema = match self {
+            Kind::Measurement => schemars::schema_for!(Stamped<Measurement>),
+            Kind::Truth => schemars::schema_for!(Stamped<Truth>),
+            Kind::End => schemars::schema_for!(Stamped<EndOfRun>),
+            Kind::Estimate => schemars::schema_for!(Stamped<Estimate>),
+            Kind::Command => schemars::schema_for!(Stamped<Command>),
+            Kind::Guidance => schemars::schema_for!(Stamped<Guidance>),
+            Kind::Stop => schemars::schema_for!(Stamped<StopMirror>),
+            Kind::Event => schemars::schema_for!(Stamped<Event>),
+        };
+        serde_json::to_value(schema).unwrap_or(serde_json::Value::Null)
+    }
+
+    /// Decode a raw payload; returns (step, t, wall_ns, JSON mirror bytes).
+    pub fn mirror(self, payload: &[u8]) -> Result<Decoded, protocol::CodecError> {
+        fn go<T: serde::de::DeserializeOwned + Serialize>(payload: &[u8]) -> Result<Decoded, protocol::CodecError> {
+            let env = decode_envelope::<T>(payload)?;
+            let json = serde_json::to_vec(&Stamped {
+                step: env.step,
+                t: env.t,
+                body: env.body,
+            })
+            .unwrap_or_default();
+            Ok(Decoded {
+                step: env.step,
+                t: env.t,
+                wall_ns: env.wall_ns,
+                seq: env.seq,
+                json,
+            })
+        }
+        match self {
+            Kind::Measurement => go::<Measurement>(payload),
+            Kind::Truth => go::<Truth>(payload),
+            Kind::End => go::<EndOfRun>(payload),
+            Kind::Estimate => go::<Estimate>(payload),
+            Kind::Command => go::<Command>(payload),
+            Kind::Guidance => go::<Guidance>(payload),
+            Kind::Stop => {
+                let env = decode_envelope::<StopRequest>(payload)?;
+                Ok(Decoded {
+                    step: env.step,
+                    t: env.t,
+                    wall_ns: env.wall_ns,
+                    seq: env.seq,
+                    json: serde_json::to_vec(&Stamped { step: env.step, t: env.t, body: StopMirror {} }).unwrap_or_default(),
+                })
+            }
+            Kind::Event => go::<Event>(payload),
+        }
+    }
+}
+
+/// JSON form of a stop request (an empty object).
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct StopMirror {}
+
+/// A decoded raw message.
+#[derive(Debug, Clone)]
+pub struct Decoded {
+    pub step: u64,
+    pub t: f64,
+    pub wall_ns: u64,
+    pub seq: u64,
+    pub json: Vec<u8>,
+}

@@ -1,0 +1,165 @@
+//! Reading a recorded run back (for `cosim report`): with the `mcap` crate, from the file,
+//! tolerating a file whose recorder was killed (every complete chunk is read).
+
+use crate::mirror::Kind;
+use crate::writer::{TopicStats, RAW_MESSAGE_ENCODING, RUN_METADATA, SCENARIO_ATTACHMENT, STATS_METADATA};
+use protocol::{decode_envelope, Command, EndOfRun, Envelope, Estimate, Event, Guidance, Measurement, Truth};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Everything a report needs from a log.
+#[derive(Debug, Default)]
+pub struct RecordedRun {
+    /// The file ended with a summary and footer (the recorder finished it).
+    pub finished: bool,
+    /// Why reading stopped early, for an unfinished file.
+    pub truncated_at: Option<String>,
+    pub measurements: Vec<Envelope<Measurement>>,
+    pub truths: Vec<Envelope<Truth>>,
+    pub estimates: Vec<Envelope<Estimate>>,
+    pub guidance: Vec<Envelope<Guidance>>,
+    pub commands: Vec<Envelope<Command>>,
+    pub end: Option<EndOfRun>,
+    /// Events from the `/events` mirror (nodes' own events and the recorder's).
+    pub events: Vec<Event>,
+    /// Messages per channel topic, as read.
+    pub counts: BTreeMap<String, u64>,
+    /// The recorder's per-key counts (metadata record), if the file was finished.
+    pub stats: BTreeMap<String, TopicStats>,
+    /// The run metadata record.
+    pub run: BTreeMap<String, String>,
+    /// The scenario attachment (TOML text).
+    pub scenario_toml: Option<String>,
+    /// Raw messages that did not decode.
+    pub decode_errors: u64,
+    /// MCAP summary statistics per channel topic (finished files only).
+    pub summary_counts: BTreeMap<String, u64>,
+}
+
+/// A log that cannot be read at all.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    #[error("cannot read {path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path} is not an MCAP file (bad magic): {reason}")]
+    NotMcap { path: String, reason: String },
+}
+
+impl RecordedRun {
+    pub fn open(path: &Path) -> Result<RecordedRun, ReadError> {
+        let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_bytes(&bytes).map_err(|reason| ReadError::NotMcap {
+            path: path.display().to_string(),
+            reason,
+        })
+    }
+
+    pub fn from_bytes(bytes: &[u8]) -> Result<RecordedRun, String> {
+        if bytes.len() < 8 || &bytes[..8] != mcap::MAGIC {
+            return Err("the file does not start with the MCAP magic".into());
+        }
+        let mut run = RecordedRun {
+            finished: matches!(mcap::Summary::read(bytes), Ok(Some(_))),
+            ..RecordedRun::default()
+        };
+        if let Ok(Some(summary)) = mcap::Summary::read(bytes) {
+            if let Some(stats) = &summary.stats {
+                for (id, n) in &stats.channel_message_counts {
+                    if let Some(ch) = summary.channels.get(id) {
+                        run.summary_counts.insert(ch.topic.clone(), *n);
+                    }
+                }
+            }
+        }
+        // Records in file order: chunks are decompressed; a truncated tail ends the loop.
+        let options = enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic);
+        let reader = match mcap::read::LinearReader::new_with_options(bytes, options) {
+            Ok(r) => r,
+            Err(e) => return Err(e.to_string()),
+        };
+        let mut channels: BTreeMap<u16, (String, String)> = BTreeMap::new();
+        for record in reader {
+            let record = match record {
+                Ok(r) => r,
+                Err(e) => {
+                    run.truncated_at = Some(e.to_string());
+                    break;
+                }
+            };
+            match record {
+                mcap::records::Record::Chunk { header, data } => {
+                    let chunk = match mcap::read::ChunkReader::new(header, &data) {
+                        Ok(c) => c,
+                        Err(e) => {
+                            run.truncated_at = Some(e.to_string());
+                            break;
+                        }
+                    };
+                    for r in chunk {
+                        match r {
+                            Ok(r) => run.take(&mut channels, r),
+                            Err(e) => {
+                                run.truncated_at = Some(e.to_string());
+                                break;
+                            }
+                        }
+                    }
+                }
+                other => run.take(&mut channels, other),
+            }
+        }
+        Ok(run)
+    }
+
+    fn take(&mut self, channels: &mut BTreeMap<u16, (String, String)>, record: mcap::records::Record<'_>) {
+        use mcap::records::Record;
+        match record {
+            Record::Channel(c) => {
+                channels.insert(c.id, (c.topic.clone(), c.message_encoding.clone()));
+            }
+            Record::Message { header, data } => {
+                let Some((topic, encoding)) = channels.get(&header.channel_id) else { return };
+                *self.counts.entry(topic.clone()).or_insert(0) += 1;
+                if topic == Kind::Event.mirror_topic() {
+                    if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&data) {
+                        if let Ok(e) = serde_json::from_value::<Event>(v) {
+                            self.events.push(e);
+                        }
+                    }
+                    return;
+                }
+                if encoding != RAW_MESSAGE_ENCODING {
+                    return;
+                }
+                let suffix = topic.splitn(3, '/').nth(2).unwrap_or("");
+                let ok = match Kind::of_suffix(suffix) {
+                    Some(Kind::Measurement) => decode_envelope(&data).map(|e| self.measurements.push(e)).is_ok(),
+                    Some(Kind::Truth) => decode_envelope(&data).map(|e| self.truths.push(e)).is_ok(),
+                    Some(Kind::Estimate) => decode_envelope(&data).map(|e| self.estimates.push(e)).is_ok(),
+                    Some(Kind::Guidance) => decode_envelope(&data).map(|e| self.guidance.push(e)).is_ok(),
+                    Some(Kind::Command) => decode_envelope(&data).map(|e| self.commands.push(e)).is_ok(),
+                    Some(Kind::End) => decode_envelope::<EndOfRun>(&data).map(|e| self.end = Some(e.body)).is_ok(),
+                    _ => true,
+                };
+                if !ok {
+                    self.decode_errors += 1;
+                }
+            }
+            Record::Metadata(m) if m.name == STATS_METADATA => {
+                for (k, v) in m.metadata {
+                    if let Ok(st) = serde_json::from_str(&v) {
+                        self.stats.insert(k, st);
+                    }
+                }
+            }
+            Record::Metadata(m) if m.name == RUN_METADATA => self.run = m.metadata,
+            Record::Attachment { header, data, .. } if header.name == SCENARIO_ATTACHMENT => {
+                self.scenario_toml = Some(String::from_utf8_lossy(&data).into_owned());
+            }
+            _ => {}
+        }
+    }
+}
