@@ -27,9 +27,26 @@ enum Cmd {
     },
     /// Run a scenario.
     Run(RunArgs),
+    /// Summarise a recorded run (MCAP): errors, losses, events; export its trace and plots.
+    Report(ReportArgs),
     /// Join a run as its trace sink (node `trace`) and write its trace and summary; for
     /// nodes started by hand (start the plant with `--require trace`).
     Trace(TraceArgs),
+}
+
+#[derive(clap::Args)]
+struct ReportArgs {
+    /// The log.
+    file: PathBuf,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Write PNG figures (track, errors, surge, heading, current, thrust, rudder) here.
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
+    /// Write the trace CSV (same format as `cosim run --trace`) from the recorded messages.
+    #[arg(long, value_name = "FILE.csv")]
+    trace: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -113,6 +130,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Cmd::Check { scenario } => check(&scenario),
         Cmd::Run(args) => run_scenario(&args),
         Cmd::Trace(args) => trace_only(&args),
+        Cmd::Report(args) => report(&args),
     }
 }
 
@@ -300,6 +318,30 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
     } else {
         ExitCode::from(1)
     })
+}
+
+fn report(args: &ReportArgs) -> Result<ExitCode> {
+    let (report, scenario, records, run) = cosim::report::build(&args.file)?;
+    if let Some(p) = &args.trace {
+        let mut t = TraceWriter::create(p).with_context(|| format!("cannot write the trace {}", p.display()))?;
+        for r in &records {
+            t.write(r).context("cannot write the trace")?;
+        }
+        t.finish().context("cannot finish the trace")?;
+    }
+    if let Some(dir) = &args.plots {
+        let truths: Vec<protocol::Truth> = run.truths.iter().map(|e| e.body).collect();
+        let files = cosim::plots::write_all(dir, &scenario, &records, &truths)?;
+        if !args.json {
+            println!("wrote {} figures into {}", files.len(), dir.display());
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        cosim::report::print(&report);
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn trace_only(args: &TraceArgs) -> Result<ExitCode> {

@@ -1,0 +1,234 @@
+//! PNG figures like the paper's Figs. 2–3, drawn from a recorded run.
+
+use crate::record::StepRecord;
+use plotters::prelude::*;
+use protocol::{Scenario, Truth};
+use std::path::{Path, PathBuf};
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// A figure could not be drawn.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {file}: {reason}")]
+pub struct PlotError {
+    pub file: String,
+    pub reason: String,
+}
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // The bundled font parses; if it did not, text would be missing, not the figure.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+struct Series<'a> {
+    name: &'a str,
+    points: Vec<(f64, f64)>,
+    color: RGBColor,
+}
+
+fn bounds(series: &[Series]) -> (f64, f64, f64, f64) {
+    let mut b = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for s in series {
+        for &(x, y) in &s.points {
+            if x.is_finite() && y.is_finite() {
+                b = (b.0.min(x), b.1.max(x), b.2.min(y), b.3.max(y));
+            }
+        }
+    }
+    if !b.0.is_finite() {
+        return (0.0, 1.0, 0.0, 1.0);
+    }
+    let pad = |lo: f64, hi: f64| {
+        let d = (hi - lo).abs().max(1e-9) * 0.05;
+        (lo - d, hi + d)
+    };
+    let (x0, x1) = pad(b.0, b.1);
+    let (y0, y1) = pad(b.2, b.3);
+    (x0, x1, y0, y1)
+}
+
+fn draw(
+    file: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    range: Option<(f64, f64, f64, f64)>,
+    size: (u32, u32),
+) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        file: file.display().to_string(),
+        reason: e.to_string(),
+    };
+    let root = BitMapBackend::new(file, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let (x0, x1, y0, y1) = range.unwrap_or_else(|| bounds(series));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| err(&e))?;
+    for s in series {
+        let c = s.color;
+        chart
+            .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
+            .map_err(|e| err(&e))?
+            .label(s.name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+const BLUE_: RGBColor = RGBColor(31, 119, 180);
+const ORANGE: RGBColor = RGBColor(255, 127, 14);
+const GREEN_: RGBColor = RGBColor(44, 160, 44);
+const RED_: RGBColor = RGBColor(214, 39, 40);
+
+/// Write track.png, errors.png, surge.png, heading.png, current.png, actuators.png into
+/// `dir`; returns the files written.
+pub fn write_all(dir: &Path, scenario: &Scenario, records: &[StepRecord], truths: &[Truth]) -> Result<Vec<PathBuf>, PlotError> {
+    register_font();
+    std::fs::create_dir_all(dir).map_err(|e| PlotError {
+        file: dir.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    let mut files = Vec::new();
+    let t: Vec<f64> = records.iter().map(|r| r.t).collect();
+    let series = |f: &dyn Fn(&StepRecord) -> f64| -> Vec<(f64, f64)> { records.iter().zip(&t).map(|(r, &t)| (t, f(r))).collect() };
+
+    // Track, north up: east on the horizontal axis, north on the vertical, equal scales.
+    let path = controller::Path::new(&scenario.path).map_err(|e| PlotError {
+        file: "track.png".into(),
+        reason: e.to_string(),
+    })?;
+    let s_last = records.last().map(|r| r.guidance.s).unwrap_or(0.0);
+    let s_first = records.first().map(|r| r.guidance.s).unwrap_or(0.0);
+    let desired: Vec<(f64, f64)> = path
+        .polyline(s_first.min(0.0) - 50.0, s_last + 100.0, 2.0)
+        .into_iter()
+        .map(|p| (p[1], p[0]))
+        .collect();
+    let track: Vec<(f64, f64)> = records.iter().map(|r| (r.measurement.y, r.measurement.x)).collect();
+    let mut all = vec![
+        Series { name: "vessel", points: track, color: RED_ },
+        Series { name: "desired path", points: desired, color: BLUE_ },
+    ];
+    let (x0, x1, y0, y1) = bounds(&all);
+    let half = ((x1 - x0).max(y1 - y0)) / 2.0;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let file = dir.join("track.png");
+    draw(&file, "Track (north up)", "east y [m]", "north x [m]", &all, Some((cx - half, cx + half, cy - half, cy + half)), (800, 800))?;
+    files.push(file);
+    all.clear();
+
+    let file = dir.join("errors.png");
+    draw(
+        &file,
+        "Serret-Frenet errors",
+        "t [s]",
+        "[m]",
+        &[
+            Series { name: "x_b/f", points: series(&|r| r.guidance.x_bf), color: BLUE_ },
+            Series { name: "y_b/f", points: series(&|r| r.guidance.y_bf), color: RED_ },
+        ],
+        None,
+        (900, 450),
+    )?;
+    files.push(file);
+
+    let file = dir.join("surge.png");
+    draw(
+        &file,
+        "Relative surge velocity",
+        "t [s]",
+        "[m/s]",
+        &[
+            Series { name: "u_r", points: series(&|r| r.measurement.u_r), color: BLUE_ },
+            Series { name: "U_rd", points: t.iter().map(|&t| (t, scenario.u_rd)).collect(), color: ORANGE },
+        ],
+        None,
+        (900, 450),
+    )?;
+    files.push(file);
+
+    let file = dir.join("heading.png");
+    draw(
+        &file,
+        "Heading and its reference",
+        "t [s]",
+        "[deg]",
+        &[
+            Series { name: "ψ", points: series(&|r| r.measurement.psi.to_degrees()), color: BLUE_ },
+            Series { name: "ψ_d", points: series(&|r| r.guidance.psi_d.to_degrees()), color: ORANGE },
+        ],
+        None,
+        (900, 450),
+    )?;
+    files.push(file);
+
+    let (vx, vy) = match truths.first() {
+        Some(tr) => (tr.current_x, tr.current_y),
+        None => (scenario.current_x, scenario.current_y),
+    };
+    let file = dir.join("current.png");
+    draw(
+        &file,
+        "Current estimate",
+        "t [s]",
+        "[m/s]",
+        &[
+            Series { name: "V_x true", points: t.iter().map(|&t| (t, vx)).collect(), color: GREEN_ },
+            Series { name: "V_y true", points: t.iter().map(|&t| (t, vy)).collect(), color: ORANGE },
+            Series { name: "V_x estimate", points: series(&|r| r.estimate.vx_hat), color: BLUE_ },
+            Series { name: "V_y estimate", points: series(&|r| r.estimate.vy_hat), color: RED_ },
+        ],
+        None,
+        (900, 450),
+    )?;
+    files.push(file);
+
+    let file = dir.join("thrust.png");
+    draw(
+        &file,
+        "Thrust",
+        "t [s]",
+        "T [N]",
+        &[Series { name: "T", points: series(&|r| r.command.thrust), color: BLUE_ }],
+        None,
+        (900, 350),
+    )?;
+    files.push(file);
+    let file = dir.join("rudder.png");
+    draw(
+        &file,
+        "Rudder angle",
+        "t [s]",
+        "δ [deg]",
+        &[Series { name: "δ", points: series(&|r| r.command.rudder.to_degrees()), color: RED_ }],
+        None,
+        (900, 350),
+    )?;
+    files.push(file);
+    Ok(files)
+}
