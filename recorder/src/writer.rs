@@ -196,6 +196,11 @@ impl McapRecorder {
             live.channel(scene::TF_TOPIC, &tf.message_encoding, &tf.schema_name, &tf.schema_encoding, &tf.schema_data);
             live.channel(scene::SCENE_TOPIC, &su.message_encoding, &su.schema_name, &su.schema_encoding, &su.schema_data);
         }
+        // Mirror channels exist from the start, so a live client sees them advertised before
+        // their first message (the stop channel appears only if a stop is requested).
+        for kind in [Kind::Measurement, Kind::Truth, Kind::Estimate, Kind::Command, Kind::Guidance, Kind::Event, Kind::End] {
+            rec.mirror_channel(kind)?;
+        }
         let path_msg = scene::path_entity(0.0, path_polyline);
         rec.write_channel(scene_channel, 0, 0, &path_msg)?;
         rec.live_log(scene::SCENE_TOPIC, &path_msg, 0);

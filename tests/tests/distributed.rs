@@ -32,14 +32,18 @@ fn distributed_and_in_process_traces_are_byte_identical() {
         let s = s.to_str().unwrap();
         let a = dir.path(&format!("{name}-distributed.csv"));
         let b = dir.path(&format!("{name}-in-process.csv"));
-        run_trace(&["run", s], &a);
+        // The circle is recorded (trace assembled from the recorder's log); the others use
+        // the launcher's live trace sink.
+        let mcap = dir.path(&format!("{name}.mcap"));
+        let record = if name == "paper-circle" { ["--out", mcap.to_str().unwrap()] } else { ["--no-record", "--quiet"] };
+        run_trace(&["run", s, record[0], record[1]], &a);
         run_trace(&["run", s, "--in-process"], &b);
         let (ta, tb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
         assert_eq!(ta.iter().filter(|&&c| c == b'\n').count(), 16002, "{name}: header + 16001 rows");
         assert!(ta == tb, "{name}: distributed and in-process traces differ");
         if name == "paper-circle" {
             let c = dir.path("paper-circle-again.csv");
-            run_trace(&["run", s], &c);
+            run_trace(&["run", s, "--out", dir.path("again.mcap").to_str().unwrap()], &c);
             assert!(std::fs::read(&c).unwrap() == ta, "two distributed runs differ");
         }
     }
@@ -52,6 +56,8 @@ fn sigint_to_the_launcher_leaves_no_child() {
     let dir = Scratch::new("sigint");
     let mut launcher = cosim()
         .args(["run", scenario("paper-circle").to_str().unwrap(), "--realtime", "1", "--quiet"])
+        .arg("--out")
+        .arg(dir.path("sigint.mcap"))
         .arg("--summary-json")
         .arg(dir.path("s.json"))
         .stdin(Stdio::null())
@@ -64,15 +70,16 @@ fn sigint_to_the_launcher_leaves_no_child() {
     let kids = loop {
         let kids = children_of(launcher.id());
         let names: Vec<&str> = kids.iter().map(|(_, n)| n.as_str()).collect();
-        if ["plant", "observer", "controller"].iter().all(|n| names.contains(n)) {
+        if ["plant", "observer", "controller", "recorder"].iter().all(|n| names.contains(n)) {
             break kids;
         }
         assert!(start.elapsed() < Duration::from_secs(15), "nodes did not start: {names:?}");
         std::thread::sleep(Duration::from_millis(50));
     };
-    assert_eq!(kids.len(), 3, "{kids:?}");
+    assert_eq!(kids.len(), 4, "plant, observer, controller, recorder: {kids:?}");
     let pids: Vec<u32> = kids.iter().map(|(p, _)| *p).collect();
-    assert!(pids.iter().all(|&p| p != launcher.id()) && pids[0] != pids[1] && pids[1] != pids[2]);
+    let distinct: std::collections::BTreeSet<u32> = pids.iter().copied().collect();
+    assert!(distinct.len() == 4 && !distinct.contains(&launcher.id()));
     std::thread::sleep(Duration::from_millis(1500));
     signal(launcher.id(), 2);
     let status = wait_timeout(&mut launcher, Duration::from_secs(15));
@@ -156,6 +163,8 @@ fn realtime_20_takes_40_seconds() {
     let out = output(
         cosim()
             .args(["run", scenario("paper-circle").to_str().unwrap(), "--realtime", "20", "--quiet"])
+            .arg("--out")
+            .arg(dir.path("rt.mcap"))
             .arg("--summary-json")
             .arg(&json),
         RUN_TIMEOUT,
@@ -181,7 +190,7 @@ fn slow_controller_misses_are_counted_and_the_run_finishes() {
     let json = dir.path("slow.json");
     let out = output(
         cosim()
-            .args(["run", s.to_str().unwrap(), "--realtime", "20", "--quiet"])
+            .args(["run", s.to_str().unwrap(), "--realtime", "20", "--quiet", "--no-record"])
             .args(["--debug-controller-delay-ms", "10", "--debug-controller-delay-every", "50"])
             .arg("--summary-json")
             .arg(&json),
@@ -223,7 +232,7 @@ fn python_zenoh_client_subscribes_to_the_run() {
     let circle = scenario("paper-circle");
     let out = output(
         cosim()
-            .args(["run", circle.to_str().unwrap(), "--run-id", &run, "--connect", &endpoint, "--quiet", "--trace"])
+            .args(["run", circle.to_str().unwrap(), "--run-id", &run, "--connect", &endpoint, "--quiet", "--no-record", "--trace"])
             .arg(&trace),
         RUN_TIMEOUT,
     );

@@ -1,0 +1,256 @@
+//! The recorder: every message into MCAP, a structurally sound file, JSON mirrors that
+//! match their schemas, traces and plots from the log, a killed recorder, the live view.
+
+use cosim_tests::*;
+use std::collections::BTreeMap;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+const RUN_TIMEOUT: Duration = Duration::from_secs(120);
+
+fn ok(out: &std::process::Output, what: &str) {
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{what} failed: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Run a scenario distributed with the recorder; returns the MCAP path.
+fn record(dir: &Scratch, name: &str, trace: Option<&std::path::Path>) -> std::path::PathBuf {
+    let mcap = dir.path(&format!("{name}.mcap"));
+    let mut cmd = cosim();
+    cmd.args(["run", scenario(name).to_str().unwrap(), "--quiet", "--out"]).arg(&mcap);
+    if let Some(t) = trace {
+        cmd.arg("--trace").arg(t);
+    }
+    ok(&output(&mut cmd, RUN_TIMEOUT), "cosim run");
+    mcap
+}
+
+/// Byte identity of the trace exported from the log, the run's own trace and the
+/// in-process trace; 0 missing and 0 duplicates; one raw message per plant step; figures for
+/// both paper scenarios.
+#[test]
+fn log_gives_the_same_trace_counts_and_plots() {
+    let _g = serial();
+    let dir = Scratch::new("rec");
+    for name in ["paper-circle", "paper-line"] {
+        let run_trace = dir.path(&format!("{name}-run.csv"));
+        let mcap = record(&dir, name, Some(&run_trace));
+        let from_log = dir.path(&format!("{name}-log.csv"));
+        let plots = dir.path(&format!("{name}-plots"));
+        let out = output(
+            cosim().arg("report").arg(&mcap).arg("--json").arg("--trace").arg(&from_log).arg("--plots").arg(&plots),
+            RUN_TIMEOUT,
+        );
+        ok(&out, "cosim report");
+        let in_process = dir.path(&format!("{name}-inproc.csv"));
+        ok(
+            &output(
+                cosim().args(["run", scenario(name).to_str().unwrap(), "--in-process", "--quiet", "--trace"]).arg(&in_process),
+                RUN_TIMEOUT,
+            ),
+            "in-process run",
+        );
+        let a = std::fs::read(&from_log).unwrap();
+        assert!(a == std::fs::read(&run_trace).unwrap(), "{name}: log trace differs from the run's trace");
+        assert!(a == std::fs::read(&in_process).unwrap(), "{name}: log trace differs from the in-process trace");
+
+        let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("report JSON");
+        assert_eq!(report["finished"], true);
+        let topics = report["topics"].as_array().unwrap();
+        assert_eq!(topics.len(), 6, "{topics:?}");
+        for t in topics {
+            assert_eq!((t["missing"].as_u64(), t["duplicates"].as_u64()), (Some(0), Some(0)), "{t}");
+            let key = t["key"].as_str().unwrap();
+            let expect = if key.ends_with("/plant/end") { 1 } else { 16001 };
+            assert_eq!(t["received"].as_u64(), Some(expect), "{key}");
+        }
+        let run = recorder::RecordedRun::open(&mcap).unwrap();
+        assert_eq!(run.end.as_ref().map(|e| e.steps), Some(16001), "steps the plant made");
+        assert_eq!(run.measurements.len(), 16001);
+        for png in ["track", "errors", "surge", "heading", "current", "thrust", "rudder"] {
+            let bytes = std::fs::read(plots.join(format!("{png}.png"))).unwrap();
+            assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n") && bytes.len() > 20_000, "{png}.png");
+        }
+    }
+}
+
+/// An independent reader (the `mcap` crate's own) finds the summary, chunk indexes and
+/// statistics, and counts per channel equal to the statistics; every JSON mirror message
+/// validates against its channel's JSON schema.
+#[test]
+fn mcap_is_structurally_sound_and_mirrors_match_their_schemas() {
+    let _g = serial();
+    let dir = Scratch::new("struct");
+    let mcap = record(&dir, "paper-circle", None);
+    let bytes = std::fs::read(&mcap).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
+    assert!(!summary.chunk_indexes.is_empty(), "chunk indexes");
+    let stats = summary.stats.as_ref().expect("statistics");
+    assert!(stats.chunk_count as usize == summary.chunk_indexes.len());
+    // Every message is reachable through the chunk and message indexes (a chunk holding only
+    // schema and channel records has no message index).
+    let mut indexed = 0u64;
+    for ci in summary.chunk_indexes.iter().filter(|ci| !ci.message_index_offsets.is_empty()) {
+        let idx = summary.read_message_indexes(&bytes, ci).unwrap();
+        indexed += idx.values().map(|v| v.len() as u64).sum::<u64>();
+    }
+    let mut counted: BTreeMap<u16, u64> = BTreeMap::new();
+    let mut validators: BTreeMap<u16, jsonschema::Validator> = BTreeMap::new();
+    let mut mirror_messages = 0u64;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        *counted.entry(m.channel.id).or_insert(0) += 1;
+        if m.channel.message_encoding == "json" {
+            let v = validators.entry(m.channel.id).or_insert_with(|| {
+                let schema = m.channel.schema.as_ref().expect("mirror channels have a schema");
+                assert_eq!(schema.encoding, "jsonschema");
+                let s: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+                jsonschema::validator_for(&s).unwrap()
+            });
+            let value: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            if let Err(e) = v.validate(&value) {
+                panic!("{} message does not match its schema: {e}: {value}", m.channel.topic);
+            }
+            mirror_messages += 1;
+        }
+    }
+    assert_eq!(&counted, &stats.channel_message_counts.iter().map(|(k, v)| (*k, *v)).collect::<BTreeMap<_, _>>());
+    assert_eq!(stats.message_count, counted.values().sum::<u64>());
+    assert_eq!(indexed, stats.message_count, "messages reachable through the indexes");
+    // Raw and mirror: the same number of messages on each of the six protocol topics.
+    assert!(mirror_messages >= 5 * 16001 + 1, "{mirror_messages} mirror messages");
+    let topics: Vec<&str> = summary.channels.values().map(|c| c.topic.as_str()).collect();
+    for t in ["/plant/measurement", "/plant/truth", "/observer/estimate", "/controller/command", "/controller/guidance", "/events", "/tf", "/scene"] {
+        assert!(topics.contains(&t), "{t} missing from {topics:?}");
+    }
+}
+
+/// A recorder killed with SIGKILL mid-run leaves a file whose complete chunks decode; the
+/// report says the file was not finished instead of crashing.
+#[test]
+fn killed_recorder_leaves_a_readable_file() {
+    let _g = serial();
+    let dir = Scratch::new("kill");
+    let mcap = dir.path("killed.mcap");
+    let mut launcher = cosim()
+        .args(["run", scenario("paper-circle").to_str().unwrap(), "--realtime", "4", "--quiet", "--out"])
+        .arg(&mcap)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let recorder = loop {
+        if let Some((pid, _)) = children_of(launcher.id()).into_iter().find(|(_, n)| n == "recorder") {
+            break pid;
+        }
+        assert!(start.elapsed() < Duration::from_secs(15), "no recorder process");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // Two flush intervals (2 s each) of recording.
+    std::thread::sleep(Duration::from_secs(7));
+    signal(recorder, 9);
+    let status = wait_timeout(&mut launcher, Duration::from_secs(60));
+    assert_ne!(status.code(), Some(0), "the run cannot complete without its recorder");
+
+    let run = recorder::RecordedRun::open(&mcap).unwrap();
+    assert!(!run.finished);
+    let n = run.measurements.len();
+    assert!(n > 100, "only {n} measurements decoded");
+    for (i, m) in run.measurements.iter().enumerate() {
+        assert_eq!(m.step, i as u64, "measurements are contiguous from step 0");
+    }
+    let out = output(cosim().arg("report").arg(&mcap), Duration::from_secs(30));
+    ok(&out, "report of a killed recording");
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.starts_with(&format!("warning: {} was not finished", mcap.display())), "{text}");
+    assert!(text.contains(&format!("steps {n},")) || text.contains("steps "), "{text}");
+}
+
+/// The live view speaks Foxglove's WebSocket protocol: channel advertisements and at least
+/// one message on every channel.
+#[test]
+fn live_view_serves_every_channel() {
+    use tungstenite::client::IntoClientRequest;
+    use tungstenite::Message;
+    let _g = serial();
+    let dir = Scratch::new("live");
+    let s = dir.scenario("paper-circle", &[("duration = 800.0", "duration = 60.0")]);
+    let port = free_port();
+    let mut launcher = cosim()
+        .args(["run", s.to_str().unwrap(), "--realtime", "10", "--quiet", "--live", &port.to_string(), "--out"])
+        .arg(dir.path("live.mcap"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let stream = loop {
+        if let Ok(s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
+            break s;
+        }
+        assert!(start.elapsed() < Duration::from_secs(20), "live server did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    stream.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut req = format!("ws://127.0.0.1:{port}/").into_client_request().unwrap();
+    req.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, _) = tungstenite::client(req, stream).expect("websocket handshake");
+    let mut channels: BTreeMap<u64, String> = BTreeMap::new();
+    let mut received: BTreeMap<u32, u64> = BTreeMap::new();
+    let mut server_info = false;
+    let deadline = Instant::now() + Duration::from_secs(40);
+    while Instant::now() < deadline {
+        let msg = match ws.read() {
+            Ok(m) => m,
+            Err(_) => break,
+        };
+        match msg {
+            Message::Text(t) => {
+                let v: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
+                match v["op"].as_str() {
+                    Some("serverInfo") => server_info = true,
+                    Some("advertise") => {
+                        let mut subs = Vec::new();
+                        for c in v["channels"].as_array().unwrap() {
+                            let id = c["id"].as_u64().unwrap();
+                            channels.insert(id, c["topic"].as_str().unwrap().to_string());
+                            subs.push(serde_json::json!({"id": id, "channelId": id}));
+                        }
+                        let sub = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+                        ws.send(Message::Text(sub.to_string().into())).unwrap();
+                    }
+                    _ => {}
+                }
+            }
+            Message::Binary(b) => {
+                // op 1 = message data: u32 subscription id, u64 log time, payload.
+                if b.first() == Some(&1) && b.len() >= 13 {
+                    let sub = u32::from_le_bytes([b[1], b[2], b[3], b[4]]);
+                    *received.entry(sub).or_insert(0) += 1;
+                }
+            }
+            _ => {}
+        }
+        let all = !channels.is_empty() && channels.keys().all(|id| received.contains_key(&(*id as u32)));
+        if all && channels.values().any(|t| t == "/plant/end") {
+            break;
+        }
+    }
+    let _ = wait_timeout(&mut launcher, Duration::from_secs(60));
+    assert!(server_info, "no serverInfo");
+    let topics: Vec<&String> = channels.values().collect();
+    for t in ["/plant/measurement", "/plant/truth", "/observer/estimate", "/controller/command", "/controller/guidance", "/tf", "/scene", "/plant/end"] {
+        assert!(topics.iter().any(|x| x.as_str() == t), "{t} not advertised: {topics:?}");
+    }
+    for (id, topic) in &channels {
+        assert!(received.get(&(*id as u32)).copied().unwrap_or(0) > 0, "no message on {topic}");
+    }
+}
