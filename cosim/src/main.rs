@@ -269,7 +269,12 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         quiet: args.quiet,
     };
     // Fail before anything starts if a binary is missing.
-    for n in ["plant", "observer", "controller", "recorder"] {
+    let needed: &[&str] = if record.is_some() {
+        &["plant", "observer", "controller", "recorder"]
+    } else {
+        &["plant", "observer", "controller"]
+    };
+    for n in needed {
         distributed::node_binary(&opts.bin_dir, n)?;
     }
     let mut trace = match &args.trace {

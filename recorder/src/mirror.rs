@@ -144,3 +144,46 @@ pub struct Decoded {
     pub seq: u64,
     pub json: Vec<u8>,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::{encode, Envelope, WIRE_VERSION};
+
+    #[test]
+    fn measurement_mirror_has_the_documented_fields() {
+        let env = Envelope {
+            wire_version: WIRE_VERSION,
+            run_id: "r".into(),
+            seq: 3,
+            step: 3,
+            t: 0.15,
+            wall_ns: 9,
+            body: Measurement { x: 1.0, y: 2.0, psi: 0.5, u_r: 5.0, v_r: 0.1, r: 0.01 },
+        };
+        let d = Kind::Measurement.mirror(&encode(&env).unwrap()).unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&d.json).unwrap();
+        let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+        assert_eq!(keys, ["psi", "r", "step", "t", "u_r", "v_r", "x", "y"]);
+        assert_eq!((d.step, d.seq, d.wall_ns), (3, 3, 9));
+        let schema = Kind::Measurement.json_schema();
+        let props: Vec<&str> = schema["properties"].as_object().unwrap().keys().map(String::as_str).collect();
+        assert_eq!(props, keys, "schema and message name the same fields");
+    }
+
+    #[test]
+    fn every_protocol_suffix_has_a_mirror() {
+        for (suffix, topic) in [
+            ("plant/measurement", "/plant/measurement"),
+            ("plant/truth", "/plant/truth"),
+            ("observer/estimate", "/observer/estimate"),
+            ("controller/command", "/controller/command"),
+            ("controller/guidance", "/controller/guidance"),
+            ("events/plant", "/events"),
+            ("plant/end", "/plant/end"),
+        ] {
+            assert_eq!(Kind::of_suffix(suffix).map(Kind::mirror_topic), Some(topic));
+        }
+        assert_eq!(Kind::of_suffix("plant/other"), None);
+    }
+}

@@ -415,3 +415,21 @@ impl McapRecorder {
         Ok(self.stats)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sequence_gaps_and_repeats_are_counted() {
+        let mut st = TopicStats::default();
+        for seq in [0, 1, 2, 5, 5, 6, 3, 7] {
+            st.see(seq);
+        }
+        assert_eq!((st.received, st.missing, st.duplicates), (8, 2, 2));
+        // A subscriber that joins late counts the messages before it as missing.
+        let mut late = TopicStats::default();
+        late.see(4);
+        assert_eq!(late.missing, 4);
+    }
+}

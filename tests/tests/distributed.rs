@@ -35,8 +35,13 @@ fn distributed_and_in_process_traces_are_byte_identical() {
         // The circle is recorded (trace assembled from the recorder's log); the others use
         // the launcher's live trace sink.
         let mcap = dir.path(&format!("{name}.mcap"));
-        let record = if name == "paper-circle" { ["--out", mcap.to_str().unwrap()] } else { ["--no-record", "--quiet"] };
-        run_trace(&["run", s, record[0], record[1]], &a);
+        let mut args = vec!["run", s];
+        if name == "paper-circle" {
+            args.extend(["--out", mcap.to_str().unwrap()]);
+        } else {
+            args.push("--no-record");
+        }
+        run_trace(&args, &a);
         run_trace(&["run", s, "--in-process"], &b);
         let (ta, tb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
         assert_eq!(ta.iter().filter(|&&c| c == b'\n').count(), 16002, "{name}: header + 16001 rows");

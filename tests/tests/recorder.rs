@@ -125,6 +125,23 @@ fn mcap_is_structurally_sound_and_mirrors_match_their_schemas() {
     // Raw and mirror: the same number of messages on each of the six protocol topics.
     assert!(mirror_messages >= 5 * 16001 + 1, "{mirror_messages} mirror messages");
     let topics: Vec<&str> = summary.channels.values().map(|c| c.topic.as_str()).collect();
+    // Every plot of the shipped Foxglove layout names a topic and field of the log.
+    let layout: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(format!("{}/../foxglove/cosim-layout.json", env!("CARGO_MANIFEST_DIR"))).unwrap(),
+    )
+    .unwrap();
+    let mut plotted = 0;
+    for (id, panel) in layout["configById"].as_object().unwrap() {
+        for p in panel["paths"].as_array().into_iter().flatten() {
+            let path = p["value"].as_str().unwrap();
+            let (topic, field) = path.split_once('.').unwrap();
+            let ch = summary.channels.values().find(|c| c.topic == topic).unwrap_or_else(|| panic!("{id}: no channel {topic}"));
+            let schema: serde_json::Value = serde_json::from_slice(&ch.schema.as_ref().unwrap().data).unwrap();
+            assert!(schema["properties"].get(field).is_some(), "{id}: {topic} has no field {field}");
+            plotted += 1;
+        }
+    }
+    assert!(plotted >= 10 && layout["configById"].get("3D!scene").is_some());
     for t in ["/plant/measurement", "/plant/truth", "/observer/estimate", "/controller/command", "/controller/guidance", "/events", "/tf", "/scene"] {
         assert!(topics.contains(&t), "{t} missing from {topics:?}");
     }
