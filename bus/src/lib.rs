@@ -75,15 +75,9 @@ fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
 #[derive(Debug)]
 pub enum Incoming {
     /// A sample on one of the node's data topics.
-    Data {
-        topic: Topic,
-        payload: Vec<u8>,
-    },
+    Data { topic: Topic, payload: Vec<u8> },
     /// A sample on a raw (wildcard) subscription: key expression and bytes.
-    Raw {
-        key: String,
-        payload: Vec<u8>,
-    },
+    Raw { key: String, payload: Vec<u8> },
     /// A liveliness token appeared (true) or disappeared (false).
     Liveliness { key: String, alive: bool },
 }
@@ -156,7 +150,9 @@ impl Bus {
     /// A free TCP port on 127.0.0.1 (bound and released: another process could take it
     /// in between, which is unlikely on a test machine).
     pub fn free_loopback_port() -> std::io::Result<u16> {
-        Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+        Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+            .local_addr()?
+            .port())
     }
 
     /// Subscribe to a data topic of the run; samples arrive in the inbox.
@@ -255,7 +251,11 @@ impl Bus {
 
     /// Record a liveliness change; declares link tokens for newly seen nodes.
     /// Returns the node whose `alive` token changed, if any.
-    pub fn note_liveliness(&mut self, key: &str, alive: bool) -> Result<Option<(Node, bool)>, BusError> {
+    pub fn note_liveliness(
+        &mut self,
+        key: &str,
+        alive: bool,
+    ) -> Result<Option<(Node, bool)>, BusError> {
         let prefix = format!("{}/{}/", protocol::keys::ROOT, self.run);
         let Some(rest) = key.strip_prefix(&prefix) else {
             return Ok(None);
@@ -328,7 +328,9 @@ impl Bus {
                         format!("nodes to see each other ({})", pairs.join(", ")),
                         missing
                             .iter()
-                            .map(|(a, b)| format!("{}/{}/link/{a}/{b}", protocol::keys::ROOT, self.run))
+                            .map(|(a, b)| {
+                                format!("{}/{}/link/{a}/{b}", protocol::keys::ROOT, self.run)
+                            })
                             .collect::<Vec<_>>()
                             .join(", "),
                     )
@@ -336,7 +338,11 @@ impl Bus {
                     (
                         format!(
                             "missing nodes: {}",
-                            absent.iter().map(|n| n.name()).collect::<Vec<_>>().join(", ")
+                            absent
+                                .iter()
+                                .map(|n| n.name())
+                                .collect::<Vec<_>>()
+                                .join(", ")
                         ),
                         absent
                             .iter()
@@ -374,7 +380,7 @@ impl Bus {
                 .session
                 .declare_publisher(key.to_string())
                 .congestion_control(CongestionControl::Block)
-                .express(std::env::var_os("COSIM_NO_EXPRESS").is_none())
+                .express(true)
                 .wait()
                 .map_err(zerr(format!("declare publisher {key}")))?;
             self.publishers.insert(key.to_string(), p);
@@ -388,7 +394,13 @@ impl Bus {
         self.publisher(&key).map(|_| ())
     }
 
-    fn put(&mut self, key: String, step: u64, t: f64, body: impl Serialize) -> Result<(), BusError> {
+    fn put(
+        &mut self,
+        key: String,
+        step: u64,
+        t: f64,
+        body: impl Serialize,
+    ) -> Result<(), BusError> {
         let seq = self.seq.entry(key.clone()).or_insert(0);
         let env = Envelope {
             wire_version: WIRE_VERSION,
@@ -408,12 +420,24 @@ impl Bus {
     }
 
     /// Publish a message for step k at t_k on a topic.
-    pub fn publish<T: Serialize>(&mut self, topic: Topic, step: u64, t: f64, body: &T) -> Result<(), BusError> {
+    pub fn publish<T: Serialize>(
+        &mut self,
+        topic: Topic,
+        step: u64,
+        t: f64,
+        body: &T,
+    ) -> Result<(), BusError> {
         self.put(topic.key(&self.run), step, t, body)
     }
 
     /// Publish an event of this node on `cosim/<run>/events/<node>`.
-    pub fn event(&mut self, kind: EventKind, step: u64, t: f64, detail: impl Into<String>) -> Result<(), BusError> {
+    pub fn event(
+        &mut self,
+        kind: EventKind,
+        step: u64,
+        t: f64,
+        detail: impl Into<String>,
+    ) -> Result<(), BusError> {
         let ev = Event {
             kind,
             node: self.node.name().to_string(),
@@ -423,7 +447,11 @@ impl Bus {
     }
 
     /// Decode a payload; a failure is counted and published as a `decode_error` event.
-    pub fn decode<T: DeserializeOwned>(&mut self, topic: Topic, payload: &[u8]) -> Option<Envelope<T>> {
+    pub fn decode<T: DeserializeOwned>(
+        &mut self,
+        topic: Topic,
+        payload: &[u8],
+    ) -> Option<Envelope<T>> {
         match decode_envelope::<T>(payload) {
             Ok(env) if env.run_id == self.run.as_str() => Some(env),
             Ok(env) => {
@@ -438,7 +466,12 @@ impl Bus {
             }
             Err(e) => {
                 self.decode_errors += 1;
-                let _ = self.event(EventKind::DecodeError, 0, 0.0, format!("{}: {e}", topic.key(&self.run)));
+                let _ = self.event(
+                    EventKind::DecodeError,
+                    0,
+                    0.0,
+                    format!("{}: {e}", topic.key(&self.run)),
+                );
                 None
             }
         }

@@ -107,7 +107,11 @@ impl ZenohArgs {
             config
                 .insert_json5(
                     "scouting/multicast/enabled",
-                    if self.multicast_scouting { "true" } else { "false" },
+                    if self.multicast_scouting {
+                        "true"
+                    } else {
+                        "false"
+                    },
                 )
                 .map_err(err("set multicast scouting"))?;
         }

@@ -144,8 +144,19 @@ pub fn evaluate(s: &Scenario) -> Result<Report, PathError> {
         Check::new("Assumption 7", "V_max", "m/s", s.v_max, "<", s.u_rd),
     ];
     // Assumption 10: κ_max < Y^U / (3 X^U).
-    let kappa_bound = if xu > 0.0 { yu / (3.0 * xu) } else { f64::INFINITY };
-    checks.push(Check::new("Assumption 10", "κ_max", "1/m", kappa_max, "<", kappa_bound));
+    let kappa_bound = if xu > 0.0 {
+        yu / (3.0 * xu)
+    } else {
+        f64::INFINITY
+    };
+    checks.push(Check::new(
+        "Assumption 10",
+        "κ_max",
+        "1/m",
+        kappa_max,
+        "<",
+        kappa_bound,
+    ));
     // Assumption 9: Δ > (3/2 X^U) / (Y^U − 3 X^U κ_max); only meaningful with Assumption 10.
     let denominator = yu - 3.0 * xu * kappa_max;
     let delta_bound = if denominator > 0.0 {
@@ -153,7 +164,14 @@ pub fn evaluate(s: &Scenario) -> Result<Report, PathError> {
     } else {
         f64::INFINITY
     };
-    checks.push(Check::new("Assumption 9", "Δ", "m", s.delta, ">", delta_bound));
+    checks.push(Check::new(
+        "Assumption 9",
+        "Δ",
+        "m",
+        s.delta,
+        ">",
+        delta_bound,
+    ));
     Ok(Report {
         x_urd,
         y_urd,
@@ -190,7 +208,11 @@ mod tests {
         let r = require(&circle()).unwrap();
         assert_eq!(format!("{:.4} {:.4}", r.x_urd, r.y_urd), "-2.8480 -0.3774");
         assert_eq!(r.kappa_max, 0.0025);
-        let a9 = r.checks.iter().find(|c| c.assumption == "Assumption 9").unwrap();
+        let a9 = r
+            .checks
+            .iter()
+            .find(|c| c.assumption == "Assumption 9")
+            .unwrap();
         assert!((a9.bound - 12.0).abs() < 0.01, "{}", a9.bound);
     }
 
@@ -202,39 +224,63 @@ mod tests {
     fn assumption_9_names_delta_and_bound() {
         let mut s = circle();
         s.delta = 5.0;
-        assert_eq!(violated(&s), "Δ = 5 m violates Assumption 9: needs Δ > 12.0 m");
+        assert_eq!(
+            violated(&s),
+            "Δ = 5 m violates Assumption 9: needs Δ > 12.0 m"
+        );
     }
 
     #[test]
     fn assumption_10_fails_on_a_tight_circle() {
         let mut s = circle();
-        s.path = PathSpec::Circle { radius: 20.0, center_x: 0.0, center_y: 800.0 };
-        assert_eq!(violated(&s), "κ_max = 0.05 1/m violates Assumption 10: needs κ_max < 0.0442 1/m");
+        s.path = PathSpec::Circle {
+            radius: 20.0,
+            center_x: 0.0,
+            center_y: 800.0,
+        };
+        assert_eq!(
+            violated(&s),
+            "κ_max = 0.05 1/m violates Assumption 10: needs κ_max < 0.0442 1/m"
+        );
     }
 
     #[test]
     fn assumption_7_fails_when_current_bound_exceeds_speed() {
         let mut s = circle();
         s.v_max = 6.0;
-        assert_eq!(violated(&s), "V_max = 6 m/s violates Assumption 7: needs V_max < 5.0 m/s");
+        assert_eq!(
+            violated(&s),
+            "V_max = 6 m/s violates Assumption 7: needs V_max < 5.0 m/s"
+        );
     }
 
     #[test]
     fn assumption_6_fails_for_an_undamped_or_unstable_sway() {
         let mut s = circle();
         s.vessel.d22 = -1.0;
-        assert!(violated(&s).starts_with("Y(U_rd) = 0.0299"), "{}", violated(&s));
+        assert!(
+            violated(&s).starts_with("Y(U_rd) = 0.0299"),
+            "{}",
+            violated(&s)
+        );
         assert!(violated(&s).ends_with("violates Assumption 6: needs Y(U_rd) < 0.0 1/s"));
         let mut s = circle();
         // X(U_rd) = −m11 U_rd / m22 < −U_rd when m11 > m22.
         s.vessel.m11 = 40.0;
-        assert!(violated(&s).contains("violates Assumption 6: needs X(U_rd) > -5.0 m/s"), "{}", violated(&s));
+        assert!(
+            violated(&s).contains("violates Assumption 6: needs X(U_rd) > -5.0 m/s"),
+            "{}",
+            violated(&s)
+        );
     }
 
     #[test]
     fn assumption_5_fails_when_the_current_exceeds_its_bound() {
         let mut s = circle();
         s.v_max = 1.0;
-        assert_eq!(violated(&s), "|V_c| = 1.562 m/s violates Assumption 5: needs |V_c| < 1.0 m/s");
+        assert_eq!(
+            violated(&s),
+            "|V_c| = 1.562 m/s violates Assumption 5: needs |V_c| < 1.0 m/s"
+        );
     }
 }

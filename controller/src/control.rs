@@ -86,7 +86,9 @@ impl Controller {
             vx_hat: Jet::c(e.vx_hat),
             vy_hat: Jet::c(e.vy_hat),
         };
-        let s_dot = guidance::evaluate(&self.path, self.u_rd, self.delta, &inputs).s_dot.v;
+        let s_dot = guidance::evaluate(&self.path, self.u_rd, self.delta, &inputs)
+            .s_dot
+            .v;
 
         // Pass 1: first derivatives along the vector field (4), with the estimated current:
         // ẋ = cos ψ u_r − sin ψ v_r + V̂_x, ẏ = sin ψ u_r + cos ψ v_r + V̂_y.

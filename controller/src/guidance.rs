@@ -135,7 +135,13 @@ mod tests {
 
     #[test]
     fn g_is_smooth_at_zero_current() {
-        let g = g_root(Jet::new(0.0, 1.0, 0.0), Jet::c(-800.0), Jet::c(400.0), Jet::c(5.0), 50.0);
+        let g = g_root(
+            Jet::new(0.0, 1.0, 0.0),
+            Jet::c(-800.0),
+            Jet::c(400.0),
+            Jet::c(5.0),
+            50.0,
+        );
         assert!(g.d1.is_finite() && g.d2.is_finite(), "{g:?}");
         assert_eq!(g.v, 0.0);
     }

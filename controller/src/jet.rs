@@ -19,7 +19,11 @@ impl Jet {
 
     /// A constant (zero derivatives).
     pub const fn c(v: f64) -> Jet {
-        Jet { v, d1: 0.0, d2: 0.0 }
+        Jet {
+            v,
+            d1: 0.0,
+            d2: 0.0,
+        }
     }
 
     /// Apply a scalar function with derivatives f, f', f'' at self.v.
@@ -131,14 +135,34 @@ mod tests {
         let d1 = (g(t0 + e) - g(t0 - e)) / (2.0 * e);
         let d2 = (g(t0 + e) - 2.0 * g(t0) + g(t0 - e)) / (e * e);
         assert!((j.v - g(t0)).abs() < 1e-12);
-        assert!((j.d1 - d1).abs() < 1e-6 * (1.0 + d1.abs()), "{} vs {d1}", j.d1);
-        assert!((j.d2 - d2).abs() < 1e-4 * (1.0 + d2.abs()), "{} vs {d2}", j.d2);
+        assert!(
+            (j.d1 - d1).abs() < 1e-6 * (1.0 + d1.abs()),
+            "{} vs {d1}",
+            j.d1
+        );
+        assert!(
+            (j.d2 - d2).abs() < 1e-4 * (1.0 + d2.abs()),
+            "{} vs {d2}",
+            j.d2
+        );
     }
 
     #[test]
     fn derivatives_match_finite_differences() {
-        check(|t| (t * t).sin() / (t + 2.0).sqrt(), |t| (t * t).sin() / (t + 2.0).sqrt(), 0.7);
-        check(|t| (t * 3.0).atan() * t.cos(), |t| (3.0 * t).atan() * t.cos(), -0.4);
-        check(|t| -(t.powi2() + 1.0).sqrt() - t, |t| -(t * t + 1.0).sqrt() - t, 1.3);
+        check(
+            |t| (t * t).sin() / (t + 2.0).sqrt(),
+            |t| (t * t).sin() / (t + 2.0).sqrt(),
+            0.7,
+        );
+        check(
+            |t| (t * 3.0).atan() * t.cos(),
+            |t| (3.0 * t).atan() * t.cos(),
+            -0.4,
+        );
+        check(
+            |t| -(t.powi2() + 1.0).sqrt() - t,
+            |t| -(t * t + 1.0).sqrt() - t,
+            1.3,
+        );
     }
 }

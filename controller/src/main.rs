@@ -14,7 +14,11 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
-#[command(name = "controller", version, about = "Path-following controller node (Moe et al. 2014, eqs. 8-14)")]
+#[command(
+    name = "controller",
+    version,
+    about = "Path-following controller node (Moe et al. 2014, eqs. 8-14)"
+)]
 struct Args {
     #[command(flatten)]
     node: NodeArgs,
@@ -53,7 +57,8 @@ fn run(args: Args) -> Result<ExitCode> {
     let mut measurements: BTreeMap<u64, (f64, Measurement)> = BTreeMap::new();
     let mut estimates: BTreeMap<u64, Estimate> = BTreeMap::new();
     let mut next = 0u64;
-    let mut deadline = Instant::now() + Duration::from_secs_f64(scenario.peer_timeout + scenario.step_timeout);
+    let mut deadline =
+        Instant::now() + Duration::from_secs_f64(scenario.peer_timeout + scenario.step_timeout);
     let mut plant_gone: Option<Instant> = None;
     let mut end: Option<EndOfRun> = None;
     loop {
@@ -79,21 +84,30 @@ fn run(args: Args) -> Result<ExitCode> {
                         plant_gone = Some(Instant::now());
                     }
                 }
-                Incoming::Data { topic: Topic::Measurement, payload } => {
+                Incoming::Data {
+                    topic: Topic::Measurement,
+                    payload,
+                } => {
                     if let Some(env) = bus.decode::<Measurement>(Topic::Measurement, &payload) {
                         if env.step >= next {
                             measurements.insert(env.step, (env.t, env.body));
                         }
                     }
                 }
-                Incoming::Data { topic: Topic::Estimate, payload } => {
+                Incoming::Data {
+                    topic: Topic::Estimate,
+                    payload,
+                } => {
                     if let Some(env) = bus.decode::<Estimate>(Topic::Estimate, &payload) {
                         if env.step >= next {
                             estimates.insert(env.step, env.body);
                         }
                     }
                 }
-                Incoming::Data { topic: Topic::End, payload } => {
+                Incoming::Data {
+                    topic: Topic::End,
+                    payload,
+                } => {
                     if let Some(env) = bus.decode::<EndOfRun>(Topic::End, &payload) {
                         end = Some(env.body);
                     }

@@ -62,7 +62,10 @@ impl Segment {
         let sigma = s - self.s0;
         let psi = self.psi0 + self.kappa * sigma;
         let (x, y) = if self.kappa == 0.0 {
-            (self.x0 + sigma * self.psi0.cos(), self.y0 + sigma * self.psi0.sin())
+            (
+                self.x0 + sigma * self.psi0.cos(),
+                self.y0 + sigma * self.psi0.sin(),
+            )
         } else {
             (
                 self.x0 + (psi.sin() - self.psi0.sin()) / self.kappa,
@@ -139,7 +142,9 @@ impl Path {
             }
             Path::Waypoints { segments, .. } => {
                 // Last segment starting at or before s (the first one before s = 0).
-                let i = segments.partition_point(|seg| seg.s0 <= s).saturating_sub(1);
+                let i = segments
+                    .partition_point(|seg| seg.s0 <= s)
+                    .saturating_sub(1);
                 segments[i].at(s)
             }
         }
@@ -289,7 +294,12 @@ mod tests {
 
     fn wp() -> Path {
         Path::new(&PathSpec::Waypoints {
-            points: vec![[0.0, 0.0], [600.0, 300.0], [600.0, 1100.0], [1400.0, 1400.0]],
+            points: vec![
+                [0.0, 0.0],
+                [600.0, 300.0],
+                [600.0, 1100.0],
+                [1400.0, 1400.0],
+            ],
             turn_radius: 150.0,
         })
         .unwrap()
@@ -309,7 +319,10 @@ mod tests {
             let step = (p.x_f - prev.x_f).hypot(p.y_f - prev.y_f);
             assert!((step - ds).abs() < 1e-6, "jump of {step} at s = {s}");
             // … and the heading is continuous.
-            assert!((p.psi_f - prev.psi_f).abs() < ds / 150.0 + 1e-9, "heading jump at s = {s}");
+            assert!(
+                (p.psi_f - prev.psi_f).abs() < ds / 150.0 + 1e-9,
+                "heading jump at s = {s}"
+            );
             prev = p;
         }
         assert!((path.kappa_max() - 1.0 / 150.0).abs() < 1e-15);

@@ -5,6 +5,8 @@
 //! Needs the node binaries: `cargo build --release --workspace` first, then
 //! `cargo bench -p cosim --bench lockstep`. Target: lockstep ≥ 0.5 × ping-pong.
 
+#![allow(clippy::unwrap_used)]
+
 use anyhow::{Context, Result};
 use bus::{Bus, Incoming, ZenohArgs};
 use protocol::{Command, Measurement, Node, RunId, Scenario, ScenarioText, Topic};
@@ -16,7 +18,10 @@ const ROUND_TRIPS: u64 = 20_000;
 fn bin_dir() -> PathBuf {
     // target/release/deps/lockstep-… → target/release
     let exe = std::env::current_exe().expect("the bench knows its own path");
-    exe.parent().and_then(|p| p.parent()).map(PathBuf::from).expect("bench lives in target/<profile>/deps")
+    exe.parent()
+        .and_then(|p| p.parent())
+        .map(PathBuf::from)
+        .expect("bench lives in target/<profile>/deps")
 }
 
 /// The echo side: answers every measurement with a command.
@@ -30,7 +35,9 @@ fn pong(port: u16, run: &str) -> Result<()> {
     loop {
         match bus.recv_timeout(Duration::from_secs(5)) {
             Some(Incoming::Data { payload, .. }) => {
-                let Some(env) = bus.decode::<Measurement>(Topic::Measurement, &payload) else { continue };
+                let Some(env) = bus.decode::<Measurement>(Topic::Measurement, &payload) else {
+                    continue;
+                };
                 bus.publish(Topic::Command, env.step, env.t, &Command::default())?;
                 if env.step + 1 == ROUND_TRIPS {
                     break;
@@ -52,7 +59,10 @@ fn pong(port: u16, run: &str) -> Result<()> {
 fn ping() -> Result<(f64, f64)> {
     let port = Bus::free_loopback_port()?;
     let run = format!("pingpong-{}", std::process::id());
-    let args = ZenohArgs { listen: vec![format!("tcp/127.0.0.1:{port}")], ..ZenohArgs::default() };
+    let args = ZenohArgs {
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        ..ZenohArgs::default()
+    };
     let mut bus = Bus::open(&args, RunId::new(&run)?, Node::Plant)?;
     bus.subscribe(Topic::Command)?;
     bus.advertise(Topic::Measurement)?;
@@ -62,7 +72,11 @@ fn ping() -> Result<(f64, f64)> {
         .args(["--pong", &port.to_string(), &run])
         .spawn()
         .context("start the pong process")?;
-    bus.wait_for_mesh(&[Node::Plant, Node::Controller], Duration::from_secs(10), |_| {})?;
+    bus.wait_for_mesh(
+        &[Node::Plant, Node::Controller],
+        Duration::from_secs(10),
+        |_| {},
+    )?;
     let mut lat = Vec::with_capacity(ROUND_TRIPS as usize);
     let start = Instant::now();
     for k in 0..ROUND_TRIPS {
@@ -85,9 +99,15 @@ fn ping() -> Result<(f64, f64)> {
 }
 
 fn lockstep(record: Option<PathBuf>) -> Result<(u64, f64, f64)> {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper-circle.toml");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/paper-circle.toml"
+    );
     let scenario = Scenario::from_file(std::path::Path::new(path))?;
-    let text = ScenarioText { origin: path.into(), toml: std::fs::read_to_string(path)? };
+    let text = ScenarioText {
+        origin: path.into(),
+        toml: std::fs::read_to_string(path)?,
+    };
     let opts = cosim::distributed::Options {
         bin_dir: bin_dir(),
         run_id: RunId::new(&format!("bench-{}", std::process::id()))?,
@@ -124,8 +144,14 @@ fn main() -> Result<()> {
     println!("|---|---:|");
     println!("| zenoh ping-pong, 2 processes ({ROUND_TRIPS} round trips) | {rt_per_s:.0} round trips/s (p50 {p50:.0} µs) |");
     println!("| lockstep paper circle, 3 node processes + launcher | {steps_per_s:.0} steps/s ({steps} steps in {stepping:.2} s; {total:.2} s with start-up) |");
-    println!("| ratio lockstep / ping-pong | {:.2} (target ≥ 0.5) |", steps_per_s / rt_per_s);
+    println!(
+        "| ratio lockstep / ping-pong | {:.2} (target ≥ 0.5) |",
+        steps_per_s / rt_per_s
+    );
     println!("| lockstep paper circle with the recorder | {rsteps_per_s:.0} steps/s ({rsteps} steps in {rstepping:.2} s; {rtotal:.2} s with start-up; {:.1} MB MCAP) |", size as f64 / 1e6);
-    println!("| slow-down by the recorder | {:+.1} % (target ≤ 10 %) |", 100.0 * (steps_per_s / rsteps_per_s - 1.0));
+    println!(
+        "| slow-down by the recorder | {:+.1} % (target ≤ 10 %) |",
+        100.0 * (steps_per_s / rsteps_per_s - 1.0)
+    );
     Ok(())
 }

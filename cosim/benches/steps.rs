@@ -2,6 +2,8 @@
 //! `cargo bench -p cosim --bench steps`. Target: ≥ 500 000 control steps/s on one core
 //! with 5 RK4 substeps per step.
 
+#![allow(clippy::unwrap_used)]
+
 use controller::Controller;
 use observer::Observer;
 use plant::Plant;
@@ -10,7 +12,10 @@ use std::hint::black_box;
 use std::time::Instant;
 
 fn scenario() -> Scenario {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper-circle.toml");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/paper-circle.toml"
+    );
     Scenario::from_file(std::path::Path::new(path)).expect("the paper circle scenario parses")
 }
 
@@ -27,7 +32,10 @@ fn best_of<F: FnMut() -> u64>(runs: usize, mut f: F) -> (u64, f64) {
 
 fn main() {
     let s = scenario();
-    println!("paper circle, h = {} s, {} RK4 substeps per step, best of 5 runs", s.h, s.substeps);
+    println!(
+        "paper circle, h = {} s, {} RK4 substeps per step, best of 5 runs",
+        s.h, s.substeps
+    );
     println!("| what | steps | wall s | steps/s | ns/step |");
     println!("|---|---:|---:|---:|---:|");
     let row = |name: &str, (steps, wall): (u64, f64)| {
@@ -51,7 +59,11 @@ fn main() {
         "plant only (5 RK4 substeps)",
         best_of(5, || {
             let mut p = Plant::new(&s);
-            let cmd = Command { thrust: 20.0, rudder: 0.01, ..Command::default() };
+            let cmd = Command {
+                thrust: 20.0,
+                rudder: 0.01,
+                ..Command::default()
+            };
             for _ in 0..s.steps() {
                 p.advance(black_box(&cmd), false);
             }

@@ -77,7 +77,8 @@ pub fn default_bin_dir() -> PathBuf {
 
 /// Is a program on the PATH?
 fn which(program: &str) -> bool {
-    std::env::var_os("PATH").is_some_and(|paths| std::env::split_paths(&paths).any(|d| d.join(program).is_file()))
+    std::env::var_os("PATH")
+        .is_some_and(|paths| std::env::split_paths(&paths).any(|d| d.join(program).is_file()))
 }
 
 struct Children {
@@ -325,7 +326,15 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
         children.spawn(*node, binary, &args)?;
     }
 
-    let mut outcome = collect(bus, scenario, children, stop, opts.quiet, &opts.run_id, full)?;
+    let mut outcome = collect(
+        bus,
+        scenario,
+        children,
+        stop,
+        opts.quiet,
+        &opts.run_id,
+        full,
+    )?;
     if let Some(path) = &opts.record {
         // The recorder subscribed like any other node: its file is what crossed the network.
         let recorded = recorder::RecordedRun::open(path)?;
@@ -396,7 +405,15 @@ pub fn sink_only(
         }
     };
     bus.declare_alive()?;
-    let outcome = collect(bus, &scenario, Children { list: Vec::new() }, stop, quiet, run_id, true)?;
+    let outcome = collect(
+        bus,
+        &scenario,
+        Children { list: Vec::new() },
+        stop,
+        quiet,
+        run_id,
+        true,
+    )?;
     Ok((scenario, outcome))
 }
 
@@ -502,12 +519,20 @@ fn collect(
     if let Some(f) = failure {
         let report: Vec<String> = statuses
             .iter()
-            .map(|(n, s)| format!("{n}: {}", s.map(|s| s.to_string()).unwrap_or_else(|| "killed".into())))
+            .map(|(n, s)| {
+                format!(
+                    "{n}: {}",
+                    s.map(|s| s.to_string()).unwrap_or_else(|| "killed".into())
+                )
+            })
             .collect();
         bail!("{f} ({})", report.join(", "));
     }
     let interrupted = stop_sent.is_some()
-        || sink.end.as_ref().is_some_and(|e| e.reason == EndReason::Stopped);
+        || sink
+            .end
+            .as_ref()
+            .is_some_and(|e| e.reason == EndReason::Stopped);
     Ok(Outcome {
         records: sink.records(),
         end: sink.end.clone(),

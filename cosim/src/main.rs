@@ -12,7 +12,11 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(name = "cosim", version, about = "Path-following co-simulation (Moe et al., ACC 2014)")]
+#[command(
+    name = "cosim",
+    version,
+    about = "Path-following co-simulation (Moe et al., ACC 2014)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
@@ -163,7 +167,11 @@ fn check(path: &std::path::Path) -> Result<ExitCode> {
     if let Some(c) = r.first_violation() {
         eprintln!("error: {}", c.violation());
     }
-    Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 fn run_scenario(args: &RunArgs) -> Result<ExitCode> {
@@ -177,7 +185,10 @@ fn run_scenario(args: &RunArgs) -> Result<ExitCode> {
     }
     let start = Instant::now();
     let mut trace = match &args.trace {
-        Some(p) => Some(TraceWriter::create(p).with_context(|| format!("cannot write the trace {}", p.display()))?),
+        Some(p) => Some(
+            TraceWriter::create(p)
+                .with_context(|| format!("cannot write the trace {}", p.display()))?,
+        ),
         None => None,
     };
     let mut summary = SummaryBuilder::new(&s, "in-process");
@@ -210,7 +221,13 @@ fn default_run_id(s: &Scenario) -> String {
     let name: String = s
         .name
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
         .take(32)
         .collect();
     let secs = std::time::SystemTime::now()
@@ -259,7 +276,10 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         })
     };
     let opts = distributed::Options {
-        bin_dir: args.bin_dir.clone().unwrap_or_else(distributed::default_bin_dir),
+        bin_dir: args
+            .bin_dir
+            .clone()
+            .unwrap_or_else(distributed::default_bin_dir),
         run_id,
         realtime: args.realtime,
         zenoh: args.zenoh.clone(),
@@ -278,7 +298,10 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         distributed::node_binary(&opts.bin_dir, n)?;
     }
     let mut trace = match &args.trace {
-        Some(p) => Some(TraceWriter::create(p).with_context(|| format!("cannot write the trace {}", p.display()))?),
+        Some(p) => Some(
+            TraceWriter::create(p)
+                .with_context(|| format!("cannot write the trace {}", p.display()))?,
+        ),
         None => None,
     };
     let start = Instant::now();
@@ -292,7 +315,14 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         }
     };
     let wall = start.elapsed().as_secs_f64();
-    let mut summary = SummaryBuilder::new(s, if args.realtime.is_some() { "distributed-realtime" } else { "distributed-lockstep" });
+    let mut summary = SummaryBuilder::new(
+        s,
+        if args.realtime.is_some() {
+            "distributed-realtime"
+        } else {
+            "distributed-lockstep"
+        },
+    );
     for r in &outcome.records {
         summary.add(r);
         if let Some(t) = trace.as_mut() {
@@ -304,18 +334,34 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
     let statuses: Vec<String> = outcome
         .children
         .iter()
-        .map(|(n, st)| format!("{n} {}", st.map(|s| s.to_string()).unwrap_or_else(|| "killed".into())))
+        .map(|(n, st)| {
+            format!(
+                "{n} {}",
+                st.map(|s| s.to_string()).unwrap_or_else(|| "killed".into())
+            )
+        })
         .collect();
     eprintln!("run {}: {}", opts.run_id, statuses.join(", "));
     if !outcome.events.is_empty() {
-        let ev: Vec<String> = outcome.events.iter().map(|(k, n)| format!("{} {n}", k.name())).collect();
+        let ev: Vec<String> = outcome
+            .events
+            .iter()
+            .map(|(k, n)| format!("{} {n}", k.name()))
+            .collect();
         eprintln!("events: {}", ev.join(", "));
     }
     finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
     if let Some(r) = &record {
-        println!("  recorded to {} (open it in Foxglove; `cosim report {}` summarises it)", r.display(), r.display());
+        println!(
+            "  recorded to {} (open it in Foxglove; `cosim report {}` summarises it)",
+            r.display(),
+            r.display()
+        );
     }
-    let all_ok = outcome.children.iter().all(|(_, s)| s.is_some_and(|s| s.success()));
+    let all_ok = outcome
+        .children
+        .iter()
+        .all(|(_, s)| s.is_some_and(|s| s.success()));
     Ok(if outcome.interrupted {
         ExitCode::from(130)
     } else if all_ok {
@@ -328,7 +374,8 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
 fn report(args: &ReportArgs) -> Result<ExitCode> {
     let (report, scenario, records, run) = cosim::report::build(&args.file)?;
     if let Some(p) = &args.trace {
-        let mut t = TraceWriter::create(p).with_context(|| format!("cannot write the trace {}", p.display()))?;
+        let mut t = TraceWriter::create(p)
+            .with_context(|| format!("cannot write the trace {}", p.display()))?;
         for r in &records {
             t.write(r).context("cannot write the trace")?;
         }
@@ -356,9 +403,13 @@ fn trace_only(args: &TraceArgs) -> Result<ExitCode> {
         None => None,
     };
     let start = Instant::now();
-    let (s, outcome) = cosim::distributed::sink_only(scenario.as_ref(), &run_id, &args.zenoh, args.quiet)?;
+    let (s, outcome) =
+        cosim::distributed::sink_only(scenario.as_ref(), &run_id, &args.zenoh, args.quiet)?;
     let mut trace = match &args.trace {
-        Some(p) => Some(TraceWriter::create(p).with_context(|| format!("cannot write the trace {}", p.display()))?),
+        Some(p) => Some(
+            TraceWriter::create(p)
+                .with_context(|| format!("cannot write the trace {}", p.display()))?,
+        ),
         None => None,
     };
     let mut summary = SummaryBuilder::new(&s, "distributed-trace-sink");
@@ -374,13 +425,18 @@ fn trace_only(args: &TraceArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn finish_outputs(summary_json: Option<&std::path::Path>, trace: Option<TraceWriter>, summary: &Summary) -> Result<()> {
+fn finish_outputs(
+    summary_json: Option<&std::path::Path>,
+    trace: Option<TraceWriter>,
+    summary: &Summary,
+) -> Result<()> {
     if let Some(t) = trace {
         t.finish().context("cannot finish the trace")?;
     }
     if let Some(p) = summary_json {
         let json = serde_json::to_string_pretty(summary)?;
-        write_atomic(p, json.as_bytes()).with_context(|| format!("cannot write {}", p.display()))?;
+        write_atomic(p, json.as_bytes())
+            .with_context(|| format!("cannot write {}", p.display()))?;
     }
     print_summary(summary);
     Ok(())

@@ -30,7 +30,12 @@ struct Series<'a> {
 }
 
 fn bounds(series: &[Series]) -> (f64, f64, f64, f64) {
-    let mut b = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let mut b = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for s in series {
         for &(x, y) in &s.points {
             if x.is_finite() && y.is_finite() {
@@ -107,7 +112,12 @@ const RED_: RGBColor = RGBColor(214, 39, 40);
 
 /// Write track.png, errors.png, surge.png, heading.png, current.png, actuators.png into
 /// `dir`; returns the files written.
-pub fn write_all(dir: &Path, scenario: &Scenario, records: &[StepRecord], truths: &[Truth]) -> Result<Vec<PathBuf>, PlotError> {
+pub fn write_all(
+    dir: &Path,
+    scenario: &Scenario,
+    records: &[StepRecord],
+    truths: &[Truth],
+) -> Result<Vec<PathBuf>, PlotError> {
     register_font();
     std::fs::create_dir_all(dir).map_err(|e| PlotError {
         file: dir.display().to_string(),
@@ -115,7 +125,9 @@ pub fn write_all(dir: &Path, scenario: &Scenario, records: &[StepRecord], truths
     })?;
     let mut files = Vec::new();
     let t: Vec<f64> = records.iter().map(|r| r.t).collect();
-    let series = |f: &dyn Fn(&StepRecord) -> f64| -> Vec<(f64, f64)> { records.iter().zip(&t).map(|(r, &t)| (t, f(r))).collect() };
+    let series = |f: &dyn Fn(&StepRecord) -> f64| -> Vec<(f64, f64)> {
+        records.iter().zip(&t).map(|(r, &t)| (t, f(r))).collect()
+    };
 
     // Track, north up: east on the horizontal axis, north on the vertical, equal scales.
     let path = controller::Path::new(&scenario.path).map_err(|e| PlotError {
@@ -129,16 +141,35 @@ pub fn write_all(dir: &Path, scenario: &Scenario, records: &[StepRecord], truths
         .into_iter()
         .map(|p| (p[1], p[0]))
         .collect();
-    let track: Vec<(f64, f64)> = records.iter().map(|r| (r.measurement.y, r.measurement.x)).collect();
+    let track: Vec<(f64, f64)> = records
+        .iter()
+        .map(|r| (r.measurement.y, r.measurement.x))
+        .collect();
     let mut all = vec![
-        Series { name: "vessel", points: track, color: RED_ },
-        Series { name: "desired path", points: desired, color: BLUE_ },
+        Series {
+            name: "vessel",
+            points: track,
+            color: RED_,
+        },
+        Series {
+            name: "desired path",
+            points: desired,
+            color: BLUE_,
+        },
     ];
     let (x0, x1, y0, y1) = bounds(&all);
     let half = ((x1 - x0).max(y1 - y0)) / 2.0;
     let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
     let file = dir.join("track.png");
-    draw(&file, "Track (north up)", "east y [m]", "north x [m]", &all, Some((cx - half, cx + half, cy - half, cy + half)), (800, 800))?;
+    draw(
+        &file,
+        "Track (north up)",
+        "east y [m]",
+        "north x [m]",
+        &all,
+        Some((cx - half, cx + half, cy - half, cy + half)),
+        (800, 800),
+    )?;
     files.push(file);
     all.clear();
 
@@ -149,8 +180,16 @@ pub fn write_all(dir: &Path, scenario: &Scenario, records: &[StepRecord], truths
         "t [s]",
         "[m]",
         &[
-            Series { name: "x_b/f", points: series(&|r| r.guidance.x_bf), color: BLUE_ },
-            Series { name: "y_b/f", points: series(&|r| r.guidance.y_bf), color: RED_ },
+            Series {
+                name: "x_b/f",
+                points: series(&|r| r.guidance.x_bf),
+                color: BLUE_,
+            },
+            Series {
+                name: "y_b/f",
+                points: series(&|r| r.guidance.y_bf),
+                color: RED_,
+            },
         ],
         None,
         (900, 450),
@@ -164,8 +203,16 @@ pub fn write_all(dir: &Path, scenario: &Scenario, records: &[StepRecord], truths
         "t [s]",
         "[m/s]",
         &[
-            Series { name: "u_r", points: series(&|r| r.measurement.u_r), color: BLUE_ },
-            Series { name: "U_rd", points: t.iter().map(|&t| (t, scenario.u_rd)).collect(), color: ORANGE },
+            Series {
+                name: "u_r",
+                points: series(&|r| r.measurement.u_r),
+                color: BLUE_,
+            },
+            Series {
+                name: "U_rd",
+                points: t.iter().map(|&t| (t, scenario.u_rd)).collect(),
+                color: ORANGE,
+            },
         ],
         None,
         (900, 450),
@@ -179,8 +226,16 @@ pub fn write_all(dir: &Path, scenario: &Scenario, records: &[StepRecord], truths
         "t [s]",
         "[deg]",
         &[
-            Series { name: "ψ", points: series(&|r| r.measurement.psi.to_degrees()), color: BLUE_ },
-            Series { name: "ψ_d", points: series(&|r| r.guidance.psi_d.to_degrees()), color: ORANGE },
+            Series {
+                name: "ψ",
+                points: series(&|r| r.measurement.psi.to_degrees()),
+                color: BLUE_,
+            },
+            Series {
+                name: "ψ_d",
+                points: series(&|r| r.guidance.psi_d.to_degrees()),
+                color: ORANGE,
+            },
         ],
         None,
         (900, 450),
@@ -198,10 +253,26 @@ pub fn write_all(dir: &Path, scenario: &Scenario, records: &[StepRecord], truths
         "t [s]",
         "[m/s]",
         &[
-            Series { name: "V_x true", points: t.iter().map(|&t| (t, vx)).collect(), color: GREEN_ },
-            Series { name: "V_y true", points: t.iter().map(|&t| (t, vy)).collect(), color: ORANGE },
-            Series { name: "V_x estimate", points: series(&|r| r.estimate.vx_hat), color: BLUE_ },
-            Series { name: "V_y estimate", points: series(&|r| r.estimate.vy_hat), color: RED_ },
+            Series {
+                name: "V_x true",
+                points: t.iter().map(|&t| (t, vx)).collect(),
+                color: GREEN_,
+            },
+            Series {
+                name: "V_y true",
+                points: t.iter().map(|&t| (t, vy)).collect(),
+                color: ORANGE,
+            },
+            Series {
+                name: "V_x estimate",
+                points: series(&|r| r.estimate.vx_hat),
+                color: BLUE_,
+            },
+            Series {
+                name: "V_y estimate",
+                points: series(&|r| r.estimate.vy_hat),
+                color: RED_,
+            },
         ],
         None,
         (900, 450),
@@ -214,7 +285,11 @@ pub fn write_all(dir: &Path, scenario: &Scenario, records: &[StepRecord], truths
         "Thrust",
         "t [s]",
         "T [N]",
-        &[Series { name: "T", points: series(&|r| r.command.thrust), color: BLUE_ }],
+        &[Series {
+            name: "T",
+            points: series(&|r| r.command.thrust),
+            color: BLUE_,
+        }],
         None,
         (900, 350),
     )?;
@@ -225,7 +300,11 @@ pub fn write_all(dir: &Path, scenario: &Scenario, records: &[StepRecord], truths
         "Rudder angle",
         "t [s]",
         "δ [deg]",
-        &[Series { name: "δ", points: series(&|r| r.command.rudder.to_degrees()), color: RED_ }],
+        &[Series {
+            name: "δ",
+            points: series(&|r| r.command.rudder.to_degrees()),
+            color: RED_,
+        }],
         None,
         (900, 350),
     )?;

@@ -49,17 +49,22 @@ pub enum ReportError {
 }
 
 /// Read a log and build its report; also returns the scenario and the records.
-pub fn build(path: &std::path::Path) -> Result<(Report, Scenario, Vec<StepRecord>, RecordedRun), ReportError> {
+pub fn build(
+    path: &std::path::Path,
+) -> Result<(Report, Scenario, Vec<StepRecord>, RecordedRun), ReportError> {
     let run = RecordedRun::open(path)?;
     let file = path.display().to_string();
     let text = run
         .scenario_toml
         .clone()
         .ok_or_else(|| ReportError::NoScenario(file.clone()))?;
-    let scenario = Scenario::from_toml(&text, &format!("{file}:scenario.toml")).map_err(|source| ReportError::Scenario {
-        file: file.clone(),
-        source,
-    })?;
+    let scenario =
+        Scenario::from_toml(&text, &format!("{file}:scenario.toml")).map_err(|source| {
+            ReportError::Scenario {
+                file: file.clone(),
+                source,
+            }
+        })?;
     let records = records_from_log(&run);
     let mut sb = SummaryBuilder::new(&scenario, "recorded");
     for r in &records {
@@ -77,7 +82,12 @@ pub fn build(path: &std::path::Path) -> Result<(Report, Scenario, Vec<StepRecord
         .end
         .as_ref()
         .map(|e| e.deadline_misses)
-        .unwrap_or_else(|| events.get(EventKind::DeadlineMiss.name()).copied().unwrap_or(0));
+        .unwrap_or_else(|| {
+            events
+                .get(EventKind::DeadlineMiss.name())
+                .copied()
+                .unwrap_or(0)
+        });
     let summary = sb.finish(wall, misses);
     // Counts: the recorder's own (finished file) or recomputed from what was read.
     let topics = if run.stats.is_empty() {
@@ -113,7 +123,7 @@ pub fn build(path: &std::path::Path) -> Result<(Report, Scenario, Vec<StepRecord
 
 /// Counts from the envelopes read (for a file the recorder did not finish).
 fn recount(run: &RecordedRun) -> Vec<TopicReport> {
-    fn count<T>(key: &str, seqs: impl Iterator<Item = u64>) -> TopicReport {
+    fn count(key: &str, seqs: impl Iterator<Item = u64>) -> TopicReport {
         let mut seen = std::collections::BTreeSet::new();
         let (mut received, mut dups, mut max) = (0, 0, None::<u64>);
         for s in seqs {
@@ -134,11 +144,17 @@ fn recount(run: &RecordedRun) -> Vec<TopicReport> {
     let run_id = run.run.get("run_id").cloned().unwrap_or_default();
     let k = |s: &str| format!("cosim/{run_id}/{s}");
     vec![
-        count::<()>(&k("plant/measurement"), run.measurements.iter().map(|e| e.seq)),
-        count::<()>(&k("plant/truth"), run.truths.iter().map(|e| e.seq)),
-        count::<()>(&k("observer/estimate"), run.estimates.iter().map(|e| e.seq)),
-        count::<()>(&k("controller/guidance"), run.guidance.iter().map(|e| e.seq)),
-        count::<()>(&k("controller/command"), run.commands.iter().map(|e| e.seq)),
+        count(
+            &k("plant/measurement"),
+            run.measurements.iter().map(|e| e.seq),
+        ),
+        count(&k("plant/truth"), run.truths.iter().map(|e| e.seq)),
+        count(&k("observer/estimate"), run.estimates.iter().map(|e| e.seq)),
+        count(
+            &k("controller/guidance"),
+            run.guidance.iter().map(|e| e.seq),
+        ),
+        count(&k("controller/command"), run.commands.iter().map(|e| e.seq)),
     ]
 }
 
@@ -148,19 +164,27 @@ pub fn print(r: &Report) {
         println!(
             "warning: {} was not finished (the recorder was killed?): read every complete chunk{}",
             r.file,
-            r.truncated.as_ref().map(|t| format!("; reading stopped at: {t}")).unwrap_or_default()
+            r.truncated
+                .as_ref()
+                .map(|t| format!("; reading stopped at: {t}"))
+                .unwrap_or_default()
         );
     }
     let s = &r.summary;
     println!("run {} — scenario {} ({})", r.run_id, s.scenario, r.file);
-    println!("  steps {}, simulated {:.2} s, wall {:.2} s", s.steps, s.sim_time_s, r.wall_time_s);
+    println!(
+        "  steps {}, simulated {:.2} s, wall {:.2} s",
+        s.steps, s.sim_time_s, r.wall_time_s
+    );
     println!(
         "  cross-track y_b/f: final {:.4} m, RMS over the last 100 s {:.4} m; along-track x_b/f final {:.4} m",
         s.final_y_bf, s.rms_y_bf_last_100s, s.final_x_bf
     );
     println!(
         "  on the path (|y_b/f| < 1 m and staying) from {}",
-        s.time_to_path_s.map(|t| format!("{t:.2} s")).unwrap_or_else(|| "never".into())
+        s.time_to_path_s
+            .map(|t| format!("{t:.2} s"))
+            .unwrap_or_else(|| "never".into())
     );
     println!(
         "  current estimate: V̂ = ({:.4}, {:.4}) m/s, |V̂ − V_c| = {:.4} m/s at the end",
@@ -172,7 +196,10 @@ pub fn print(r: &Report) {
     );
     println!("  messages per key expression (received / missing / duplicates):");
     for t in &r.topics {
-        println!("    {:<48} {:>7} / {} / {}", t.key, t.received, t.missing, t.duplicates);
+        println!(
+            "    {:<48} {:>7} / {} / {}",
+            t.key, t.received, t.missing, t.duplicates
+        );
     }
     if r.events.is_empty() {
         println!("  events: none");

@@ -1,5 +1,7 @@
 //! The `cosim` command line: check output, bad scenarios, and no partial outputs.
 
+#![allow(clippy::unwrap_used)]
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -8,7 +10,10 @@ fn cosim() -> Command {
 }
 
 fn scenario(name: &str) -> PathBuf {
-    PathBuf::from(format!("{}/../scenarios/{name}.toml", env!("CARGO_MANIFEST_DIR")))
+    PathBuf::from(format!(
+        "{}/../scenarios/{name}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
 }
 
 fn temp_dir(tag: &str) -> PathBuf {
@@ -20,7 +25,11 @@ fn temp_dir(tag: &str) -> PathBuf {
 
 #[test]
 fn check_reports_x_and_y_of_the_paper() {
-    let out = cosim().arg("check").arg(scenario("paper-line")).output().unwrap();
+    let out = cosim()
+        .arg("check")
+        .arg(scenario("paper-line"))
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(0));
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("X(U_rd) = -2.8480 m/s"), "{text}");
@@ -29,31 +38,51 @@ fn check_reports_x_and_y_of_the_paper() {
 }
 
 /// Run `cosim run` on a modified paper scenario; return (exit code, stderr, files left).
-fn run_broken(tag: &str, edit: impl Fn(String) -> String, in_process: bool) -> (Option<i32>, String, usize) {
+fn run_broken(
+    tag: &str,
+    edit: impl Fn(String) -> String,
+    in_process: bool,
+) -> (Option<i32>, String, usize) {
     let dir = temp_dir(tag);
     let text = edit(std::fs::read_to_string(scenario("paper-circle")).unwrap());
     let file = dir.join("broken.toml");
     std::fs::write(&file, text).unwrap();
     let mut cmd = cosim();
-    cmd.arg("run").arg(&file).arg("--trace").arg(dir.join("t.csv"));
-    cmd.arg("--summary-json").arg(dir.join("s.json")).arg("--quiet");
+    cmd.arg("run")
+        .arg(&file)
+        .arg("--trace")
+        .arg(dir.join("t.csv"));
+    cmd.arg("--summary-json")
+        .arg(dir.join("s.json"))
+        .arg("--quiet");
     if in_process {
         cmd.arg("--in-process");
     }
     let out = cmd.output().unwrap();
     let left = std::fs::read_dir(&dir).unwrap().count() - 1; // minus the scenario itself
     let _ = std::fs::remove_dir_all(&dir);
-    (out.status.code(), String::from_utf8(out.stderr).unwrap(), left)
+    (
+        out.status.code(),
+        String::from_utf8(out.stderr).unwrap(),
+        left,
+    )
 }
 
 #[test]
 fn typo_in_a_key_is_one_line_naming_file_line_and_key() {
     for in_process in [true, false] {
-        let (code, err, left) = run_broken("typo", |t| t.replace("k_psi = 0.04", "k_psii = 0.04"), in_process);
+        let (code, err, left) = run_broken(
+            "typo",
+            |t| t.replace("k_psi = 0.04", "k_psii = 0.04"),
+            in_process,
+        );
         assert_eq!(code, Some(2), "{err}");
         assert_eq!(err.lines().count(), 1, "{err}");
         assert!(err.starts_with("error: "), "{err}");
-        assert!(err.contains("broken.toml:47: key `k_psii`: unknown field `k_psii`"), "{err}");
+        assert!(
+            err.contains("broken.toml:47: key `k_psii`: unknown field `k_psii`"),
+            "{err}"
+        );
         assert_eq!(left, 0, "no output files");
     }
 }
@@ -61,9 +90,13 @@ fn typo_in_a_key_is_one_line_naming_file_line_and_key() {
 #[test]
 fn impossible_speed_names_the_assumption() {
     for in_process in [true, false] {
-        let (code, err, left) = run_broken("urd", |t| t.replace("u_rd = 5.0", "u_rd = 3.0"), in_process);
+        let (code, err, left) =
+            run_broken("urd", |t| t.replace("u_rd = 5.0", "u_rd = 3.0"), in_process);
         assert_eq!(code, Some(2), "{err}");
-        assert_eq!(err.trim_end(), "error: V_max = 4 m/s violates Assumption 7: needs V_max < 3.0 m/s");
+        assert_eq!(
+            err.trim_end(),
+            "error: V_max = 4 m/s violates Assumption 7: needs V_max < 3.0 m/s"
+        );
         assert_eq!(left, 0);
     }
 }
@@ -72,7 +105,10 @@ fn impossible_speed_names_the_assumption() {
 fn bad_value_names_the_key() {
     let (code, err, left) = run_broken("neg", |t| t.replace("h = 0.05", "h = -0.05"), true);
     assert_eq!(code, Some(2));
-    assert!(err.contains("broken.toml:12: key `time.h`: must be a finite number > 0, got -0.05"), "{err}");
+    assert!(
+        err.contains("broken.toml:12: key `time.h`: must be a finite number > 0, got -0.05"),
+        "{err}"
+    );
     assert_eq!(left, 0);
 }
 
@@ -80,11 +116,16 @@ fn bad_value_names_the_key() {
 fn check_fails_on_a_violated_assumption() {
     let dir = temp_dir("check");
     let file = dir.join("d.toml");
-    let text = std::fs::read_to_string(scenario("paper-circle")).unwrap().replace("delta = 50.0", "delta = 5.0");
+    let text = std::fs::read_to_string(scenario("paper-circle"))
+        .unwrap()
+        .replace("delta = 50.0", "delta = 5.0");
     std::fs::write(&file, text).unwrap();
     let out = cosim().arg("check").arg(&file).output().unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8(out.stderr).unwrap();
-    assert_eq!(err.trim_end(), "error: Δ = 5 m violates Assumption 9: needs Δ > 12.0 m");
+    assert_eq!(
+        err.trim_end(),
+        "error: Δ = 5 m violates Assumption 9: needs Δ > 12.0 m"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,6 +1,8 @@
 //! The paper's two scenarios and the waypoint scenario, in-process, against the acceptance
 //! numbers (ERRATA E6 initial conditions, h = 0.05 s, 5 RK4 substeps).
 
+#![allow(clippy::unwrap_used)]
+
 use cosim::record::StepRecord;
 use protocol::Scenario;
 
@@ -29,7 +31,10 @@ fn at(rows: &[StepRecord], t: f64) -> &StepRecord {
 
 /// First t after which |y_b/f| < 1 m for the rest of the run.
 fn on_path_from(rows: &[StepRecord]) -> f64 {
-    let last_off = rows.iter().rposition(|r| r.guidance.y_bf.abs() >= 1.0).unwrap();
+    let last_off = rows
+        .iter()
+        .rposition(|r| r.guidance.y_bf.abs() >= 1.0)
+        .unwrap();
     rows[last_off + 1].t
 }
 
@@ -54,15 +59,27 @@ fn paper_line_meets_the_acceptance_numbers() {
     let t_on = on_path_from(&rows);
     assert!(t_on <= 260.0, "on the path from {t_on} s");
     let end = rows.last().unwrap();
-    assert!(end.guidance.y_bf.abs() < 0.05, "y_b/f(800) = {}", end.guidance.y_bf);
-    assert!(end.guidance.x_bf.abs() < 0.05, "x_b/f(800) = {}", end.guidance.x_bf);
+    assert!(
+        end.guidance.y_bf.abs() < 0.05,
+        "y_b/f(800) = {}",
+        end.guidance.y_bf
+    );
+    assert!(
+        end.guidance.x_bf.abs() < 0.05,
+        "x_b/f(800) = {}",
+        end.guidance.x_bf
+    );
     let u_err = rows
         .iter()
         .filter(|r| r.t > 100.0)
         .map(|r| (r.measurement.u_r - 5.0).abs())
         .fold(0.0, f64::max);
     assert!(u_err < 0.01, "max |u_r − 5| after 100 s = {u_err}");
-    assert!(current_error(&s, end) < 0.02, "|V̂ − V_c| = {}", current_error(&s, end));
+    assert!(
+        current_error(&s, end) < 0.02,
+        "|V̂ − V_c| = {}",
+        current_error(&s, end)
+    );
     no_saturation(&rows);
 }
 
@@ -73,11 +90,23 @@ fn paper_circle_meets_the_acceptance_numbers() {
     let t_on = on_path_from(&rows);
     assert!(t_on <= 250.0, "on the path from {t_on} s");
     let end = rows.last().unwrap();
-    assert!(end.guidance.y_bf.abs() < 0.1, "y_b/f(800) = {}", end.guidance.y_bf);
-    let last: Vec<f64> = rows.iter().filter(|r| r.t >= 700.0).map(|r| r.guidance.y_bf).collect();
+    assert!(
+        end.guidance.y_bf.abs() < 0.1,
+        "y_b/f(800) = {}",
+        end.guidance.y_bf
+    );
+    let last: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.t >= 700.0)
+        .map(|r| r.guidance.y_bf)
+        .collect();
     let rms = (last.iter().map(|y| y * y).sum::<f64>() / last.len() as f64).sqrt();
     assert!(rms < 0.05, "RMS y_b/f over the last 100 s = {rms}");
-    assert!(current_error(&s, end) < 0.02, "|V̂ − V_c| = {}", current_error(&s, end));
+    assert!(
+        current_error(&s, end) < 0.02,
+        "|V̂ − V_c| = {}",
+        current_error(&s, end)
+    );
     let u_err = rows
         .iter()
         .filter(|r| r.t > 100.0)
@@ -110,10 +139,17 @@ fn smaller_sample_time_tracks_better() {
         s.substeps = (h / 0.01_f64).round() as u32;
         s.h = h;
         let rows = run(&s);
-        let last: Vec<f64> = rows.iter().filter(|r| r.t >= 700.0 - 1e-9).map(|r| r.guidance.y_bf).collect();
+        let last: Vec<f64> = rows
+            .iter()
+            .filter(|r| r.t >= 700.0 - 1e-9)
+            .map(|r| r.guidance.y_bf)
+            .collect();
         rms.push((last.iter().map(|y| y * y).sum::<f64>() / last.len() as f64).sqrt());
     }
-    assert!(rms[0] > 1.5 * rms[1] && rms[1] > 1.5 * rms[2], "RMS by h = 0.1, 0.05, 0.02: {rms:?}");
+    assert!(
+        rms[0] > 1.5 * rms[1] && rms[1] > 1.5 * rms[2],
+        "RMS by h = 0.1, 0.05, 0.02: {rms:?}"
+    );
 }
 
 /// The jets' ψ̇_d agrees with the slope of the sampled ψ_d once the loop has settled.

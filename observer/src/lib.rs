@@ -157,7 +157,14 @@ mod tests {
         let (u_r, v_r, r) = (5.0, 0.3, 0.0);
         let (mut x, mut y, mut psi) = (s.initial.x, s.initial.y, 0.3);
         for _ in 0..steps {
-            obs.update(&Measurement { x, y, psi, u_r, v_r, r });
+            obs.update(&Measurement {
+                x,
+                y,
+                psi,
+                u_r,
+                v_r,
+                r,
+            });
             // exact motion for r = 0
             x += s.h * (psi.cos() * u_r - psi.sin() * v_r + vx);
             y += s.h * (psi.sin() * u_r + psi.cos() * v_r + vy);
@@ -200,7 +207,11 @@ mod tests {
         let mut obs = Observer::new(&s);
         for i in 0..16000 {
             let t = f64::from(i) * 0.05;
-            obs.update(&Measurement { x: -1.0 * t, y: 200.0 + 1.2 * t, ..Measurement::default() });
+            obs.update(&Measurement {
+                x: -t,
+                y: 200.0 + 1.2 * t,
+                ..Measurement::default()
+            });
         }
         let e = obs.estimate();
         assert!(e.saturated);
@@ -208,6 +219,9 @@ mod tests {
         // Direction kept: V̂ ∥ (−1, 1.2).
         assert!((e.vy_hat / e.vx_hat - -1.2).abs() < 1e-6);
         let raw = obs.raw_state();
-        assert!(raw[2].hypot(raw[3]) > 1.5, "the loop itself is not saturated (Remark 6)");
+        assert!(
+            raw[2].hypot(raw[3]) > 1.5,
+            "the loop itself is not saturated (Remark 6)"
+        );
     }
 }

@@ -13,7 +13,11 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
-#[command(name = "observer", version, about = "Ocean current observer node (Moe et al. 2014, eq. 6)")]
+#[command(
+    name = "observer",
+    version,
+    about = "Ocean current observer node (Moe et al. 2014, eq. 6)"
+)]
 struct Args {
     #[command(flatten)]
     node: NodeArgs,
@@ -43,7 +47,8 @@ fn run(args: Args) -> Result<ExitCode> {
     let n = scenario.steps();
     let mut expected = 0u64;
     // Before the first measurement the plant may still be waiting for its peers.
-    let mut deadline = Instant::now() + Duration::from_secs_f64(scenario.peer_timeout + scenario.step_timeout);
+    let mut deadline =
+        Instant::now() + Duration::from_secs_f64(scenario.peer_timeout + scenario.step_timeout);
     let mut plant_gone: Option<Instant> = None;
     loop {
         let now = Instant::now();
@@ -69,13 +74,21 @@ fn run(args: Args) -> Result<ExitCode> {
                     plant_gone = Some(Instant::now());
                 }
             }
-            Incoming::Data { topic: Topic::Measurement, payload } => {
+            Incoming::Data {
+                topic: Topic::Measurement,
+                payload,
+            } => {
                 let Some(env) = bus.decode::<Measurement>(Topic::Measurement, &payload) else {
                     continue;
                 };
                 let k = env.step;
                 if k < expected {
-                    bus.event(EventKind::StaleMessage, k, env.t, format!("measurement {k} after {expected}"))?;
+                    bus.event(
+                        EventKind::StaleMessage,
+                        k,
+                        env.t,
+                        format!("measurement {k} after {expected}"),
+                    )?;
                     continue;
                 }
                 if k == 0 {
@@ -89,7 +102,10 @@ fn run(args: Args) -> Result<ExitCode> {
                 expected = k + 1;
                 deadline = Instant::now() + Duration::from_secs_f64(scenario.step_timeout);
             }
-            Incoming::Data { topic: Topic::End, payload } => {
+            Incoming::Data {
+                topic: Topic::End,
+                payload,
+            } => {
                 if let Some(env) = bus.decode::<EndOfRun>(Topic::End, &payload) {
                     bus.close();
                     return Ok(if env.body.reason == EndReason::Failed {
@@ -103,4 +119,3 @@ fn run(args: Args) -> Result<ExitCode> {
         }
     }
 }
-

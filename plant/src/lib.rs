@@ -92,7 +92,9 @@ impl Plant {
     pub fn derivative(&self, s: &State, thrust: f64, rudder: f64) -> State {
         let (sin, cos) = s[2].sin_cos();
         let (u_r, v_r, r) = (s[3], s[4], s[5]);
-        let nu_dot = self.model.nu_r_dot(&Vector3::new(u_r, v_r, r), thrust, rudder);
+        let nu_dot = self
+            .model
+            .nu_r_dot(&Vector3::new(u_r, v_r, r), thrust, rudder);
         State::new(
             cos * u_r - sin * v_r + self.current_x,
             sin * u_r + cos * v_r + self.current_y,
@@ -180,6 +182,9 @@ mod tests {
         }
         let m = plant.measurement();
         // At rest with no command: pure drift with V_c = (−1, 1.2) for 1 s.
-        assert!((m.x - -1.0).abs() < 1e-12 && (m.y - 201.2).abs() < 1e-12, "{m:?}");
+        assert!(
+            (m.x - -1.0).abs() < 1e-12 && (m.y - 201.2).abs() < 1e-12,
+            "{m:?}"
+        );
     }
 }

@@ -15,7 +15,11 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
-#[command(name = "plant", version, about = "3-DOF vessel plant node (Moe et al. 2014, eqs. 2-3)")]
+#[command(
+    name = "plant",
+    version,
+    about = "3-DOF vessel plant node (Moe et al. 2014, eqs. 2-3)"
+)]
 struct Args {
     #[command(flatten)]
     node: NodeArgs,
@@ -75,7 +79,10 @@ impl Loop {
                 continue;
             };
             match item {
-                Incoming::Data { topic: Topic::Command, payload } => {
+                Incoming::Data {
+                    topic: Topic::Command,
+                    payload,
+                } => {
                     let Some(env) = self.bus.decode::<Command>(Topic::Command, &payload) else {
                         continue;
                     };
@@ -87,16 +94,23 @@ impl Loop {
                             EventKind::StaleMessage,
                             k,
                             env.t,
-                            format!("command {} arrived during step {k} and was discarded", env.step),
+                            format!(
+                                "command {} arrived during step {k} and was discarded",
+                                env.step
+                            ),
                         )?;
                     }
                 }
-                Incoming::Data { topic: Topic::Stop, .. } => return Ok(Wait::Stop),
+                Incoming::Data {
+                    topic: Topic::Stop, ..
+                } => return Ok(Wait::Stop),
                 Incoming::Liveliness { key, alive } => {
                     if let Some((node, false)) = self.bus.note_liveliness(&key, alive)? {
                         if self.required.contains(&node) {
                             let t = k as f64;
-                            let _ = self.bus.event(EventKind::NodeLeft, k, t, format!("{node} left"));
+                            let _ =
+                                self.bus
+                                    .event(EventKind::NodeLeft, k, t, format!("{node} left"));
                             bail!("{node} left the run at step {k} (its liveliness token {} disappeared)", self.bus.run_id().alive(node));
                         }
                     }
@@ -155,7 +169,8 @@ fn run(args: Args) -> Result<ExitCode> {
     for k in 0..=n {
         let t = k as f64 * h;
         lp.bus.publish(Topic::Truth, k, t, &plant.truth())?;
-        lp.bus.publish(Topic::Measurement, k, t, &plant.measurement())?;
+        lp.bus
+            .publish(Topic::Measurement, k, t, &plant.measurement())?;
         published += 1;
         if k == n {
             break;
@@ -200,7 +215,12 @@ fn run(args: Args) -> Result<ExitCode> {
         deadline_misses: misses,
         reason,
     };
-    lp.bus.publish(Topic::End, published, (published.max(1) - 1) as f64 * h, &end)?;
+    lp.bus.publish(
+        Topic::End,
+        published,
+        (published.max(1) - 1) as f64 * h,
+        &end,
+    )?;
     // Give the last messages time to leave before the session closes.
     std::thread::sleep(Duration::from_millis(100));
     lp.bus.close();

@@ -36,7 +36,10 @@ mod tests {
         let errors: Vec<f64> = [200, 400, 800, 1600].iter().map(|&n| error(n)).collect();
         for w in errors.windows(2) {
             let order = (w[0] / w[1]).log2();
-            assert!((order - 4.0).abs() < 0.08, "observed order {order}, errors {errors:?}");
+            assert!(
+                (order - 4.0).abs() < 0.08,
+                "observed order {order}, errors {errors:?}"
+            );
         }
     }
 }

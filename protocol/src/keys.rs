@@ -177,7 +177,10 @@ mod tests {
     #[test]
     fn keys_are_under_the_run() {
         let run = RunId::new("abc-1").unwrap();
-        assert_eq!(Topic::Measurement.key(&run), "cosim/abc-1/plant/measurement");
+        assert_eq!(
+            Topic::Measurement.key(&run),
+            "cosim/abc-1/plant/measurement"
+        );
         assert_eq!(run.alive(Node::Controller), "cosim/abc-1/alive/controller");
         assert_eq!(run.all(), "cosim/abc-1/**");
         for t in Topic::ALL {

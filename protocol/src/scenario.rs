@@ -529,7 +529,10 @@ impl VesselSection {
             ));
         }
         if p.m22 * p.b32 - p.m23 * p.b22 == 0.0 {
-            return Err(bad(&key("b32"), "the rudder has no yaw authority (m22·b32 − m23·b22 = 0)"));
+            return Err(bad(
+                &key("b32"),
+                "the rudder has no yaw authority (m22·b32 − m23·b22 = 0)",
+            ));
         }
         if p.thrust_min >= p.thrust_max {
             return Err(bad(
@@ -599,16 +602,25 @@ impl ScenarioFile {
                 turn_radius,
             } => {
                 if points.len() < 2 {
-                    return Err(bad("path.points", format!("needs at least 2 waypoints, got {}", points.len())));
+                    return Err(bad(
+                        "path.points",
+                        format!("needs at least 2 waypoints, got {}", points.len()),
+                    ));
                 }
                 for (i, p) in points.iter().enumerate() {
                     if !p[0].is_finite() || !p[1].is_finite() {
-                        return Err(bad("path.points", format!("waypoint {i} is not finite: {p:?}")));
+                        return Err(bad(
+                            "path.points",
+                            format!("waypoint {i} is not finite: {p:?}"),
+                        ));
                     }
                 }
                 for (i, w) in points.windows(2).enumerate() {
                     if (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) < 1e-6 {
-                        return Err(bad("path.points", format!("waypoints {i} and {} coincide", i + 1)));
+                        return Err(bad(
+                            "path.points",
+                            format!("waypoints {i} and {} coincide", i + 1),
+                        ));
                     }
                 }
                 PathSpec::Waypoints {
@@ -710,7 +722,12 @@ k_y2 = 0.05
         let line = text.lines().position(|l| l.starts_with("u_rdd")).unwrap() + 1;
         assert_eq!(err.line, line);
         let msg = err.to_string();
-        assert!(msg.starts_with(&format!("t.toml:{line}: key `u_rdd`: unknown field `u_rdd`")), "{msg}");
+        assert!(
+            msg.starts_with(&format!(
+                "t.toml:{line}: key `u_rdd`: unknown field `u_rdd`"
+            )),
+            "{msg}"
+        );
         assert!(!msg.contains('\n'));
     }
 
@@ -726,9 +743,16 @@ k_y2 = 0.05
     fn bad_value_names_line_and_key() {
         let text = CIRCLE.replace("plant_substep = 0.01", "plant_substep = 0.03");
         let err = Scenario::from_toml(&text, "t.toml").unwrap_err();
-        let line = text.lines().position(|l| l.starts_with("plant_substep")).unwrap() + 1;
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("plant_substep"))
+            .unwrap()
+            + 1;
         assert_eq!((err.line, err.key.as_str()), (line, "time.plant_substep"));
-        assert!(err.to_string().contains("whole number of substeps"), "{err}");
+        assert!(
+            err.to_string().contains("whole number of substeps"),
+            "{err}"
+        );
 
         let text = CIRCLE.replace("k_psi = 0.04", "k_psi = -0.04");
         let err = Scenario::from_toml(&text, "t.toml").unwrap_err();

@@ -52,10 +52,7 @@ pub enum CodecError {
     Version { type_name: String, got: u16 },
     /// Encoding failed (cannot happen for the protocol's own types).
     #[error("cannot encode {type_name}: {reason}")]
-    Encode {
-        type_name: String,
-        reason: String,
-    },
+    Encode { type_name: String, reason: String },
 }
 
 fn short_name<T>() -> String {
@@ -159,7 +156,10 @@ mod tests {
         let mut bytes = encode(&env(Measurement::default(), 3)).unwrap();
         bytes.push(0);
         let err = decode_envelope::<Measurement>(&bytes).unwrap_err();
-        assert!(matches!(err, CodecError::TrailingBytes { trailing: 1, .. }), "{err}");
+        assert!(
+            matches!(err, CodecError::TrailingBytes { trailing: 1, .. }),
+            "{err}"
+        );
         assert!(err.to_string().contains("1 trailing bytes"));
     }
 

@@ -2,7 +2,10 @@
 //! `foxglove` crate's server), so a user watches a run in the Foxglove app while it is
 //! recorded.
 
-use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
+use foxglove::{
+    ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer,
+    WebSocketServerHandle,
+};
 use std::collections::HashMap;
 use std::sync::Arc;
 
@@ -15,7 +18,9 @@ pub struct LiveServer {
 
 /// The live server could not start.
 #[derive(Debug, thiserror::Error)]
-#[error("cannot serve the live view on {host}:{port}: {reason} (choose another port with --live PORT)")]
+#[error(
+    "cannot serve the live view on {host}:{port}: {reason} (choose another port with --live PORT)"
+)]
 pub struct LiveError {
     pub host: String,
     pub port: u16,
@@ -48,7 +53,14 @@ impl LiveServer {
     }
 
     /// Declare a channel (once per topic).
-    pub fn channel(&mut self, topic: &str, message_encoding: &str, schema_name: &str, schema_encoding: &str, schema_data: &[u8]) {
+    pub fn channel(
+        &mut self,
+        topic: &str,
+        message_encoding: &str,
+        schema_name: &str,
+        schema_encoding: &str,
+        schema_data: &[u8],
+    ) {
         if self.channels.contains_key(topic) {
             return;
         }
@@ -66,7 +78,12 @@ impl LiveServer {
     /// Log a message with its simulation time as log time.
     pub fn log(&self, topic: &str, bytes: &[u8], log_time_ns: u64) {
         if let Some(ch) = self.channels.get(topic) {
-            ch.log_with_meta(bytes, PartialMetadata { log_time: Some(log_time_ns) });
+            ch.log_with_meta(
+                bytes,
+                PartialMetadata {
+                    log_time: Some(log_time_ns),
+                },
+            );
         }
     }
 

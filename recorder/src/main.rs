@@ -24,7 +24,11 @@ struct Shared {
 }
 
 #[derive(Parser)]
-#[command(name = "recorder", version, about = "Records every message of a run into MCAP")]
+#[command(
+    name = "recorder",
+    version,
+    about = "Records every message of a run into MCAP"
+)]
 struct Args {
     #[command(flatten)]
     node: NodeArgs,
@@ -108,7 +112,10 @@ fn run(args: Args) -> Result<ExitCode> {
     let mut outcome = Ok(ExitCode::SUCCESS);
     loop {
         if stop.load(Ordering::SeqCst) {
-            eprintln!("recorder: stopped by signal; finishing {}", args.out.display());
+            eprintln!(
+                "recorder: stopped by signal; finishing {}",
+                args.out.display()
+            );
             break;
         }
         {
@@ -119,7 +126,9 @@ fn run(args: Args) -> Result<ExitCode> {
             }
             if let Some(t) = g.end_seen {
                 // The last guidance and command may trail the end of run.
-                if g.last_message.elapsed() > Duration::from_millis(500) || t.elapsed() > Duration::from_secs(5) {
+                if g.last_message.elapsed() > Duration::from_millis(500)
+                    || t.elapsed() > Duration::from_secs(5)
+                {
                     break;
                 }
             }
@@ -161,7 +170,9 @@ fn run(args: Args) -> Result<ExitCode> {
         .rec
         .take()
         .context("the recorder was already finished")?;
-    let stats = rec.finish().with_context(|| format!("finish {}", args.out.display()))?;
+    let stats = rec
+        .finish()
+        .with_context(|| format!("finish {}", args.out.display()))?;
     bus.close();
     let missing: u64 = stats.values().map(|s| s.missing).sum();
     let dups: u64 = stats.values().map(|s| s.duplicates).sum();

@@ -2,8 +2,7 @@
 //! JSON schemas generated from the protocol types.
 
 use protocol::{
-    decode_envelope, Command, EndOfRun, Estimate, Event, Guidance, Measurement, StopRequest,
-    Truth,
+    decode_envelope, Command, EndOfRun, Estimate, Event, Guidance, Measurement, StopRequest, Truth,
 };
 use schemars::JsonSchema;
 use serde::Serialize;
@@ -93,7 +92,9 @@ impl Kind {
 
     /// Decode a raw payload; returns (step, t, wall_ns, JSON mirror bytes).
     pub fn mirror(self, payload: &[u8]) -> Result<Decoded, protocol::CodecError> {
-        fn go<T: serde::de::DeserializeOwned + Serialize>(payload: &[u8]) -> Result<Decoded, protocol::CodecError> {
+        fn go<T: serde::de::DeserializeOwned + Serialize>(
+            payload: &[u8],
+        ) -> Result<Decoded, protocol::CodecError> {
             let env = decode_envelope::<T>(payload)?;
             let json = serde_json::to_vec(&Stamped {
                 step: env.step,
@@ -123,7 +124,12 @@ impl Kind {
                     t: env.t,
                     wall_ns: env.wall_ns,
                     seq: env.seq,
-                    json: serde_json::to_vec(&Stamped { step: env.step, t: env.t, body: StopMirror {} }).unwrap_or_default(),
+                    json: serde_json::to_vec(&Stamped {
+                        step: env.step,
+                        t: env.t,
+                        body: StopMirror {},
+                    })
+                    .unwrap_or_default(),
                 })
             }
             Kind::Event => go::<Event>(payload),
@@ -159,7 +165,14 @@ mod tests {
             step: 3,
             t: 0.15,
             wall_ns: 9,
-            body: Measurement { x: 1.0, y: 2.0, psi: 0.5, u_r: 5.0, v_r: 0.1, r: 0.01 },
+            body: Measurement {
+                x: 1.0,
+                y: 2.0,
+                psi: 0.5,
+                u_r: 5.0,
+                v_r: 0.1,
+                r: 0.01,
+            },
         };
         let d = Kind::Measurement.mirror(&encode(&env).unwrap()).unwrap();
         let v: serde_json::Value = serde_json::from_slice(&d.json).unwrap();
@@ -167,7 +180,12 @@ mod tests {
         assert_eq!(keys, ["psi", "r", "step", "t", "u_r", "v_r", "x", "y"]);
         assert_eq!((d.step, d.seq, d.wall_ns), (3, 3, 9));
         let schema = Kind::Measurement.json_schema();
-        let props: Vec<&str> = schema["properties"].as_object().unwrap().keys().map(String::as_str).collect();
+        let props: Vec<&str> = schema["properties"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
         assert_eq!(props, keys, "schema and message name the same fields");
     }
 

@@ -2,8 +2,12 @@
 //! tolerating a file whose recorder was killed (every complete chunk is read).
 
 use crate::mirror::Kind;
-use crate::writer::{TopicStats, RAW_MESSAGE_ENCODING, RUN_METADATA, SCENARIO_ATTACHMENT, STATS_METADATA};
-use protocol::{decode_envelope, Command, EndOfRun, Envelope, Estimate, Event, Guidance, Measurement, Truth};
+use crate::writer::{
+    TopicStats, RAW_MESSAGE_ENCODING, RUN_METADATA, SCENARIO_ATTACHMENT, STATS_METADATA,
+};
+use protocol::{
+    decode_envelope, Command, EndOfRun, Envelope, Estimate, Event, Guidance, Measurement, Truth,
+};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -40,7 +44,10 @@ pub struct RecordedRun {
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
     #[error("cannot read {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path} is not an MCAP file (bad magic): {reason}")]
     NotMcap { path: String, reason: String },
 }
@@ -114,14 +121,20 @@ impl RecordedRun {
         Ok(run)
     }
 
-    fn take(&mut self, channels: &mut BTreeMap<u16, (String, String)>, record: mcap::records::Record<'_>) {
+    fn take(
+        &mut self,
+        channels: &mut BTreeMap<u16, (String, String)>,
+        record: mcap::records::Record<'_>,
+    ) {
         use mcap::records::Record;
         match record {
             Record::Channel(c) => {
                 channels.insert(c.id, (c.topic.clone(), c.message_encoding.clone()));
             }
             Record::Message { header, data } => {
-                let Some((topic, encoding)) = channels.get(&header.channel_id) else { return };
+                let Some((topic, encoding)) = channels.get(&header.channel_id) else {
+                    return;
+                };
                 *self.counts.entry(topic.clone()).or_insert(0) += 1;
                 if topic == Kind::Event.mirror_topic() {
                     if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&data) {
@@ -136,12 +149,24 @@ impl RecordedRun {
                 }
                 let suffix = topic.splitn(3, '/').nth(2).unwrap_or("");
                 let ok = match Kind::of_suffix(suffix) {
-                    Some(Kind::Measurement) => decode_envelope(&data).map(|e| self.measurements.push(e)).is_ok(),
-                    Some(Kind::Truth) => decode_envelope(&data).map(|e| self.truths.push(e)).is_ok(),
-                    Some(Kind::Estimate) => decode_envelope(&data).map(|e| self.estimates.push(e)).is_ok(),
-                    Some(Kind::Guidance) => decode_envelope(&data).map(|e| self.guidance.push(e)).is_ok(),
-                    Some(Kind::Command) => decode_envelope(&data).map(|e| self.commands.push(e)).is_ok(),
-                    Some(Kind::End) => decode_envelope::<EndOfRun>(&data).map(|e| self.end = Some(e.body)).is_ok(),
+                    Some(Kind::Measurement) => decode_envelope(&data)
+                        .map(|e| self.measurements.push(e))
+                        .is_ok(),
+                    Some(Kind::Truth) => {
+                        decode_envelope(&data).map(|e| self.truths.push(e)).is_ok()
+                    }
+                    Some(Kind::Estimate) => decode_envelope(&data)
+                        .map(|e| self.estimates.push(e))
+                        .is_ok(),
+                    Some(Kind::Guidance) => decode_envelope(&data)
+                        .map(|e| self.guidance.push(e))
+                        .is_ok(),
+                    Some(Kind::Command) => decode_envelope(&data)
+                        .map(|e| self.commands.push(e))
+                        .is_ok(),
+                    Some(Kind::End) => decode_envelope::<EndOfRun>(&data)
+                        .map(|e| self.end = Some(e.body))
+                        .is_ok(),
                     _ => true,
                 };
                 if !ok {

@@ -26,7 +26,10 @@ fn well_known<T: Encode>() -> WellKnown {
     let schema = T::get_schema();
     WellKnown {
         schema_name: schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
-        schema_encoding: schema.as_ref().map(|s| s.encoding.clone()).unwrap_or_default(),
+        schema_encoding: schema
+            .as_ref()
+            .map(|s| s.encoding.clone())
+            .unwrap_or_default(),
         schema_data: schema.map(|s| s.data.into_owned()).unwrap_or_default(),
         message_encoding: T::get_message_encoding(),
     }
@@ -69,8 +72,17 @@ pub fn vessel_transform(t: f64, x: f64, y: f64, psi: f64) -> Vec<u8> {
         timestamp: Some(stamp(t)),
         parent_frame_id: WORLD_FRAME.into(),
         child_frame_id: VESSEL_FRAME.into(),
-        translation: Some(Vector3 { x: ex, y: ey, z: ez }),
-        rotation: Some(Quaternion { x: qx, y: qy, z: qz, w: qw }),
+        translation: Some(Vector3 {
+            x: ex,
+            y: ey,
+            z: ez,
+        }),
+        rotation: Some(Quaternion {
+            x: qx,
+            y: qy,
+            z: qz,
+            w: qw,
+        }),
     })
 }
 
@@ -78,8 +90,17 @@ fn line(points: &[[f64; 2]], thickness: f64, c: Option<Color>) -> LinePrimitive 
     LinePrimitive {
         r#type: 0, // LINE_STRIP
         pose: Some(Pose {
-            position: Some(Vector3 { x: 0.0, y: 0.0, z: 0.0 }),
-            orientation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
+            position: Some(Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+            }),
+            orientation: Some(Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            }),
         }),
         thickness,
         scale_invariant: true,
@@ -108,8 +129,17 @@ pub fn path_entity(t: f64, polyline: &[[f64; 2]]) -> Vec<u8> {
 /// so each update is small and the trail is complete).
 pub fn vessel_and_trail(t: f64, n: usize, from: [f64; 2], to: [f64; 2]) -> Vec<u8> {
     let identity = Some(Pose {
-        position: Some(Vector3 { x: 0.0, y: 0.0, z: 0.0 }),
-        orientation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
+        position: Some(Vector3 {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+        }),
+        orientation: Some(Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }),
     });
     encode(&SceneUpdate {
         deletions: Vec::new(),
@@ -122,7 +152,11 @@ pub fn vessel_and_trail(t: f64, n: usize, from: [f64; 2], to: [f64; 2]) -> Vec<u
                 // The ship is a few metres long; drawn at 20 m so it shows on a 1 km scene.
                 cubes: vec![CubePrimitive {
                     pose: identity,
-                    size: Some(Vector3 { x: 20.0, y: 7.0, z: 3.0 }),
+                    size: Some(Vector3 {
+                        x: 20.0,
+                        y: 7.0,
+                        z: 3.0,
+                    }),
                     color: color(1.0, 0.5, 0.1),
                 }],
                 arrows: vec![ArrowPrimitive {

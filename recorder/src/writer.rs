@@ -117,7 +117,12 @@ fn ns(t: f64) -> u64 {
 impl McapRecorder {
     /// Create the file and write the run's metadata, the scenario attachment and the
     /// desired path. `path_polyline` is the desired path sampled in NED.
-    pub fn create(path: &Path, info: &RunInfo, path_polyline: &[[f64; 2]], live: Option<LiveServer>) -> Result<McapRecorder, RecordError> {
+    pub fn create(
+        path: &Path,
+        info: &RunInfo,
+        path_polyline: &[[f64; 2]],
+        live: Option<LiveServer>,
+    ) -> Result<McapRecorder, RecordError> {
         let file = File::create(path).map_err(|source| RecordError::Create {
             path: path.to_path_buf(),
             source,
@@ -135,24 +140,49 @@ impl McapRecorder {
             .map_err(mcap_err)?;
         let tf = scene::frame_transform_schema();
         let su = scene::scene_update_schema();
-        let tf_schema = writer.add_schema(&tf.schema_name, &tf.schema_encoding, &tf.schema_data).map_err(mcap_err)?;
-        let su_schema = writer.add_schema(&su.schema_name, &su.schema_encoding, &su.schema_data).map_err(mcap_err)?;
+        let tf_schema = writer
+            .add_schema(&tf.schema_name, &tf.schema_encoding, &tf.schema_data)
+            .map_err(mcap_err)?;
+        let su_schema = writer
+            .add_schema(&su.schema_name, &su.schema_encoding, &su.schema_data)
+            .map_err(mcap_err)?;
         let no_meta = BTreeMap::new();
-        let tf_channel = writer.add_channel(tf_schema, scene::TF_TOPIC, &tf.message_encoding, &no_meta).map_err(mcap_err)?;
-        let scene_channel = writer.add_channel(su_schema, scene::SCENE_TOPIC, &su.message_encoding, &no_meta).map_err(mcap_err)?;
+        let tf_channel = writer
+            .add_channel(tf_schema, scene::TF_TOPIC, &tf.message_encoding, &no_meta)
+            .map_err(mcap_err)?;
+        let scene_channel = writer
+            .add_channel(
+                su_schema,
+                scene::SCENE_TOPIC,
+                &su.message_encoding,
+                &no_meta,
+            )
+            .map_err(mcap_err)?;
 
         let s = &info.scenario;
         let mut meta = BTreeMap::new();
         meta.insert("run_id".to_string(), info.run_id.clone());
         meta.insert("scenario".to_string(), s.name.clone());
         meta.insert("scenario_file".to_string(), info.scenario_origin.clone());
-        meta.insert("software_version".to_string(), env!("CARGO_PKG_VERSION").to_string());
+        meta.insert(
+            "software_version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        );
         meta.insert("wire_version".to_string(), WIRE_VERSION.to_string());
-        meta.insert("vessel".to_string(), serde_json::to_string(&s.vessel).unwrap_or_default());
-        meta.insert("controller_vessel".to_string(), serde_json::to_string(&s.controller_vessel).unwrap_or_default());
+        meta.insert(
+            "vessel".to_string(),
+            serde_json::to_string(&s.vessel).unwrap_or_default(),
+        );
+        meta.insert(
+            "controller_vessel".to_string(),
+            serde_json::to_string(&s.controller_vessel).unwrap_or_default(),
+        );
         meta.insert("h_s".to_string(), s.h.to_string());
         meta.insert("duration_s".to_string(), s.duration.to_string());
-        meta.insert("frames".to_string(), "NED inside messages; /tf and /scene in ENU (x east, y north, z up)".to_string());
+        meta.insert(
+            "frames".to_string(),
+            "NED inside messages; /tf and /scene in ENU (x east, y north, z up)".to_string(),
+        );
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: RUN_METADATA.to_string(),
@@ -193,12 +223,32 @@ impl McapRecorder {
             bytes_in: 0,
         };
         if let Some(live) = rec.live.as_mut() {
-            live.channel(scene::TF_TOPIC, &tf.message_encoding, &tf.schema_name, &tf.schema_encoding, &tf.schema_data);
-            live.channel(scene::SCENE_TOPIC, &su.message_encoding, &su.schema_name, &su.schema_encoding, &su.schema_data);
+            live.channel(
+                scene::TF_TOPIC,
+                &tf.message_encoding,
+                &tf.schema_name,
+                &tf.schema_encoding,
+                &tf.schema_data,
+            );
+            live.channel(
+                scene::SCENE_TOPIC,
+                &su.message_encoding,
+                &su.schema_name,
+                &su.schema_encoding,
+                &su.schema_data,
+            );
         }
         // Mirror channels exist from the start, so a live client sees them advertised before
         // their first message (the stop channel appears only if a stop is requested).
-        for kind in [Kind::Measurement, Kind::Truth, Kind::Estimate, Kind::Command, Kind::Guidance, Kind::Event, Kind::End] {
+        for kind in [
+            Kind::Measurement,
+            Kind::Truth,
+            Kind::Estimate,
+            Kind::Command,
+            Kind::Guidance,
+            Kind::Event,
+            Kind::End,
+        ] {
             rec.mirror_channel(kind)?;
         }
         let path_msg = scene::path_entity(0.0, path_polyline);
@@ -220,7 +270,13 @@ impl McapRecorder {
         }
     }
 
-    fn write_channel(&mut self, channel_id: u16, log_time: u64, publish_time: u64, data: &[u8]) -> Result<(), RecordError> {
+    fn write_channel(
+        &mut self,
+        channel_id: u16,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
         let seq = self.mirror_seq.entry(channel_id).or_insert(0);
         let header = mcap::records::MessageHeader {
             channel_id,
@@ -249,7 +305,10 @@ impl McapRecorder {
                     "envelope": "postcard, fields in order: wire_version u16 varint, run_id string, seq u64 varint, step u64 varint, t f64 LE, wall_ns u64 varint, body",
                     "body_json_schema": kind.json_schema(),
                 });
-                let name = format!("protocol::Envelope<{}> (wire v{WIRE_VERSION})", kind.type_name());
+                let name = format!(
+                    "protocol::Envelope<{}> (wire v{WIRE_VERSION})",
+                    kind.type_name()
+                );
                 let id = self
                     .writer
                     .add_schema(&name, RAW_SCHEMA_ENCODING, data.to_string().as_bytes())
@@ -272,21 +331,35 @@ impl McapRecorder {
         }
         let schema = kind.json_schema().to_string();
         let name = kind.type_name().replace("::", ".");
-        let schema_id = self.writer.add_schema(&name, "jsonschema", schema.as_bytes()).map_err(self.err())?;
+        let schema_id = self
+            .writer
+            .add_schema(&name, "jsonschema", schema.as_bytes())
+            .map_err(self.err())?;
         let id = self
             .writer
             .add_channel(schema_id, kind.mirror_topic(), "json", &BTreeMap::new())
             .map_err(self.err())?;
         self.channels.mirror.insert(kind, id);
         if let Some(live) = self.live.as_mut() {
-            live.channel(kind.mirror_topic(), "json", &name, "jsonschema", schema.as_bytes());
+            live.channel(
+                kind.mirror_topic(),
+                "json",
+                &name,
+                "jsonschema",
+                schema.as_bytes(),
+            );
         }
         Ok(id)
     }
 
     /// Record one message exactly as it crossed the network on key expression `key`
     /// (`cosim/<run>/<suffix>`), plus its JSON mirror and, for the plant's truth, the scene.
-    pub fn record(&mut self, key: &str, payload: &[u8], received_wall_ns: u64) -> Result<(), RecordError> {
+    pub fn record(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        received_wall_ns: u64,
+    ) -> Result<(), RecordError> {
         self.bytes_in += payload.len() as u64;
         let suffix = key.splitn(3, '/').nth(2).unwrap_or("");
         let Some(kind) = Kind::of_suffix(suffix) else {
@@ -294,7 +367,10 @@ impl McapRecorder {
             let id = match self.channels.raw.get(key) {
                 Some((id, _)) => *id,
                 None => {
-                    let id = self.writer.add_channel(0, key, "", &BTreeMap::new()).map_err(self.err())?;
+                    let id = self
+                        .writer
+                        .add_channel(0, key, "", &BTreeMap::new())
+                        .map_err(self.err())?;
                     self.channels.raw.insert(key.to_string(), (id, Kind::Event));
                     id
                 }
@@ -316,7 +392,9 @@ impl McapRecorder {
                     publish_time,
                 };
                 self.messages += 1;
-                self.writer.write_to_known_channel(&header, payload).map_err(self.err())?;
+                self.writer
+                    .write_to_known_channel(&header, payload)
+                    .map_err(self.err())?;
                 let mirror_id = self.mirror_channel(kind)?;
                 self.write_channel(mirror_id, log_time, publish_time, &d.json)?;
                 self.live_log(kind.mirror_topic(), &d.json, log_time);
@@ -345,7 +423,7 @@ impl McapRecorder {
         let tf_id = self.channels.tf;
         self.write_channel(tf_id, ns(t), env.wall_ns, &tf)?;
         self.live_log(scene::TF_TOPIC, &tf, ns(t));
-        if step % self.scene_every == 0 {
+        if step.is_multiple_of(self.scene_every) {
             let here = [tr.x, tr.y];
             let from = self.trail_last.unwrap_or(here);
             self.trail_last = Some(here);
@@ -360,7 +438,12 @@ impl McapRecorder {
 
     /// Record an event the recorder itself observed (a node joining or leaving, a payload it
     /// could not decode) on `/events`.
-    pub fn note_event(&mut self, kind: EventKind, node: &str, detail: &str) -> Result<(), RecordError> {
+    pub fn note_event(
+        &mut self,
+        kind: EventKind,
+        node: &str,
+        detail: &str,
+    ) -> Result<(), RecordError> {
         let ev = crate::mirror::Stamped {
             step: self.last_step,
             t: self.last_t,

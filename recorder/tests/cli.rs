@@ -1,5 +1,7 @@
 //! The `recorder` binary's command line: help, and clear errors on bad input.
 
+#![allow(clippy::unwrap_used)]
+
 use std::process::Command;
 
 fn recorder() -> Command {
@@ -26,15 +28,26 @@ fn output_file_is_required() {
 
 #[test]
 fn unwritable_output_is_named() {
-    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper-circle.toml");
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/paper-circle.toml"
+    );
     let out = recorder()
-        .args(["--run-id", "cli-rec", "--scenario", scenario, "--out", "/nonexistent-dir/x.mcap"])
+        .args([
+            "--run-id",
+            "cli-rec",
+            "--scenario",
+            scenario,
+            "--out",
+            "/nonexistent-dir/x.mcap",
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8(out.stderr).unwrap();
     assert!(
-        err.starts_with("recorder: error: cannot create /nonexistent-dir/x.mcap:") && err.contains("check that the folder exists"),
+        err.starts_with("recorder: error: cannot create /nonexistent-dir/x.mcap:")
+            && err.contains("check that the folder exists"),
         "{err}"
     );
 }

@@ -1,6 +1,8 @@
 //! Harness for process-level tests: finds the real binaries, gives each test a run id,
 //! free ports and a scratch folder, and puts a timeout around every wait.
 
+#![allow(clippy::unwrap_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -28,17 +30,28 @@ pub fn bin_dir() -> PathBuf {
 /// them because each node crate has an integration test).
 pub fn bin(name: &str) -> PathBuf {
     let p = bin_dir().join(name);
-    assert!(p.is_file(), "{} is missing: run `cargo build --release --workspace`", p.display());
+    assert!(
+        p.is_file(),
+        "{} is missing: run `cargo build --release --workspace`",
+        p.display()
+    );
     p
 }
 
 pub fn scenario(name: &str) -> PathBuf {
-    PathBuf::from(format!("{}/../scenarios/{name}.toml", env!("CARGO_MANIFEST_DIR")))
+    PathBuf::from(format!(
+        "{}/../scenarios/{name}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
 }
 
 /// A unique run id per test.
 pub fn run_id(tag: &str) -> String {
-    format!("t-{tag}-{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::SeqCst))
+    format!(
+        "t-{tag}-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::SeqCst)
+    )
 }
 
 pub fn free_port() -> u16 {
@@ -137,12 +150,20 @@ pub fn summary(path: &Path) -> serde_json::Value {
 /// Processes whose parent is `ppid`: (pid, command name).
 pub fn children_of(ppid: u32) -> Vec<(u32, String)> {
     let mut out = Vec::new();
-    let Ok(dir) = std::fs::read_dir("/proc") else { return out };
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return out;
+    };
     for e in dir.flatten() {
-        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
         // pid (comm) state ppid …
-        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else { continue };
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
         let comm = stat[open + 1..close].to_string();
         let rest: Vec<&str> = stat[close + 2..].split(' ').collect();
         if rest.len() > 1 && rest[1].parse::<u32>().ok() == Some(ppid) && rest[0] != "Z" {

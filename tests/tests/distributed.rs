@@ -1,5 +1,7 @@
 //! Plant, observer and controller as separate processes over zenoh on loopback.
 
+#![allow(clippy::unwrap_used)]
+
 use cosim_tests::*;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -44,12 +46,22 @@ fn distributed_and_in_process_traces_are_byte_identical() {
         run_trace(&args, &a);
         run_trace(&["run", s, "--in-process"], &b);
         let (ta, tb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
-        assert_eq!(ta.iter().filter(|&&c| c == b'\n').count(), 16002, "{name}: header + 16001 rows");
+        assert_eq!(
+            ta.iter().filter(|&&c| c == b'\n').count(),
+            16002,
+            "{name}: header + 16001 rows"
+        );
         assert!(ta == tb, "{name}: distributed and in-process traces differ");
         if name == "paper-circle" {
             let c = dir.path("paper-circle-again.csv");
-            run_trace(&["run", s, "--out", dir.path("again.mcap").to_str().unwrap()], &c);
-            assert!(std::fs::read(&c).unwrap() == ta, "two distributed runs differ");
+            run_trace(
+                &["run", s, "--out", dir.path("again.mcap").to_str().unwrap()],
+                &c,
+            );
+            assert!(
+                std::fs::read(&c).unwrap() == ta,
+                "two distributed runs differ"
+            );
         }
     }
 }
@@ -60,7 +72,13 @@ fn sigint_to_the_launcher_leaves_no_child() {
     let _g = serial();
     let dir = Scratch::new("sigint");
     let mut launcher = cosim()
-        .args(["run", scenario("paper-circle").to_str().unwrap(), "--realtime", "1", "--quiet"])
+        .args([
+            "run",
+            scenario("paper-circle").to_str().unwrap(),
+            "--realtime",
+            "1",
+            "--quiet",
+        ])
         .arg("--out")
         .arg(dir.path("sigint.mcap"))
         .arg("--summary-json")
@@ -75,13 +93,23 @@ fn sigint_to_the_launcher_leaves_no_child() {
     let kids = loop {
         let kids = children_of(launcher.id());
         let names: Vec<&str> = kids.iter().map(|(_, n)| n.as_str()).collect();
-        if ["plant", "observer", "controller", "recorder"].iter().all(|n| names.contains(n)) {
+        if ["plant", "observer", "controller", "recorder"]
+            .iter()
+            .all(|n| names.contains(n))
+        {
             break kids;
         }
-        assert!(start.elapsed() < Duration::from_secs(15), "nodes did not start: {names:?}");
+        assert!(
+            start.elapsed() < Duration::from_secs(15),
+            "nodes did not start: {names:?}"
+        );
         std::thread::sleep(Duration::from_millis(50));
     };
-    assert_eq!(kids.len(), 4, "plant, observer, controller, recorder: {kids:?}");
+    assert_eq!(
+        kids.len(),
+        4,
+        "plant, observer, controller, recorder: {kids:?}"
+    );
     let pids: Vec<u32> = kids.iter().map(|(p, _)| *p).collect();
     let distinct: std::collections::BTreeSet<u32> = pids.iter().copied().collect();
     assert!(distinct.len() == 4 && !distinct.contains(&launcher.id()));
@@ -90,7 +118,10 @@ fn sigint_to_the_launcher_leaves_no_child() {
     let status = wait_timeout(&mut launcher, Duration::from_secs(15));
     assert_eq!(status.code(), Some(130), "a stopped run exits 130");
     for p in pids {
-        assert!(!alive(p), "child {p} still running after the launcher exited");
+        assert!(
+            !alive(p),
+            "child {p} still running after the launcher exited"
+        );
     }
 }
 
@@ -99,7 +130,10 @@ fn sigint_to_the_launcher_leaves_no_child() {
 fn plant_alone_names_the_missing_nodes() {
     let _g = serial();
     let dir = Scratch::new("alone");
-    let s = dir.scenario("paper-circle", &[("peer_timeout = 10.0", "peer_timeout = 5.0")]);
+    let s = dir.scenario(
+        "paper-circle",
+        &[("peer_timeout = 10.0", "peer_timeout = 5.0")],
+    );
     let run = run_id("alone");
     let start = Instant::now();
     let out = output(
@@ -110,8 +144,16 @@ fn plant_alone_names_the_missing_nodes() {
     assert_eq!(out.status.code(), Some(1));
     assert!((4.5..8.0).contains(&took), "gave up after {took:.2} s");
     let err = String::from_utf8(out.stderr).unwrap();
-    assert!(err.contains("timed out after 5.0 s waiting for missing nodes: observer, controller"), "{err}");
-    assert!(err.contains(&format!("cosim/{run}/alive/observer, cosim/{run}/alive/controller")), "{err}");
+    assert!(
+        err.contains("timed out after 5.0 s waiting for missing nodes: observer, controller"),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!(
+            "cosim/{run}/alive/observer, cosim/{run}/alive/controller"
+        )),
+        "{err}"
+    );
     assert_eq!(err.lines().count(), 1, "{err}");
 }
 
@@ -126,33 +168,65 @@ fn nodes_started_by_hand_complete_the_scenario() {
     let listen = format!("tcp/127.0.0.1:{port}");
     let spawn = |name: &str, extra: &[&str]| {
         let mut cmd = Command::new(bin(name));
-        cmd.args(["--run-id", &run]).args(extra).stdin(Stdio::null());
+        cmd.args(["--run-id", &run])
+            .args(extra)
+            .stdin(Stdio::null());
         cmd.spawn().unwrap()
     };
     let circle = scenario("paper-circle");
     let mut plant = spawn(
         "plant",
-        &["--scenario", circle.to_str().unwrap(), "--listen", &listen, "--require", "trace"],
+        &[
+            "--scenario",
+            circle.to_str().unwrap(),
+            "--listen",
+            &listen,
+            "--require",
+            "trace",
+        ],
     );
     let mut observer = spawn("observer", &["--connect", &listen]);
     let mut controller = spawn("controller", &["--connect", &listen]);
     let trace = dir.path("byhand.csv");
     let sink = output(
         cosim()
-            .args(["trace", "--run-id", &run, "--connect", &listen, "--quiet", "--trace"])
+            .args([
+                "trace",
+                "--run-id",
+                &run,
+                "--connect",
+                &listen,
+                "--quiet",
+                "--trace",
+            ])
             .arg(&trace)
             .arg("--summary-json")
             .arg(dir.path("byhand.json")),
         RUN_TIMEOUT,
     );
-    assert_eq!(sink.status.code(), Some(0), "{}", String::from_utf8_lossy(&sink.stderr));
-    for (name, child) in [("plant", &mut plant), ("observer", &mut observer), ("controller", &mut controller)] {
+    assert_eq!(
+        sink.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&sink.stderr)
+    );
+    for (name, child) in [
+        ("plant", &mut plant),
+        ("observer", &mut observer),
+        ("controller", &mut controller),
+    ] {
         let st = wait_timeout(child, Duration::from_secs(20));
         assert_eq!(st.code(), Some(0), "{name} exit status");
     }
     let reference = dir.path("ref.csv");
-    run_trace(&["run", circle.to_str().unwrap(), "--in-process"], &reference);
-    assert!(std::fs::read(&trace).unwrap() == std::fs::read(&reference).unwrap(), "by-hand trace differs from in-process");
+    run_trace(
+        &["run", circle.to_str().unwrap(), "--in-process"],
+        &reference,
+    );
+    assert!(
+        std::fs::read(&trace).unwrap() == std::fs::read(&reference).unwrap(),
+        "by-hand trace differs from in-process"
+    );
     let s = summary(&dir.path("byhand.json"));
     assert_eq!(s["steps"], 16001);
     assert!(s["final_y_bf"].as_f64().unwrap().abs() < 0.1);
@@ -167,7 +241,13 @@ fn realtime_20_takes_40_seconds() {
     let start = Instant::now();
     let out = output(
         cosim()
-            .args(["run", scenario("paper-circle").to_str().unwrap(), "--realtime", "20", "--quiet"])
+            .args([
+                "run",
+                scenario("paper-circle").to_str().unwrap(),
+                "--realtime",
+                "20",
+                "--quiet",
+            ])
             .arg("--out")
             .arg(dir.path("rt.mcap"))
             .arg("--summary-json")
@@ -175,7 +255,12 @@ fn realtime_20_takes_40_seconds() {
         RUN_TIMEOUT,
     );
     let wall = start.elapsed().as_secs_f64();
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!((36.0..44.0).contains(&wall), "RTF 20 run took {wall:.2} s");
     let s = summary(&json);
     let misses = s["deadline_misses"].as_u64().unwrap();
@@ -195,20 +280,43 @@ fn slow_controller_misses_are_counted_and_the_run_finishes() {
     let json = dir.path("slow.json");
     let out = output(
         cosim()
-            .args(["run", s.to_str().unwrap(), "--realtime", "20", "--quiet", "--no-record"])
-            .args(["--debug-controller-delay-ms", "10", "--debug-controller-delay-every", "50"])
+            .args([
+                "run",
+                s.to_str().unwrap(),
+                "--realtime",
+                "20",
+                "--quiet",
+                "--no-record",
+            ])
+            .args([
+                "--debug-controller-delay-ms",
+                "10",
+                "--debug-controller-delay-every",
+                "50",
+            ])
             .arg("--summary-json")
             .arg(&json),
         RUN_TIMEOUT,
     );
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let err = String::from_utf8(out.stderr).unwrap();
     let s = summary(&json);
     let misses = s["deadline_misses"].as_u64().unwrap();
     // 16 delays of 10 ms at a 2.5 ms budget: each costs about 4 steps.
     assert!((16..=120).contains(&misses), "{misses} misses");
-    assert!(err.contains(&format!("deadline_miss {misses}")), "events must match the count: {err}");
-    assert!(err.contains("plant exit status: 0, observer exit status: 0, controller exit status: 0"), "{err}");
+    assert!(
+        err.contains(&format!("deadline_miss {misses}")),
+        "events must match the count: {err}"
+    );
+    assert!(
+        err.contains("plant exit status: 0, observer exit status: 0, controller exit status: 0"),
+        "{err}"
+    );
 }
 
 /// A zenoh client that is not ours (the eclipse-zenoh Python package) subscribes to the
@@ -222,7 +330,16 @@ fn python_zenoh_client_subscribes_to_the_run() {
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let script = format!("{}/../scripts/subscribe.py", env!("CARGO_MANIFEST_DIR"));
     let mut py = Command::new("python3")
-        .args([&script, "--listen", &endpoint, "--key", &format!("cosim/{run}/**"), "--seconds", "60", "--until-end"])
+        .args([
+            &script,
+            "--listen",
+            &endpoint,
+            "--key",
+            &format!("cosim/{run}/**"),
+            "--seconds",
+            "60",
+            "--until-end",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -230,30 +347,64 @@ fn python_zenoh_client_subscribes_to_the_run() {
     // Wait until the subscriber listens.
     let start = Instant::now();
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(start.elapsed() < Duration::from_secs(20), "python subscriber did not start (pip install eclipse-zenoh==1.10.2)");
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "python subscriber did not start (pip install eclipse-zenoh==1.10.2)"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
     let trace = dir.path("py.csv");
     let circle = scenario("paper-circle");
     let out = output(
         cosim()
-            .args(["run", circle.to_str().unwrap(), "--run-id", &run, "--connect", &endpoint, "--quiet", "--no-record", "--trace"])
+            .args([
+                "run",
+                circle.to_str().unwrap(),
+                "--run-id",
+                &run,
+                "--connect",
+                &endpoint,
+                "--quiet",
+                "--no-record",
+                "--trace",
+            ])
             .arg(&trace),
         RUN_TIMEOUT,
     );
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let st = wait_timeout(&mut py, Duration::from_secs(30));
     let mut stdout = String::new();
     std::io::Read::read_to_string(py.stdout.as_mut().unwrap(), &mut stdout).unwrap();
     assert!(st.success(), "python exited with {st}");
-    let counts: serde_json::Value = serde_json::from_str(stdout.trim()).expect("python prints JSON");
-    for key in ["plant/measurement", "plant/truth", "observer/estimate", "controller/command", "controller/guidance", "plant/end"] {
-        let n = counts["counts"][format!("cosim/{run}/{key}")].as_u64().unwrap_or(0);
+    let counts: serde_json::Value =
+        serde_json::from_str(stdout.trim()).expect("python prints JSON");
+    for key in [
+        "plant/measurement",
+        "plant/truth",
+        "observer/estimate",
+        "controller/command",
+        "controller/guidance",
+        "plant/end",
+    ] {
+        let n = counts["counts"][format!("cosim/{run}/{key}")]
+            .as_u64()
+            .unwrap_or(0);
         assert!(n > 0, "python saw no {key}: {counts}");
     }
     // The last measurement it decoded is the one in the trace.
     let text = std::fs::read_to_string(&trace).unwrap();
-    let last: Vec<f64> = text.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    let last: Vec<f64> = text
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
     assert_eq!(counts["last_measurement"]["step"], 16000);
     assert_eq!(counts["last_measurement"]["x"].as_f64().unwrap(), last[1]);
     assert_eq!(counts["last_measurement"]["y"].as_f64().unwrap(), last[2]);

@@ -1,6 +1,8 @@
 //! The recorder: every message into MCAP, a structurally sound file, JSON mirrors that
 //! match their schemas, traces and plots from the log, a killed recorder, the live view.
 
+#![allow(clippy::unwrap_used)]
+
 use cosim_tests::*;
 use std::collections::BTreeMap;
 use std::process::Stdio;
@@ -22,7 +24,8 @@ fn ok(out: &std::process::Output, what: &str) {
 fn record(dir: &Scratch, name: &str, trace: Option<&std::path::Path>) -> std::path::PathBuf {
     let mcap = dir.path(&format!("{name}.mcap"));
     let mut cmd = cosim();
-    cmd.args(["run", scenario(name).to_str().unwrap(), "--quiet", "--out"]).arg(&mcap);
+    cmd.args(["run", scenario(name).to_str().unwrap(), "--quiet", "--out"])
+        .arg(&mcap);
     if let Some(t) = trace {
         cmd.arg("--trace").arg(t);
     }
@@ -43,38 +46,76 @@ fn log_gives_the_same_trace_counts_and_plots() {
         let from_log = dir.path(&format!("{name}-log.csv"));
         let plots = dir.path(&format!("{name}-plots"));
         let out = output(
-            cosim().arg("report").arg(&mcap).arg("--json").arg("--trace").arg(&from_log).arg("--plots").arg(&plots),
+            cosim()
+                .arg("report")
+                .arg(&mcap)
+                .arg("--json")
+                .arg("--trace")
+                .arg(&from_log)
+                .arg("--plots")
+                .arg(&plots),
             RUN_TIMEOUT,
         );
         ok(&out, "cosim report");
         let in_process = dir.path(&format!("{name}-inproc.csv"));
         ok(
             &output(
-                cosim().args(["run", scenario(name).to_str().unwrap(), "--in-process", "--quiet", "--trace"]).arg(&in_process),
+                cosim()
+                    .args([
+                        "run",
+                        scenario(name).to_str().unwrap(),
+                        "--in-process",
+                        "--quiet",
+                        "--trace",
+                    ])
+                    .arg(&in_process),
                 RUN_TIMEOUT,
             ),
             "in-process run",
         );
         let a = std::fs::read(&from_log).unwrap();
-        assert!(a == std::fs::read(&run_trace).unwrap(), "{name}: log trace differs from the run's trace");
-        assert!(a == std::fs::read(&in_process).unwrap(), "{name}: log trace differs from the in-process trace");
+        assert!(
+            a == std::fs::read(&run_trace).unwrap(),
+            "{name}: log trace differs from the run's trace"
+        );
+        assert!(
+            a == std::fs::read(&in_process).unwrap(),
+            "{name}: log trace differs from the in-process trace"
+        );
 
         let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("report JSON");
         assert_eq!(report["finished"], true);
         let topics = report["topics"].as_array().unwrap();
         assert_eq!(topics.len(), 6, "{topics:?}");
         for t in topics {
-            assert_eq!((t["missing"].as_u64(), t["duplicates"].as_u64()), (Some(0), Some(0)), "{t}");
+            assert_eq!(
+                (t["missing"].as_u64(), t["duplicates"].as_u64()),
+                (Some(0), Some(0)),
+                "{t}"
+            );
             let key = t["key"].as_str().unwrap();
-            let expect = if key.ends_with("/plant/end") { 1 } else { 16001 };
+            let expect = if key.ends_with("/plant/end") {
+                1
+            } else {
+                16001
+            };
             assert_eq!(t["received"].as_u64(), Some(expect), "{key}");
         }
         let run = recorder::RecordedRun::open(&mcap).unwrap();
-        assert_eq!(run.end.as_ref().map(|e| e.steps), Some(16001), "steps the plant made");
+        assert_eq!(
+            run.end.as_ref().map(|e| e.steps),
+            Some(16001),
+            "steps the plant made"
+        );
         assert_eq!(run.measurements.len(), 16001);
-        for png in ["track", "errors", "surge", "heading", "current", "thrust", "rudder"] {
+        for png in [
+            "track", "errors", "surge", "heading", "current", "thrust", "rudder",
+        ] {
             let bytes = std::fs::read(plots.join(format!("{png}.png"))).unwrap();
-            assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n") && bytes.len() > 20_000, "{png}.png");
+            assert!(
+                bytes.starts_with(b"\x89PNG\r\n\x1a\n") && bytes.len() > 20_000,
+                "{png}.png"
+            );
         }
     }
 }
@@ -88,14 +129,20 @@ fn mcap_is_structurally_sound_and_mirrors_match_their_schemas() {
     let dir = Scratch::new("struct");
     let mcap = record(&dir, "paper-circle", None);
     let bytes = std::fs::read(&mcap).unwrap();
-    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("a summary section");
     assert!(!summary.chunk_indexes.is_empty(), "chunk indexes");
     let stats = summary.stats.as_ref().expect("statistics");
     assert!(stats.chunk_count as usize == summary.chunk_indexes.len());
     // Every message is reachable through the chunk and message indexes (a chunk holding only
     // schema and channel records has no message index).
     let mut indexed = 0u64;
-    for ci in summary.chunk_indexes.iter().filter(|ci| !ci.message_index_offsets.is_empty()) {
+    for ci in summary
+        .chunk_indexes
+        .iter()
+        .filter(|ci| !ci.message_index_offsets.is_empty())
+    {
         let idx = summary.read_message_indexes(&bytes, ci).unwrap();
         indexed += idx.values().map(|v| v.len() as u64).sum::<u64>();
     }
@@ -107,27 +154,55 @@ fn mcap_is_structurally_sound_and_mirrors_match_their_schemas() {
         *counted.entry(m.channel.id).or_insert(0) += 1;
         if m.channel.message_encoding == "json" {
             let v = validators.entry(m.channel.id).or_insert_with(|| {
-                let schema = m.channel.schema.as_ref().expect("mirror channels have a schema");
+                let schema = m
+                    .channel
+                    .schema
+                    .as_ref()
+                    .expect("mirror channels have a schema");
                 assert_eq!(schema.encoding, "jsonschema");
                 let s: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
                 jsonschema::validator_for(&s).unwrap()
             });
             let value: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
             if let Err(e) = v.validate(&value) {
-                panic!("{} message does not match its schema: {e}: {value}", m.channel.topic);
+                panic!(
+                    "{} message does not match its schema: {e}: {value}",
+                    m.channel.topic
+                );
             }
             mirror_messages += 1;
         }
     }
-    assert_eq!(&counted, &stats.channel_message_counts.iter().map(|(k, v)| (*k, *v)).collect::<BTreeMap<_, _>>());
+    assert_eq!(
+        &counted,
+        &stats
+            .channel_message_counts
+            .iter()
+            .map(|(k, v)| (*k, *v))
+            .collect::<BTreeMap<_, _>>()
+    );
     assert_eq!(stats.message_count, counted.values().sum::<u64>());
-    assert_eq!(indexed, stats.message_count, "messages reachable through the indexes");
+    assert_eq!(
+        indexed, stats.message_count,
+        "messages reachable through the indexes"
+    );
     // Raw and mirror: the same number of messages on each of the six protocol topics.
-    assert!(mirror_messages >= 5 * 16001 + 1, "{mirror_messages} mirror messages");
-    let topics: Vec<&str> = summary.channels.values().map(|c| c.topic.as_str()).collect();
+    assert!(
+        mirror_messages > 5 * 16001,
+        "{mirror_messages} mirror messages"
+    );
+    let topics: Vec<&str> = summary
+        .channels
+        .values()
+        .map(|c| c.topic.as_str())
+        .collect();
     // Every plot of the shipped Foxglove layout names a topic and field of the log.
     let layout: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(format!("{}/../foxglove/cosim-layout.json", env!("CARGO_MANIFEST_DIR"))).unwrap(),
+        &std::fs::read_to_string(format!(
+            "{}/../foxglove/cosim-layout.json",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap(),
     )
     .unwrap();
     let mut plotted = 0;
@@ -135,14 +210,31 @@ fn mcap_is_structurally_sound_and_mirrors_match_their_schemas() {
         for p in panel["paths"].as_array().into_iter().flatten() {
             let path = p["value"].as_str().unwrap();
             let (topic, field) = path.split_once('.').unwrap();
-            let ch = summary.channels.values().find(|c| c.topic == topic).unwrap_or_else(|| panic!("{id}: no channel {topic}"));
-            let schema: serde_json::Value = serde_json::from_slice(&ch.schema.as_ref().unwrap().data).unwrap();
-            assert!(schema["properties"].get(field).is_some(), "{id}: {topic} has no field {field}");
+            let ch = summary
+                .channels
+                .values()
+                .find(|c| c.topic == topic)
+                .unwrap_or_else(|| panic!("{id}: no channel {topic}"));
+            let schema: serde_json::Value =
+                serde_json::from_slice(&ch.schema.as_ref().unwrap().data).unwrap();
+            assert!(
+                schema["properties"].get(field).is_some(),
+                "{id}: {topic} has no field {field}"
+            );
             plotted += 1;
         }
     }
     assert!(plotted >= 10 && layout["configById"].get("3D!scene").is_some());
-    for t in ["/plant/measurement", "/plant/truth", "/observer/estimate", "/controller/command", "/controller/guidance", "/events", "/tf", "/scene"] {
+    for t in [
+        "/plant/measurement",
+        "/plant/truth",
+        "/observer/estimate",
+        "/controller/command",
+        "/controller/guidance",
+        "/events",
+        "/tf",
+        "/scene",
+    ] {
         assert!(topics.contains(&t), "{t} missing from {topics:?}");
     }
 }
@@ -155,7 +247,14 @@ fn killed_recorder_leaves_a_readable_file() {
     let dir = Scratch::new("kill");
     let mcap = dir.path("killed.mcap");
     let mut launcher = cosim()
-        .args(["run", scenario("paper-circle").to_str().unwrap(), "--realtime", "4", "--quiet", "--out"])
+        .args([
+            "run",
+            scenario("paper-circle").to_str().unwrap(),
+            "--realtime",
+            "4",
+            "--quiet",
+            "--out",
+        ])
         .arg(&mcap)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
@@ -164,17 +263,27 @@ fn killed_recorder_leaves_a_readable_file() {
         .unwrap();
     let start = Instant::now();
     let recorder = loop {
-        if let Some((pid, _)) = children_of(launcher.id()).into_iter().find(|(_, n)| n == "recorder") {
+        if let Some((pid, _)) = children_of(launcher.id())
+            .into_iter()
+            .find(|(_, n)| n == "recorder")
+        {
             break pid;
         }
-        assert!(start.elapsed() < Duration::from_secs(15), "no recorder process");
+        assert!(
+            start.elapsed() < Duration::from_secs(15),
+            "no recorder process"
+        );
         std::thread::sleep(Duration::from_millis(50));
     };
     // Two flush intervals (2 s each) of recording.
     std::thread::sleep(Duration::from_secs(7));
     signal(recorder, 9);
     let status = wait_timeout(&mut launcher, Duration::from_secs(60));
-    assert_ne!(status.code(), Some(0), "the run cannot complete without its recorder");
+    assert_ne!(
+        status.code(),
+        Some(0),
+        "the run cannot complete without its recorder"
+    );
 
     let run = recorder::RecordedRun::open(&mcap).unwrap();
     assert!(!run.finished);
@@ -186,8 +295,14 @@ fn killed_recorder_leaves_a_readable_file() {
     let out = output(cosim().arg("report").arg(&mcap), Duration::from_secs(30));
     ok(&out, "report of a killed recording");
     let text = String::from_utf8(out.stdout).unwrap();
-    assert!(text.starts_with(&format!("warning: {} was not finished", mcap.display())), "{text}");
-    assert!(text.contains(&format!("steps {n},")) || text.contains("steps "), "{text}");
+    assert!(
+        text.starts_with(&format!("warning: {} was not finished", mcap.display())),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!("steps {n},")) || text.contains("steps "),
+        "{text}"
+    );
 }
 
 /// The live view speaks Foxglove's WebSocket protocol: channel advertisements and at least
@@ -201,7 +316,16 @@ fn live_view_serves_every_channel() {
     let s = dir.scenario("paper-circle", &[("duration = 800.0", "duration = 60.0")]);
     let port = free_port();
     let mut launcher = cosim()
-        .args(["run", s.to_str().unwrap(), "--realtime", "10", "--quiet", "--live", &port.to_string(), "--out"])
+        .args([
+            "run",
+            s.to_str().unwrap(),
+            "--realtime",
+            "10",
+            "--quiet",
+            "--live",
+            &port.to_string(),
+            "--out",
+        ])
         .arg(dir.path("live.mcap"))
         .stdin(Stdio::null())
         .stdout(Stdio::null())
@@ -213,12 +337,20 @@ fn live_view_serves_every_channel() {
         if let Ok(s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
             break s;
         }
-        assert!(start.elapsed() < Duration::from_secs(20), "live server did not start");
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "live server did not start"
+        );
         std::thread::sleep(Duration::from_millis(50));
     };
-    stream.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    let mut req = format!("ws://127.0.0.1:{port}/").into_client_request().unwrap();
-    req.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    stream
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let mut req = format!("ws://127.0.0.1:{port}/")
+        .into_client_request()
+        .unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
     let (mut ws, _) = tungstenite::client(req, stream).expect("websocket handshake");
     let mut channels: BTreeMap<u64, String> = BTreeMap::new();
     let mut received: BTreeMap<u32, u64> = BTreeMap::new();
@@ -247,16 +379,17 @@ fn live_view_serves_every_channel() {
                     _ => {}
                 }
             }
-            Message::Binary(b) => {
-                // op 1 = message data: u32 subscription id, u64 log time, payload.
-                if b.first() == Some(&1) && b.len() >= 13 {
-                    let sub = u32::from_le_bytes([b[1], b[2], b[3], b[4]]);
-                    *received.entry(sub).or_insert(0) += 1;
-                }
+            // op 1 = message data: u32 subscription id, u64 log time, payload.
+            Message::Binary(b) if b.first() == Some(&1) && b.len() >= 13 => {
+                let sub = u32::from_le_bytes([b[1], b[2], b[3], b[4]]);
+                *received.entry(sub).or_insert(0) += 1;
             }
             _ => {}
         }
-        let all = !channels.is_empty() && channels.keys().all(|id| received.contains_key(&(*id as u32)));
+        let all = !channels.is_empty()
+            && channels
+                .keys()
+                .all(|id| received.contains_key(&(*id as u32)));
         if all && channels.values().any(|t| t == "/plant/end") {
             break;
         }
@@ -264,10 +397,25 @@ fn live_view_serves_every_channel() {
     let _ = wait_timeout(&mut launcher, Duration::from_secs(60));
     assert!(server_info, "no serverInfo");
     let topics: Vec<&String> = channels.values().collect();
-    for t in ["/plant/measurement", "/plant/truth", "/observer/estimate", "/controller/command", "/controller/guidance", "/tf", "/scene", "/plant/end"] {
-        assert!(topics.iter().any(|x| x.as_str() == t), "{t} not advertised: {topics:?}");
+    for t in [
+        "/plant/measurement",
+        "/plant/truth",
+        "/observer/estimate",
+        "/controller/command",
+        "/controller/guidance",
+        "/tf",
+        "/scene",
+        "/plant/end",
+    ] {
+        assert!(
+            topics.iter().any(|x| x.as_str() == t),
+            "{t} not advertised: {topics:?}"
+        );
     }
     for (id, topic) in &channels {
-        assert!(received.get(&(*id as u32)).copied().unwrap_or(0) > 0, "no message on {topic}");
+        assert!(
+            received.get(&(*id as u32)).copied().unwrap_or(0) > 0,
+            "no message on {topic}"
+        );
     }
 }
