@@ -133,22 +133,34 @@ fn main() -> Result<()> {
         cosim::distributed::node_binary(&bin_dir(), n)?;
     }
     let (rt_per_s, p50) = ping()?;
-    let (steps, stepping, total) = lockstep(None)?;
-    let steps_per_s = steps as f64 / stepping;
+    // Runs with and without the recorder alternate, three each, and the medians are
+    // compared: single runs on a shared 2-core machine vary by ±10 %.
     let mcap = std::env::temp_dir().join(format!("cosim-bench-{}.mcap", std::process::id()));
-    let (rsteps, rstepping, rtotal) = lockstep(Some(mcap.clone()))?;
-    let size = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
-    let _ = std::fs::remove_file(&mcap);
+    let (mut plain, mut recorded) = (Vec::new(), Vec::new());
+    let mut size = 0;
+    for _ in 0..3 {
+        plain.push(lockstep(None)?);
+        recorded.push(lockstep(Some(mcap.clone()))?);
+        size = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
+        let _ = std::fs::remove_file(&mcap);
+    }
+    let median = |runs: &mut Vec<(u64, f64, f64)>| {
+        runs.sort_by(|a, b| (a.0 as f64 / a.1).total_cmp(&(b.0 as f64 / b.1)));
+        runs[runs.len() / 2]
+    };
+    let (steps, stepping, total) = median(&mut plain);
+    let steps_per_s = steps as f64 / stepping;
+    let (rsteps, rstepping, rtotal) = median(&mut recorded);
     let rsteps_per_s = rsteps as f64 / rstepping;
     println!("| measurement | value |");
     println!("|---|---:|");
     println!("| zenoh ping-pong, 2 processes ({ROUND_TRIPS} round trips) | {rt_per_s:.0} round trips/s (p50 {p50:.0} µs) |");
-    println!("| lockstep paper circle, 3 node processes + launcher | {steps_per_s:.0} steps/s ({steps} steps in {stepping:.2} s; {total:.2} s with start-up) |");
+    println!("| lockstep paper circle, 3 node processes + launcher (median of 3) | {steps_per_s:.0} steps/s ({steps} steps in {stepping:.2} s; {total:.2} s with start-up) |");
     println!(
         "| ratio lockstep / ping-pong | {:.2} (target ≥ 0.5) |",
         steps_per_s / rt_per_s
     );
-    println!("| lockstep paper circle with the recorder | {rsteps_per_s:.0} steps/s ({rsteps} steps in {rstepping:.2} s; {rtotal:.2} s with start-up; {:.1} MB MCAP) |", size as f64 / 1e6);
+    println!("| lockstep paper circle with the recorder (median of 3) | {rsteps_per_s:.0} steps/s ({rsteps} steps in {rstepping:.2} s; {rtotal:.2} s with start-up; {:.1} MB MCAP) |", size as f64 / 1e6);
     println!(
         "| slow-down by the recorder | {:+.1} % (target ≤ 10 %) |",
         100.0 * (steps_per_s / rsteps_per_s - 1.0)

@@ -177,11 +177,19 @@ fn run(args: Args) -> Result<ExitCode> {
     let missing: u64 = stats.values().map(|s| s.missing).sum();
     let dups: u64 = stats.values().map(|s| s.duplicates).sum();
     let received: u64 = stats.values().map(|s| s.received).sum();
+    let peak_rss_kib = std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<u64>().ok()))
+        });
     eprintln!(
-        "recorder: {} messages on {} key expressions into {} ({missing} missing, {dups} duplicates)",
+        "recorder: {} messages on {} key expressions into {} ({missing} missing, {dups} duplicates){}",
         received,
         stats.len(),
-        args.out.display()
+        args.out.display(),
+        peak_rss_kib.map(|k| format!("; peak RSS {:.1} MiB", k as f64 / 1024.0)).unwrap_or_default()
     );
     outcome
 }
