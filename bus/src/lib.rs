@@ -82,6 +82,21 @@ pub enum Incoming {
     Liveliness { key: String, alive: bool },
 }
 
+/// A node binary's exit code from its `run()`: on failure, one line `<node>: error: …`
+/// (the error and its causes) on stderr and exit code 1.
+pub fn exit_code(
+    node: &str,
+    result: anyhow::Result<std::process::ExitCode>,
+) -> std::process::ExitCode {
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("{node}: error: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
+
 /// Wall clock in ns since the Unix epoch.
 pub fn wall_ns() -> u64 {
     SystemTime::now()

@@ -31,13 +31,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("controller: error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    bus::exit_code("controller", run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<ExitCode> {

@@ -184,13 +184,7 @@ fn run_scenario(args: &RunArgs) -> Result<ExitCode> {
         anyhow::bail!("--realtime paces the distributed run; drop --in-process or --realtime");
     }
     let start = Instant::now();
-    let mut trace = match &args.trace {
-        Some(p) => Some(
-            TraceWriter::create(p)
-                .with_context(|| format!("cannot write the trace {}", p.display()))?,
-        ),
-        None => None,
-    };
+    let mut trace = open_trace(args.trace.as_deref())?;
     let mut summary = SummaryBuilder::new(&s, "in-process");
     let mut progress = Progress::new(s.duration, args.quiet);
     let mut io_error = None;
@@ -297,13 +291,7 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
     for n in needed {
         distributed::node_binary(&opts.bin_dir, n)?;
     }
-    let mut trace = match &args.trace {
-        Some(p) => Some(
-            TraceWriter::create(p)
-                .with_context(|| format!("cannot write the trace {}", p.display()))?,
-        ),
-        None => None,
-    };
+    let mut trace = open_trace(args.trace.as_deref())?;
     let start = Instant::now();
     let outcome = match distributed::run(s, &text, &opts) {
         Ok(o) => o,
@@ -315,7 +303,7 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         }
     };
     let wall = start.elapsed().as_secs_f64();
-    let mut summary = SummaryBuilder::new(
+    let summary = SummaryBuilder::new(
         s,
         if args.realtime.is_some() {
             "distributed-realtime"
@@ -323,14 +311,8 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
             "distributed-lockstep"
         },
     );
-    for r in &outcome.records {
-        summary.add(r);
-        if let Some(t) = trace.as_mut() {
-            t.write(r).context("cannot write the trace")?;
-        }
-    }
     let misses = outcome.end.as_ref().map(|e| e.deadline_misses).unwrap_or(0);
-    let summary = summary.finish(wall, misses);
+    let summary = add_records(summary, &outcome.records, &mut trace, wall, misses)?;
     let statuses: Vec<String> = outcome
         .children
         .iter()
@@ -373,12 +355,15 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
 
 fn report(args: &ReportArgs) -> Result<ExitCode> {
     let (report, scenario, records, run) = cosim::report::build(&args.file)?;
-    if let Some(p) = &args.trace {
-        let mut t = TraceWriter::create(p)
-            .with_context(|| format!("cannot write the trace {}", p.display()))?;
-        for r in &records {
-            t.write(r).context("cannot write the trace")?;
-        }
+    let mut trace = open_trace(args.trace.as_deref())?;
+    add_records(
+        SummaryBuilder::new(&scenario, "recorded"),
+        &records,
+        &mut trace,
+        0.0,
+        0,
+    )?;
+    if let Some(t) = trace {
         t.finish().context("cannot finish the trace")?;
     }
     if let Some(dir) = &args.plots {
@@ -405,24 +390,38 @@ fn trace_only(args: &TraceArgs) -> Result<ExitCode> {
     let start = Instant::now();
     let (s, outcome) =
         cosim::distributed::sink_only(scenario.as_ref(), &run_id, &args.zenoh, args.quiet)?;
-    let mut trace = match &args.trace {
-        Some(p) => Some(
-            TraceWriter::create(p)
-                .with_context(|| format!("cannot write the trace {}", p.display()))?,
-        ),
-        None => None,
-    };
-    let mut summary = SummaryBuilder::new(&s, "distributed-trace-sink");
-    for r in &outcome.records {
+    let mut trace = open_trace(args.trace.as_deref())?;
+    let summary = SummaryBuilder::new(&s, "distributed-trace-sink");
+    let misses = outcome.end.as_ref().map(|e| e.deadline_misses).unwrap_or(0);
+    let wall = start.elapsed().as_secs_f64();
+    let summary = add_records(summary, &outcome.records, &mut trace, wall, misses)?;
+    finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Start a trace file (written under a temporary name until it is finished).
+fn open_trace(path: Option<&std::path::Path>) -> Result<Option<TraceWriter>> {
+    path.map(|p| {
+        TraceWriter::create(p).with_context(|| format!("cannot write the trace {}", p.display()))
+    })
+    .transpose()
+}
+
+/// Feed records to the summary and the trace.
+fn add_records(
+    mut summary: SummaryBuilder,
+    records: &[cosim::record::StepRecord],
+    trace: &mut Option<TraceWriter>,
+    wall_s: f64,
+    deadline_misses: u64,
+) -> Result<Summary> {
+    for r in records {
         summary.add(r);
         if let Some(t) = trace.as_mut() {
             t.write(r).context("cannot write the trace")?;
         }
     }
-    let misses = outcome.end.as_ref().map(|e| e.deadline_misses).unwrap_or(0);
-    let summary = summary.finish(start.elapsed().as_secs_f64(), misses);
-    finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
-    Ok(ExitCode::SUCCESS)
+    Ok(summary.finish(wall_s, deadline_misses))
 }
 
 fn finish_outputs(

@@ -24,13 +24,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("observer: error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    bus::exit_code("observer", run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<ExitCode> {

@@ -70,14 +70,14 @@ impl Plant {
 
     /// Ground truth now, with the actuators applied over the last interval.
     pub fn truth(&self) -> Truth {
-        let s = &self.state;
+        let m = self.measurement();
         Truth {
-            x: s[0],
-            y: s[1],
-            psi: s[2],
-            u_r: s[3],
-            v_r: s[4],
-            r: s[5],
+            x: m.x,
+            y: m.y,
+            psi: m.psi,
+            u_r: m.u_r,
+            v_r: m.v_r,
+            r: m.r,
             current_x: self.current_x,
             current_y: self.current_y,
             thrust: self.applied.0,

@@ -36,13 +36,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("plant: error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    bus::exit_code("plant", run(Args::parse()))
 }
 
 /// What ended the wait for a command.

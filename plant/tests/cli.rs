@@ -1,59 +1,20 @@
 //! The `plant` binary's command line: help, and clear errors on bad input.
 
-#![allow(clippy::unwrap_used)]
+use cosim_tests::node_cli;
 
-use std::process::Command;
-
-fn plant() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_plant"))
-}
+const BIN: &str = env!("CARGO_BIN_EXE_plant");
 
 #[test]
-fn help_lists_the_zenoh_options() {
-    let out = plant().arg("--help").output().unwrap();
-    assert_eq!(out.status.code(), Some(0));
-    let text = String::from_utf8(out.stdout).unwrap();
-    for flag in [
-        "--run-id",
-        "--scenario",
-        "--connect",
-        "--listen",
-        "--zenoh-config",
-        "--multicast-scouting",
-    ] {
-        assert!(text.contains(flag), "{flag} missing from:\n{text}");
-    }
+fn help_lists_the_node_options() {
+    node_cli::help_lists(BIN, node_cli::NODE_FLAGS);
 }
 
 #[test]
 fn bad_run_id_is_named() {
-    let out = plant()
-        .args(["--run-id", "a/b", "--scenario", "x.toml"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8(out.stderr).unwrap();
-    assert_eq!(
-        err.trim_end(),
-        "plant: error: run id \"a/b\" is not usable: use 1 to 64 characters from A-Z a-z 0-9 _ -"
-    );
+    node_cli::bad_run_id(BIN, "plant", &[]);
 }
 
 #[test]
 fn missing_scenario_file_is_named() {
-    let out = plant()
-        .args([
-            "--run-id",
-            "cli-missing",
-            "--scenario",
-            "/nonexistent/s.toml",
-        ])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8(out.stderr).unwrap();
-    assert!(
-        err.starts_with("plant: error: /nonexistent/s.toml: cannot read the scenario file"),
-        "{err}"
-    );
+    node_cli::missing_scenario(BIN, "plant", &[]);
 }

@@ -44,13 +44,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("recorder: error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    bus::exit_code("recorder", run(Args::parse()))
 }
 
 fn run(args: Args) -> Result<ExitCode> {
@@ -180,9 +174,11 @@ fn run(args: Args) -> Result<ExitCode> {
     let peak_rss_kib = std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<u64>().ok()))
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|v| v.parse::<u64>().ok())
+            })
         });
     eprintln!(
         "recorder: {} messages on {} key expressions into {} ({missing} missing, {dups} duplicates){}",

@@ -86,22 +86,26 @@ pub fn vessel_transform(t: f64, x: f64, y: f64, psi: f64) -> Vec<u8> {
     })
 }
 
+fn identity() -> Option<Pose> {
+    Some(Pose {
+        position: Some(Vector3 {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+        }),
+        orientation: Some(Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }),
+    })
+}
+
 fn line(points: &[[f64; 2]], thickness: f64, c: Option<Color>) -> LinePrimitive {
     LinePrimitive {
         r#type: 0, // LINE_STRIP
-        pose: Some(Pose {
-            position: Some(Vector3 {
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-            }),
-            orientation: Some(Quaternion {
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-                w: 1.0,
-            }),
-        }),
+        pose: identity(),
         thickness,
         scale_invariant: true,
         points: points.iter().map(|p| point(p[0], p[1])).collect(),
@@ -128,19 +132,7 @@ pub fn path_entity(t: f64, polyline: &[[f64; 2]]) -> Vec<u8> {
 /// entity `trail-<n>` from the previous sample to this one (entities without a lifetime stay,
 /// so each update is small and the trail is complete).
 pub fn vessel_and_trail(t: f64, n: usize, from: [f64; 2], to: [f64; 2]) -> Vec<u8> {
-    let identity = Some(Pose {
-        position: Some(Vector3 {
-            x: 0.0,
-            y: 0.0,
-            z: 0.0,
-        }),
-        orientation: Some(Quaternion {
-            x: 0.0,
-            y: 0.0,
-            z: 0.0,
-            w: 1.0,
-        }),
-    });
+    let identity = identity();
     encode(&SceneUpdate {
         deletions: Vec::new(),
         entities: vec![

@@ -4,18 +4,22 @@
 
 use std::process::Command;
 
+const BIN: &str = env!("CARGO_BIN_EXE_recorder");
+
 fn recorder() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_recorder"))
+    Command::new(BIN)
 }
 
 #[test]
 fn help_lists_the_output_and_live_options() {
-    let out = recorder().arg("--help").output().unwrap();
-    assert_eq!(out.status.code(), Some(0));
-    let text = String::from_utf8(out.stdout).unwrap();
-    for flag in ["--out", "--live", "--run-id", "--connect", "--zenoh-config"] {
-        assert!(text.contains(flag), "{flag} missing from:\n{text}");
-    }
+    cosim_tests::node_cli::help_lists(BIN, cosim_tests::node_cli::NODE_FLAGS);
+    cosim_tests::node_cli::help_lists(BIN, &["--out", "--live"]);
+}
+
+#[test]
+fn bad_run_id_is_named() {
+    cosim_tests::node_cli::bad_run_id(BIN, "recorder", &["--out", "x.mcap"]);
+    cosim_tests::node_cli::missing_scenario(BIN, "recorder", &["--out", "x.mcap"]);
 }
 
 #[test]

@@ -136,6 +136,17 @@ pub fn output(cmd: &mut Command, timeout: Duration) -> Output {
     }
 }
 
+/// Assert a process exited 0, showing its output otherwise.
+pub fn assert_ok(out: &Output, what: &str) {
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{what} failed: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// `cosim` command.
 pub fn cosim() -> Command {
     Command::new(bin("cosim"))
@@ -192,4 +203,71 @@ pub fn signal(pid: u32, sig: i32) {
         .status()
         .expect("kill");
     assert!(st.success());
+}
+
+/// Command-line checks every node binary passes (called from each node crate's
+/// `tests/cli.rs`, which is also what makes `cargo test` build that binary).
+pub mod node_cli {
+    use std::process::Command;
+
+    /// Options every node takes.
+    pub const NODE_FLAGS: &[&str] = &[
+        "--run-id",
+        "--scenario",
+        "--connect",
+        "--listen",
+        "--zenoh-config",
+        "--multicast-scouting",
+    ];
+
+    /// `--help` exits 0 and lists `flags`.
+    pub fn help_lists(bin: &str, flags: &[&str]) {
+        let out = Command::new(bin)
+            .arg("--help")
+            .output()
+            .expect("run --help");
+        assert_eq!(out.status.code(), Some(0));
+        let text = String::from_utf8_lossy(&out.stdout);
+        for flag in flags {
+            assert!(text.contains(flag), "{flag} missing from:\n{text}");
+        }
+    }
+
+    /// A run id that is not one key-expression chunk is refused with one line (`extra`:
+    /// arguments the node requires besides these).
+    pub fn bad_run_id(bin: &str, node: &str, extra: &[&str]) {
+        let out = Command::new(bin)
+            .args(["--run-id", "a/b", "--scenario", "x.toml"])
+            .args(extra)
+            .output()
+            .expect("run");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert_eq!(
+            err.trim_end(),
+            format!("{node}: error: run id \"a/b\" is not usable: use 1 to 64 characters from A-Z a-z 0-9 _ -")
+        );
+    }
+
+    /// A scenario file that does not exist is named.
+    pub fn missing_scenario(bin: &str, node: &str, extra: &[&str]) {
+        let out = Command::new(bin)
+            .args([
+                "--run-id",
+                "cli-missing",
+                "--scenario",
+                "/nonexistent/s.toml",
+            ])
+            .args(extra)
+            .output()
+            .expect("run");
+        assert_eq!(out.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.starts_with(&format!(
+                "{node}: error: /nonexistent/s.toml: cannot read the scenario file"
+            )),
+            "{err}"
+        );
+    }
 }

@@ -13,12 +13,7 @@ fn run_trace(args: &[&str], trace: &std::path::Path) -> std::process::Output {
         cosim().args(args).arg("--trace").arg(trace).arg("--quiet"),
         RUN_TIMEOUT,
     );
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "cosim {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, &format!("cosim {args:?}"));
     out
 }
 
@@ -204,12 +199,7 @@ fn nodes_started_by_hand_complete_the_scenario() {
             .arg(dir.path("byhand.json")),
         RUN_TIMEOUT,
     );
-    assert_eq!(
-        sink.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&sink.stderr)
-    );
+    assert_ok(&sink, "cosim trace");
     for (name, child) in [
         ("plant", &mut plant),
         ("observer", &mut observer),
@@ -255,12 +245,7 @@ fn realtime_20_takes_40_seconds() {
         RUN_TIMEOUT,
     );
     let wall = start.elapsed().as_secs_f64();
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "cosim run");
     assert!((36.0..44.0).contains(&wall), "RTF 20 run took {wall:.2} s");
     let s = summary(&json);
     let misses = s["deadline_misses"].as_u64().unwrap();
@@ -298,12 +283,7 @@ fn slow_controller_misses_are_counted_and_the_run_finishes() {
             .arg(&json),
         RUN_TIMEOUT,
     );
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "cosim run");
     let err = String::from_utf8(out.stderr).unwrap();
     let s = summary(&json);
     let misses = s["deadline_misses"].as_u64().unwrap();
@@ -371,12 +351,7 @@ fn python_zenoh_client_subscribes_to_the_run() {
             .arg(&trace),
         RUN_TIMEOUT,
     );
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "cosim run");
     let st = wait_timeout(&mut py, Duration::from_secs(30));
     let mut stdout = String::new();
     std::io::Read::read_to_string(py.stdout.as_mut().unwrap(), &mut stdout).unwrap();

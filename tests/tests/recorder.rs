@@ -10,16 +10,6 @@ use std::time::{Duration, Instant};
 
 const RUN_TIMEOUT: Duration = Duration::from_secs(120);
 
-fn ok(out: &std::process::Output, what: &str) {
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{what} failed: {}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
 /// Run a scenario distributed with the recorder; returns the MCAP path.
 fn record(dir: &Scratch, name: &str, trace: Option<&std::path::Path>) -> std::path::PathBuf {
     let mcap = dir.path(&format!("{name}.mcap"));
@@ -29,7 +19,7 @@ fn record(dir: &Scratch, name: &str, trace: Option<&std::path::Path>) -> std::pa
     if let Some(t) = trace {
         cmd.arg("--trace").arg(t);
     }
-    ok(&output(&mut cmd, RUN_TIMEOUT), "cosim run");
+    assert_ok(&output(&mut cmd, RUN_TIMEOUT), "cosim run");
     mcap
 }
 
@@ -56,9 +46,9 @@ fn log_gives_the_same_trace_counts_and_plots() {
                 .arg(&plots),
             RUN_TIMEOUT,
         );
-        ok(&out, "cosim report");
+        assert_ok(&out, "cosim report");
         let in_process = dir.path(&format!("{name}-inproc.csv"));
-        ok(
+        assert_ok(
             &output(
                 cosim()
                     .args([
@@ -293,7 +283,7 @@ fn killed_recorder_leaves_a_readable_file() {
         assert_eq!(m.step, i as u64, "measurements are contiguous from step 0");
     }
     let out = output(cosim().arg("report").arg(&mcap), Duration::from_secs(30));
-    ok(&out, "report of a killed recording");
+    assert_ok(&out, "report of a killed recording");
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(
         text.starts_with(&format!("warning: {} was not finished", mcap.display())),
