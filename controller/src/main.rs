@@ -143,8 +143,9 @@ fn run(args: Args) -> Result<ExitCode> {
         if args.debug_delay_ms > 0.0 && k % args.debug_delay_every.max(1) == 0 {
             std::thread::sleep(Duration::from_secs_f64(args.debug_delay_ms / 1000.0));
         }
-        bus.publish(Topic::Guidance, k, t, &guidance)?;
+        // Command first: the plant waits for it.
         bus.publish(Topic::Command, k, t, &command)?;
+        bus.publish(Topic::Guidance, k, t, &guidance)?;
         next = k + 1;
         measurements = measurements.split_off(&next);
         estimates = estimates.split_off(&next);

@@ -75,6 +75,20 @@ pub fn default_bin_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("."))
 }
 
+/// `plant: exit status: 0, …` for an error message.
+pub fn status_report(statuses: &[(Node, Option<ExitStatus>)]) -> String {
+    statuses
+        .iter()
+        .map(|(n, s)| {
+            format!(
+                "{n}: {}",
+                s.map(|s| s.to_string()).unwrap_or_else(|| "killed".into())
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// Is a program on the PATH?
 fn which(program: &str) -> bool {
     std::env::var_os("PATH")
@@ -92,7 +106,7 @@ impl Children {
         // on a small machine it takes the idle time rather than the loop's.
         let mut cmd = if node == Node::Recorder && which("nice") {
             let mut c = std::process::Command::new("nice");
-            c.arg("-n").arg("10").arg(binary);
+            c.arg("-n").arg("19").arg(binary);
             c
         } else {
             std::process::Command::new(binary)
@@ -339,7 +353,11 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
         // The recorder subscribed like any other node: its file is what crossed the network.
         let recorded = recorder::RecordedRun::open(path)?;
         if !recorded.finished {
-            bail!("the recorder did not finish {}", path.display());
+            bail!(
+                "the recorder did not finish {}: the run failed ({}); `cosim report` reads what it wrote",
+                path.display(),
+                status_report(&outcome.children)
+            );
         }
         outcome.records = crate::record::records_from_log(&recorded);
         outcome.plant_saturated_steps = recorded
@@ -517,16 +535,7 @@ fn collect(
     let statuses = children.statuses();
     bus.close();
     if let Some(f) = failure {
-        let report: Vec<String> = statuses
-            .iter()
-            .map(|(n, s)| {
-                format!(
-                    "{n}: {}",
-                    s.map(|s| s.to_string()).unwrap_or_else(|| "killed".into())
-                )
-            })
-            .collect();
-        bail!("{f} ({})", report.join(", "));
+        bail!("{f} ({})", status_report(&statuses));
     }
     let interrupted = stop_sent.is_some()
         || sink

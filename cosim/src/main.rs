@@ -313,17 +313,11 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
     );
     let misses = outcome.end.as_ref().map(|e| e.deadline_misses).unwrap_or(0);
     let summary = add_records(summary, &outcome.records, &mut trace, wall, misses)?;
-    let statuses: Vec<String> = outcome
-        .children
-        .iter()
-        .map(|(n, st)| {
-            format!(
-                "{n} {}",
-                st.map(|s| s.to_string()).unwrap_or_else(|| "killed".into())
-            )
-        })
-        .collect();
-    eprintln!("run {}: {}", opts.run_id, statuses.join(", "));
+    eprintln!(
+        "run {}: {}",
+        opts.run_id,
+        distributed::status_report(&outcome.children)
+    );
     if !outcome.events.is_empty() {
         let ev: Vec<String> = outcome
             .events

@@ -162,9 +162,10 @@ fn run(args: Args) -> Result<ExitCode> {
     let mut outcome = Ok(());
     for k in 0..=n {
         let t = k as f64 * h;
-        lp.bus.publish(Topic::Truth, k, t, &plant.truth())?;
+        // Measurement first: it is on the critical path of the step.
         lp.bus
             .publish(Topic::Measurement, k, t, &plant.measurement())?;
+        lp.bus.publish(Topic::Truth, k, t, &plant.truth())?;
         published += 1;
         if k == n {
             break;

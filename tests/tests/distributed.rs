@@ -294,7 +294,7 @@ fn slow_controller_misses_are_counted_and_the_run_finishes() {
         "events must match the count: {err}"
     );
     assert!(
-        err.contains("plant exit status: 0, observer exit status: 0, controller exit status: 0"),
+        err.contains("plant: exit status: 0, observer: exit status: 0, controller: exit status: 0"),
         "{err}"
     );
 }

@@ -267,13 +267,29 @@ fn killed_recorder_leaves_a_readable_file() {
     };
     // Two flush intervals (2 s each) of recording.
     std::thread::sleep(Duration::from_secs(7));
+    let others: Vec<u32> = children_of(launcher.id())
+        .into_iter()
+        .map(|(p, _)| p)
+        .collect();
     signal(recorder, 9);
+    // A required node died: the plant stops the run, every other node exits, the launcher
+    // fails with the reason.
     let status = wait_timeout(&mut launcher, Duration::from_secs(60));
     assert_ne!(
         status.code(),
         Some(0),
         "the run cannot complete without its recorder"
     );
+    let mut err = String::new();
+    std::io::Read::read_to_string(launcher.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert!(
+        err.contains("plant: error: recorder left the run at step"),
+        "{err}"
+    );
+    assert!(err.contains("(recorder: signal: 9"), "{err}");
+    for p in others {
+        assert!(!alive(p), "child {p} outlived the launcher");
+    }
 
     let run = recorder::RecordedRun::open(&mcap).unwrap();
     assert!(!run.finished);
