@@ -42,6 +42,14 @@ fn current_error(s: &Scenario, r: &StepRecord) -> f64 {
     (r.estimate.vx_hat - s.current_x).hypot(r.estimate.vy_hat - s.current_y)
 }
 
+/// max |u_r − U_rd| after t = 100 s, m/s.
+fn max_u_r_error_after_100s(rows: &[StepRecord]) -> f64 {
+    rows.iter()
+        .filter(|r| r.t > 100.0)
+        .map(|r| (r.measurement.u_r - 5.0).abs())
+        .fold(0.0, f64::max)
+}
+
 fn no_saturation(rows: &[StepRecord]) {
     let n = rows
         .iter()
@@ -69,11 +77,7 @@ fn paper_line_meets_the_acceptance_numbers() {
         "x_b/f(800) = {}",
         end.guidance.x_bf
     );
-    let u_err = rows
-        .iter()
-        .filter(|r| r.t > 100.0)
-        .map(|r| (r.measurement.u_r - 5.0).abs())
-        .fold(0.0, f64::max);
+    let u_err = max_u_r_error_after_100s(&rows);
     assert!(u_err < 0.01, "max |u_r − 5| after 100 s = {u_err}");
     assert!(
         current_error(&s, end) < 0.02,
@@ -107,11 +111,7 @@ fn paper_circle_meets_the_acceptance_numbers() {
         "|V̂ − V_c| = {}",
         current_error(&s, end)
     );
-    let u_err = rows
-        .iter()
-        .filter(|r| r.t > 100.0)
-        .map(|r| (r.measurement.u_r - 5.0).abs())
-        .fold(0.0, f64::max);
+    let u_err = max_u_r_error_after_100s(&rows);
     assert!(u_err < 0.01, "max |u_r − 5| after 100 s = {u_err}");
     no_saturation(&rows);
 }

@@ -22,6 +22,9 @@ use std::fmt;
 /// First chunk of every key expression.
 pub const ROOT: &str = "cosim";
 
+/// Chunk under which every node publishes its events (`cosim/<run>/events/<node>`).
+pub const EVENTS: &str = "events";
+
 /// A data topic of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Topic {
@@ -140,12 +143,12 @@ impl RunId {
 
     /// `cosim/<run>/events/<node>`.
     pub fn events(&self, node: Node) -> String {
-        format!("{ROOT}/{}/events/{node}", self.0)
+        format!("{ROOT}/{}/{EVENTS}/{node}", self.0)
     }
 
     /// `cosim/<run>/events/*`.
     pub fn all_events(&self) -> String {
-        format!("{ROOT}/{}/events/*", self.0)
+        format!("{ROOT}/{}/{EVENTS}/*", self.0)
     }
 
     /// `cosim/<run>/scenario` (queryable).

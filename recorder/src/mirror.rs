@@ -1,6 +1,7 @@
 //! JSON mirrors of the postcard channels, for Foxglove (which cannot decode postcard), with
 //! JSON schemas generated from the protocol types.
 
+use protocol::Topic;
 use protocol::{
     decode_envelope, Command, EndOfRun, Estimate, Event, Guidance, Measurement, StopRequest, Truth,
 };
@@ -32,19 +33,32 @@ pub enum Kind {
 }
 
 impl Kind {
-    /// Classify a key suffix (after `cosim/<run>/`).
+    /// The kind of a data topic.
+    pub fn of_topic(topic: Topic) -> Kind {
+        match topic {
+            Topic::Measurement => Kind::Measurement,
+            Topic::Truth => Kind::Truth,
+            Topic::End => Kind::End,
+            Topic::Estimate => Kind::Estimate,
+            Topic::Command => Kind::Command,
+            Topic::Guidance => Kind::Guidance,
+            Topic::Stop => Kind::Stop,
+        }
+    }
+
+    /// Classify a key suffix (after `cosim/<run>/`), using the key expressions of
+    /// `protocol::keys`.
     pub fn of_suffix(suffix: &str) -> Option<Kind> {
-        Some(match suffix {
-            "plant/measurement" => Kind::Measurement,
-            "plant/truth" => Kind::Truth,
-            "plant/end" => Kind::End,
-            "observer/estimate" => Kind::Estimate,
-            "controller/command" => Kind::Command,
-            "controller/guidance" => Kind::Guidance,
-            "launcher/stop" => Kind::Stop,
-            s if s.starts_with("events/") => Kind::Event,
-            _ => return None,
-        })
+        if suffix
+            .strip_prefix(protocol::keys::EVENTS)
+            .is_some_and(|rest| rest.starts_with('/'))
+        {
+            return Some(Kind::Event);
+        }
+        Topic::ALL
+            .into_iter()
+            .find(|t| t.suffix() == suffix)
+            .map(Kind::of_topic)
     }
 
     /// Foxglove mirror topic.

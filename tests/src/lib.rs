@@ -184,6 +184,22 @@ pub fn children_of(ppid: u32) -> Vec<(u32, String)> {
     out
 }
 
+/// Wait until `ppid` has children with all of `names`; returns all its children.
+pub fn wait_for_children(ppid: u32, names: &[&str], timeout: Duration) -> Vec<(u32, String)> {
+    let start = Instant::now();
+    loop {
+        let kids = children_of(ppid);
+        if names.iter().all(|n| kids.iter().any(|(_, k)| k == n)) {
+            return kids;
+        }
+        assert!(
+            start.elapsed() < timeout,
+            "children {names:?} of {ppid} did not start: {kids:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 /// Is a process alive (and not a zombie)?
 pub fn alive(pid: u32) -> bool {
     match std::fs::read_to_string(format!("/proc/{pid}/stat")) {

@@ -84,22 +84,11 @@ fn sigint_to_the_launcher_leaves_no_child() {
         .spawn()
         .unwrap();
     // Wait until the three nodes run.
-    let start = Instant::now();
-    let kids = loop {
-        let kids = children_of(launcher.id());
-        let names: Vec<&str> = kids.iter().map(|(_, n)| n.as_str()).collect();
-        if ["plant", "observer", "controller", "recorder"]
-            .iter()
-            .all(|n| names.contains(n))
-        {
-            break kids;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(15),
-            "nodes did not start: {names:?}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let kids = wait_for_children(
+        launcher.id(),
+        &["plant", "observer", "controller", "recorder"],
+        Duration::from_secs(15),
+    );
     assert_eq!(
         kids.len(),
         4,

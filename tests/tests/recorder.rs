@@ -251,20 +251,11 @@ fn killed_recorder_leaves_a_readable_file() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let start = Instant::now();
-    let recorder = loop {
-        if let Some((pid, _)) = children_of(launcher.id())
-            .into_iter()
-            .find(|(_, n)| n == "recorder")
-        {
-            break pid;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(15),
-            "no recorder process"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let recorder = wait_for_children(launcher.id(), &["recorder"], Duration::from_secs(15))
+        .into_iter()
+        .find(|(_, n)| n == "recorder")
+        .map(|(p, _)| p)
+        .unwrap();
     // Two flush intervals (2 s each) of recording.
     std::thread::sleep(Duration::from_secs(7));
     let others: Vec<u32> = children_of(launcher.id())
