@@ -51,6 +51,8 @@ def main():
     ap.add_argument("--key", required=True)
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--until-end", action="store_true", help="stop after the plant's end of run")
+    ap.add_argument("--garbage-to", help="after the first measurement, put malformed payloads on this key")
+    ap.add_argument("--garbage-count", type=int, default=3)
     a = ap.parse_args()
 
     conf = zenoh.Config()
@@ -62,6 +64,7 @@ def main():
 
     counts = {}
     last = {}
+    first_measurement = threading.Event()
     ended = threading.Event()
     lock = threading.Lock()
 
@@ -74,12 +77,17 @@ def main():
                 head, i = envelope(buf)
                 x, y, psi, u_r, v_r, r = struct.unpack_from("<6d", buf, i)
                 last.update(head, x=x, y=y, psi=psi, u_r=u_r, v_r=v_r, r=r)
+                first_measurement.set()
             elif key.endswith("/plant/end"):
                 ended.set()
 
     session = zenoh.open(conf)
     sub = session.declare_subscriber(a.key, on_sample)
     deadline = time.time() + a.seconds
+    if a.garbage_to and first_measurement.wait(a.seconds):
+        for i in range(a.garbage_count):
+            # Not a postcard envelope: too short, wrong version, trailing bytes.
+            session.put(a.garbage_to, bytes([0xFF, 0xFF, 0x7F, i]) * (i + 1))
     while time.time() < deadline:
         if a.until_end and ended.wait(0.1):
             time.sleep(0.5)  # late guidance/command of the last step

@@ -373,3 +373,79 @@ fn python_zenoh_client_subscribes_to_the_run() {
     assert_eq!(counts["last_measurement"]["x"].as_f64().unwrap(), last[1]);
     assert_eq!(counts["last_measurement"]["y"].as_f64().unwrap(), last[2]);
 }
+
+/// Malformed bytes from the network are data, not a crash: a foreign client puts garbage on
+/// the command key during a lockstep run; the plant counts and publishes decode errors, the
+/// run completes and its trace is unchanged.
+#[test]
+fn malformed_messages_are_counted_and_the_run_goes_on() {
+    let _g = serial();
+    let dir = Scratch::new("garbage");
+    let run = run_id("garbage");
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let script = format!("{}/../scripts/subscribe.py", env!("CARGO_MANIFEST_DIR"));
+    let command_key = format!("cosim/{run}/controller/command");
+    let mut py = Command::new("python3")
+        .args([
+            &script,
+            "--listen",
+            &endpoint,
+            "--key",
+            &format!("cosim/{run}/**"),
+        ])
+        .args([
+            "--seconds",
+            "60",
+            "--until-end",
+            "--garbage-to",
+            &command_key,
+            "--garbage-count",
+            "3",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python3");
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "python client did not start"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let line = scenario("paper-line");
+    let trace = dir.path("garbage.csv");
+    let out = output(
+        cosim()
+            .args([
+                "run",
+                line.to_str().unwrap(),
+                "--run-id",
+                &run,
+                "--connect",
+                &endpoint,
+            ])
+            .args(["--quiet", "--no-record", "--trace"])
+            .arg(&trace),
+        RUN_TIMEOUT,
+    );
+    assert_ok(&out, "cosim run with garbage on the command key");
+    assert!(wait_timeout(&mut py, Duration::from_secs(30)).success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    let decode_errors: u64 = err
+        .lines()
+        .find_map(|l| l.strip_prefix("events: "))
+        .and_then(|ev| ev.split(", ").find_map(|e| e.strip_prefix("decode_error ")))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    // The plant and the launcher's trace sink both subscribe to commands: 3 each.
+    assert_eq!(decode_errors, 6, "{err}");
+    let reference = dir.path("ref.csv");
+    run_trace(&["run", line.to_str().unwrap(), "--in-process"], &reference);
+    assert!(
+        std::fs::read(&trace).unwrap() == std::fs::read(&reference).unwrap(),
+        "garbage changed the trace"
+    );
+}
