@@ -449,3 +449,40 @@ fn malformed_messages_are_counted_and_the_run_goes_on() {
         "garbage changed the trace"
     );
 }
+
+/// Two runs with different run ids on one zenoh network (the second launcher connects to
+/// the first) do not see each other: both complete with their own traces.
+#[test]
+fn two_runs_on_one_network_stay_apart() {
+    let _g = serial();
+    let dir = Scratch::new("apart");
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let circle = scenario("paper-circle");
+    let line = scenario("paper-line");
+    let (ta, tb) = (dir.path("a.csv"), dir.path("b.csv"));
+    let spawn = |s: &std::path::Path, run: &str, flag: &str, trace: &std::path::Path| {
+        cosim()
+            .args(["run", s.to_str().unwrap(), "--run-id", run, flag, &endpoint])
+            .args(["--quiet", "--no-record", "--trace"])
+            .arg(trace)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let mut a = spawn(&circle, &run_id("apart-a"), "--listen", &ta);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut b = spawn(&line, &run_id("apart-b"), "--connect", &tb);
+    assert_eq!(wait_timeout(&mut a, RUN_TIMEOUT).code(), Some(0));
+    assert_eq!(wait_timeout(&mut b, RUN_TIMEOUT).code(), Some(0));
+    for (s, t, name) in [(&circle, &ta, "circle"), (&line, &tb, "line")] {
+        let reference = dir.path(&format!("{name}-ref.csv"));
+        run_trace(&["run", s.to_str().unwrap(), "--in-process"], &reference);
+        assert!(
+            std::fs::read(t).unwrap() == std::fs::read(&reference).unwrap(),
+            "{name}: the other run's traffic leaked in"
+        );
+    }
+}

@@ -416,3 +416,48 @@ fn live_view_serves_every_channel() {
         );
     }
 }
+
+/// SIGTERM to the recorder finishes its file properly (summary, index, counts).
+#[test]
+fn sigterm_finishes_the_recording() {
+    let _g = serial();
+    let dir = Scratch::new("term");
+    let mcap = dir.path("term.mcap");
+    let mut launcher = cosim()
+        .args([
+            "run",
+            scenario("paper-circle").to_str().unwrap(),
+            "--realtime",
+            "4",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&mcap)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let recorder = wait_for_children(launcher.id(), &["recorder"], Duration::from_secs(15))
+        .into_iter()
+        .find(|(_, n)| n == "recorder")
+        .map(|(p, _)| p)
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    signal(recorder, 15);
+    let _ = wait_timeout(&mut launcher, Duration::from_secs(60));
+    let run = recorder::RecordedRun::open(&mcap).unwrap();
+    assert!(run.finished, "SIGTERM must finish the file");
+    assert!(run.truncated_at.is_none());
+    let measurements = run
+        .stats
+        .iter()
+        .find(|(k, _)| k.ends_with("/plant/measurement"))
+        .map(|(_, s)| s.clone())
+        .unwrap();
+    assert!(
+        measurements.received > 100 && measurements.missing == 0,
+        "{measurements:?}"
+    );
+    assert_eq!(run.measurements.len() as u64, measurements.received);
+}
