@@ -200,6 +200,41 @@ pub fn wait_for_children(ppid: u32, names: &[&str], timeout: Duration) -> Vec<(u
     }
 }
 
+/// Wait until something accepts TCP connections on 127.0.0.1:`port`.
+pub fn wait_for_port(port: u16, timeout: Duration, what: &str) -> std::net::TcpStream {
+    let start = Instant::now();
+    loop {
+        if let Ok(s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
+            return s;
+        }
+        assert!(
+            start.elapsed() < timeout,
+            "{what} did not listen on port {port} within {timeout:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Start `scripts/subscribe.py` (the eclipse-zenoh Python client) listening on
+/// `tcp/127.0.0.1:<port>` with `args`, and wait until it listens.
+pub fn python_client(port: u16, args: &[&str], stdout: Stdio) -> Child {
+    let script = format!("{}/../scripts/subscribe.py", env!("CARGO_MANIFEST_DIR"));
+    let child = Command::new("python3")
+        .arg(script)
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args(args)
+        .stdout(stdout)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python3");
+    wait_for_port(
+        port,
+        Duration::from_secs(20),
+        "the python zenoh client (pip install eclipse-zenoh==1.10.2)",
+    );
+    child
+}
+
 /// Is a process alive (and not a zombie)?
 pub fn alive(pid: u32) -> bool {
     match std::fs::read_to_string(format!("/proc/{pid}/stat")) {

@@ -297,31 +297,12 @@ fn python_zenoh_client_subscribes_to_the_run() {
     let run = run_id("py");
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let script = format!("{}/../scripts/subscribe.py", env!("CARGO_MANIFEST_DIR"));
-    let mut py = Command::new("python3")
-        .args([
-            &script,
-            "--listen",
-            &endpoint,
-            "--key",
-            &format!("cosim/{run}/**"),
-            "--seconds",
-            "60",
-            "--until-end",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("python3");
-    // Wait until the subscriber listens.
-    let start = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "python subscriber did not start (pip install eclipse-zenoh==1.10.2)"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    let key = format!("cosim/{run}/**");
+    let mut py = python_client(
+        port,
+        &["--key", &key, "--seconds", "60", "--until-end"],
+        Stdio::piped(),
+    );
     let trace = dir.path("py.csv");
     let circle = scenario("paper-circle");
     let out = output(
@@ -384,17 +365,13 @@ fn malformed_messages_are_counted_and_the_run_goes_on() {
     let run = run_id("garbage");
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let script = format!("{}/../scripts/subscribe.py", env!("CARGO_MANIFEST_DIR"));
     let command_key = format!("cosim/{run}/controller/command");
-    let mut py = Command::new("python3")
-        .args([
-            &script,
-            "--listen",
-            &endpoint,
+    let key = format!("cosim/{run}/**");
+    let mut py = python_client(
+        port,
+        &[
             "--key",
-            &format!("cosim/{run}/**"),
-        ])
-        .args([
+            &key,
             "--seconds",
             "60",
             "--until-end",
@@ -402,19 +379,9 @@ fn malformed_messages_are_counted_and_the_run_goes_on() {
             &command_key,
             "--garbage-count",
             "3",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("python3");
-    let start = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "python client did not start"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
+        ],
+        Stdio::null(),
+    );
     let line = scenario("paper-line");
     let trace = dir.path("garbage.csv");
     let out = output(

@@ -229,14 +229,10 @@ fn mcap_is_structurally_sound_and_mirrors_match_their_schemas() {
     }
 }
 
-/// A recorder killed with SIGKILL mid-run leaves a file whose complete chunks decode; the
-/// report says the file was not finished instead of crashing.
-#[test]
-fn killed_recorder_leaves_a_readable_file() {
-    let _g = serial();
-    let dir = Scratch::new("kill");
-    let mcap = dir.path("killed.mcap");
-    let mut launcher = cosim()
+/// Start a recorded paper-circle run at RTF 4 (long enough to interfere with); returns the
+/// launcher and the recorder's pid.
+fn recorded_run(mcap: &std::path::Path, stderr: Stdio) -> (std::process::Child, u32) {
+    let launcher = cosim()
         .args([
             "run",
             scenario("paper-circle").to_str().unwrap(),
@@ -245,10 +241,10 @@ fn killed_recorder_leaves_a_readable_file() {
             "--quiet",
             "--out",
         ])
-        .arg(&mcap)
+        .arg(mcap)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
+        .stderr(stderr)
         .spawn()
         .unwrap();
     let recorder = wait_for_children(launcher.id(), &["recorder"], Duration::from_secs(15))
@@ -256,6 +252,17 @@ fn killed_recorder_leaves_a_readable_file() {
         .find(|(_, n)| n == "recorder")
         .map(|(p, _)| p)
         .unwrap();
+    (launcher, recorder)
+}
+
+/// A recorder killed with SIGKILL mid-run leaves a file whose complete chunks decode; the
+/// report says the file was not finished instead of crashing.
+#[test]
+fn killed_recorder_leaves_a_readable_file() {
+    let _g = serial();
+    let dir = Scratch::new("kill");
+    let mcap = dir.path("killed.mcap");
+    let (mut launcher, recorder) = recorded_run(&mcap, Stdio::piped());
     // Two flush intervals (2 s each) of recording.
     std::thread::sleep(Duration::from_secs(7));
     let others: Vec<u32> = children_of(launcher.id())
@@ -329,17 +336,7 @@ fn live_view_serves_every_channel() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let start = Instant::now();
-    let stream = loop {
-        if let Ok(s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
-            break s;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "live server did not start"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let stream = wait_for_port(port, Duration::from_secs(20), "the live server");
     stream
         .set_read_timeout(Some(Duration::from_secs(5)))
         .unwrap();
@@ -423,26 +420,7 @@ fn sigterm_finishes_the_recording() {
     let _g = serial();
     let dir = Scratch::new("term");
     let mcap = dir.path("term.mcap");
-    let mut launcher = cosim()
-        .args([
-            "run",
-            scenario("paper-circle").to_str().unwrap(),
-            "--realtime",
-            "4",
-            "--quiet",
-            "--out",
-        ])
-        .arg(&mcap)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let recorder = wait_for_children(launcher.id(), &["recorder"], Duration::from_secs(15))
-        .into_iter()
-        .find(|(_, n)| n == "recorder")
-        .map(|(p, _)| p)
-        .unwrap();
+    let (mut launcher, recorder) = recorded_run(&mcap, Stdio::null());
     std::thread::sleep(Duration::from_secs(3));
     signal(recorder, 15);
     let _ = wait_timeout(&mut launcher, Duration::from_secs(60));
