@@ -59,6 +59,8 @@ pub enum BusError {
         nodes: String,
         keys: String,
     },
+    #[error("the plant left the run at step {step} without ending it")]
+    PlantLeft { step: u64 },
     #[error("no scenario served on `{key}` within {secs:.1} s: start the launcher or the plant with the scenario file, or give this node `--scenario FILE`")]
     NoScenario { key: String, secs: f64 },
 }
@@ -94,6 +96,44 @@ pub fn exit_code(
             eprintln!("{node}: error: {e:#}");
             std::process::ExitCode::from(1)
         }
+    }
+}
+
+/// For the nodes that follow the plant (observer, controller): notices the plant's
+/// liveliness token disappearing and gives its end of run a grace period to arrive, since the
+/// token and the last data travel on different queues.
+#[derive(Debug, Default)]
+pub struct PlantWatch {
+    gone: Option<Instant>,
+}
+
+impl PlantWatch {
+    /// Grace period for the end of run after the plant's token disappeared.
+    pub const GRACE: Duration = Duration::from_secs(2);
+
+    /// Handle a liveliness change (declares link tokens through [`Bus::note_liveliness`]).
+    pub fn note(&mut self, bus: &mut Bus, key: &str, alive: bool) -> Result<(), BusError> {
+        if let Some((Node::Plant, false)) = bus.note_liveliness(key, alive)? {
+            self.gone.get_or_insert_with(Instant::now);
+        }
+        Ok(())
+    }
+
+    /// Fail once the plant has been gone longer than the grace period.
+    pub fn check(&self, step: u64) -> Result<(), BusError> {
+        match self.gone {
+            Some(t) if t.elapsed() > Self::GRACE => Err(BusError::PlantLeft { step }),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Exit code of a node when the plant ends the run: 1 if the run failed, else 0.
+pub fn end_exit_code(end: &protocol::EndOfRun) -> std::process::ExitCode {
+    if end.reason == protocol::EndReason::Failed {
+        std::process::ExitCode::from(1)
+    } else {
+        std::process::ExitCode::SUCCESS
     }
 }
 

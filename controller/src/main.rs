@@ -8,7 +8,7 @@ use anyhow::{bail, Result};
 use bus::{Incoming, NodeArgs};
 use clap::Parser;
 use controller::Controller;
-use protocol::{EndOfRun, EndReason, Estimate, EventKind, Measurement, Node, Topic};
+use protocol::{EndOfRun, Estimate, EventKind, Measurement, Node, Topic};
 use std::collections::BTreeMap;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -53,14 +53,11 @@ fn run(args: Args) -> Result<ExitCode> {
     let mut next = 0u64;
     let mut deadline =
         Instant::now() + Duration::from_secs_f64(scenario.peer_timeout + scenario.step_timeout);
-    let mut plant_gone: Option<Instant> = None;
+    let mut plant = bus::PlantWatch::default();
     let mut end: Option<EndOfRun> = None;
     loop {
-        let now = Instant::now();
-        if plant_gone.is_some_and(|t| now > t + Duration::from_secs(2)) {
-            bail!("the plant left the run at step {next} without ending it");
-        }
-        if now > deadline {
+        plant.check(next)?;
+        if Instant::now() > deadline {
             bail!(
                 "no input for {:.1} s (waiting for measurement and estimate of step {next} on {} and {}): are the plant and observer running with run id `{}`?",
                 scenario.step_timeout,
@@ -73,11 +70,7 @@ fn run(args: Args) -> Result<ExitCode> {
         let mut item = bus.recv_timeout(Duration::from_millis(100));
         while let Some(it) = item {
             match it {
-                Incoming::Liveliness { key, alive } => {
-                    if let Some((Node::Plant, false)) = bus.note_liveliness(&key, alive)? {
-                        plant_gone = Some(Instant::now());
-                    }
-                }
+                Incoming::Liveliness { key, alive } => plant.note(&mut bus, &key, alive)?,
                 Incoming::Data {
                     topic: Topic::Measurement,
                     payload,
@@ -119,12 +112,9 @@ fn run(args: Args) -> Result<ExitCode> {
         let Some(k) = ready else {
             // The plant ended the run and every measurement it sent has been answered.
             if let Some(e) = &end {
+                let code = bus::end_exit_code(e);
                 bus.close();
-                return Ok(if e.reason == EndReason::Failed {
-                    ExitCode::from(1)
-                } else {
-                    ExitCode::SUCCESS
-                });
+                return Ok(code);
             }
             continue;
         };

@@ -8,7 +8,7 @@ use anyhow::{bail, Result};
 use bus::{Incoming, NodeArgs};
 use clap::Parser;
 use observer::Observer;
-use protocol::{EndOfRun, EndReason, EventKind, Measurement, Node, Topic};
+use protocol::{EndOfRun, EventKind, Measurement, Node, Topic};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -43,15 +43,10 @@ fn run(args: Args) -> Result<ExitCode> {
     // Before the first measurement the plant may still be waiting for its peers.
     let mut deadline =
         Instant::now() + Duration::from_secs_f64(scenario.peer_timeout + scenario.step_timeout);
-    let mut plant_gone: Option<Instant> = None;
+    let mut plant = bus::PlantWatch::default();
     loop {
-        let now = Instant::now();
-        if let Some(t) = plant_gone {
-            if now > t + Duration::from_secs(2) {
-                bail!("the plant left the run at step {expected} without ending it");
-            }
-        }
-        if now > deadline {
+        plant.check(expected)?;
+        if Instant::now() > deadline {
             bail!(
                 "no measurement for {:.1} s (waiting for step {expected} on {}): is the plant running with run id `{}`?",
                 scenario.step_timeout,
@@ -63,11 +58,7 @@ fn run(args: Args) -> Result<ExitCode> {
             continue;
         };
         match item {
-            Incoming::Liveliness { key, alive } => {
-                if let Some((Node::Plant, false)) = bus.note_liveliness(&key, alive)? {
-                    plant_gone = Some(Instant::now());
-                }
-            }
+            Incoming::Liveliness { key, alive } => plant.note(&mut bus, &key, alive)?,
             Incoming::Data {
                 topic: Topic::Measurement,
                 payload,
@@ -102,11 +93,7 @@ fn run(args: Args) -> Result<ExitCode> {
             } => {
                 if let Some(env) = bus.decode::<EndOfRun>(Topic::End, &payload) {
                     bus.close();
-                    return Ok(if env.body.reason == EndReason::Failed {
-                        ExitCode::from(1)
-                    } else {
-                        ExitCode::SUCCESS
-                    });
+                    return Ok(bus::end_exit_code(&env.body));
                 }
             }
             _ => {}
