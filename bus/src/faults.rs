@@ -587,6 +587,10 @@ impl FaultLayer {
 }
 
 impl Transport for FaultLayer {
+    fn diagnose(&self, run: &RunId) -> Option<String> {
+        self.inner.diagnose(run)
+    }
+
     fn put(&mut self, frame: Frame) -> Result<(), TransportError> {
         self.inner.put(frame)
     }

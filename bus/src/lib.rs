@@ -57,17 +57,27 @@ pub enum BusError {
     Transport(#[from] TransportError),
     #[error(transparent)]
     Codec(#[from] CodecError),
-    #[error("timed out after {secs:.1} s waiting for {nodes}: check that they were started with run id `{run}` and can reach this node (liveliness keys: {keys})")]
+    #[error("timed out after {secs:.1} s waiting for {nodes}: check that they were started with run id `{run}` and can reach this node (liveliness keys: {keys}){hint}")]
     MissingPeers {
         secs: f64,
         run: String,
         nodes: String,
         keys: String,
+        /// What the transport sees of the network (`; …`), empty if nothing to add.
+        hint: String,
     },
+    /// Options or configuration that cannot work, with the fix.
+    #[error("{0}")]
+    Config(String),
     #[error("the plant left the run at step {step} without ending it")]
     PlantLeft { step: u64 },
-    #[error("no scenario served on `{key}` within {secs:.1} s: start the launcher or the plant with the scenario file, or give this node `--scenario FILE`")]
-    NoScenario { key: String, secs: f64 },
+    #[error("no scenario served on `{key}` within {secs:.1} s: start the launcher or the plant with the scenario file, or give this node `--scenario FILE`{hint}")]
+    NoScenario {
+        key: String,
+        secs: f64,
+        /// What the transport sees of the network (`; …`), empty if nothing to add.
+        hint: String,
+    },
     #[error("node {node} may not publish {topic:?}: only {publisher} does")]
     NotPublisher {
         node: Node,
@@ -303,8 +313,12 @@ impl Bus {
 
     /// Open a zenoh session and join run `run` as `node`.
     pub fn open(args: &ZenohArgs, run: RunId, node: Node) -> Result<Bus, BusError> {
-        let session = args.open()?;
-        Ok(Bus::new(Box::new(ZenohTransport::new(session)), run, node))
+        let session = args.open(node.name())?;
+        Ok(Bus::new(
+            Box::new(ZenohTransport::new(session, args.connect.clone())),
+            run,
+            node,
+        ))
     }
 
     pub fn run_id(&self) -> &RunId {
@@ -503,6 +517,14 @@ impl Bus {
         missing
     }
 
+    /// `; <what the transport sees>` for a timeout's error, or nothing.
+    fn network_hint(&self) -> String {
+        self.transport
+            .diagnose(&self.run)
+            .map(|h| format!("; {h}"))
+            .unwrap_or_default()
+    }
+
     fn missing_peers(&self, missing: &[(Node, Node)], timeout: Duration) -> BusError {
         let absent: BTreeSet<Node> = missing
             .iter()
@@ -527,11 +549,13 @@ impl Bus {
                 keys.join(", "),
             )
         };
+        let hint = self.network_hint();
         BusError::MissingPeers {
             secs: timeout.as_secs_f64(),
             run: self.run.to_string(),
             nodes,
             keys,
+            hint,
         }
     }
 
@@ -754,6 +778,7 @@ impl Bus {
         Err(BusError::NoScenario {
             key,
             secs: timeout.as_secs_f64(),
+            hint: self.network_hint(),
         })
     }
 

@@ -94,4 +94,9 @@ pub trait Transport: Send {
     fn query(&mut self, key: &str, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError>;
     /// Withdraw tokens, subscriptions and queryables and close (flushing what was put).
     fn close(&mut self);
+    /// What this transport sees of the network, for an error that says why nobody of run
+    /// `run` answered (connected to nobody? other runs there?). `None`: nothing to add.
+    fn diagnose(&self, _run: &RunId) -> Option<String> {
+        None
+    }
 }

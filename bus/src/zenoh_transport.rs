@@ -5,6 +5,7 @@
 //! lockstep protocol is latency-bound). zenoh's TCP links are reliable and ordered.
 
 use crate::transport::{Arrival, Deliver, Frame, Transport, TransportError};
+use protocol::RunId;
 use std::collections::HashMap;
 use std::time::Duration;
 use zenoh::liveliness::LivelinessToken;
@@ -26,6 +27,8 @@ fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> TransportError 
 /// A zenoh session as a [`Transport`].
 pub struct ZenohTransport {
     session: Session,
+    /// The endpoints it was told to connect to (for errors).
+    connect: Vec<String>,
     publishers: HashMap<String, Publisher<'static>>,
     subscribers: Vec<Subscriber<()>>,
     tokens: Vec<LivelinessToken>,
@@ -34,9 +37,11 @@ pub struct ZenohTransport {
 }
 
 impl ZenohTransport {
-    pub fn new(session: Session) -> ZenohTransport {
+    /// Over `session`, opened with `connect` as its connect endpoints.
+    pub fn new(session: Session, connect: Vec<String>) -> ZenohTransport {
         ZenohTransport {
             session,
+            connect,
             publishers: HashMap::new(),
             subscribers: Vec::new(),
             tokens: Vec::new(),
@@ -148,6 +153,50 @@ impl Transport for ZenohTransport {
             }
         }
         Ok(None)
+    }
+
+    fn diagnose(&self, run: &RunId) -> Option<String> {
+        let info = self.session.info();
+        let links = info.peers_zid().wait().count() + info.routers_zid().wait().count();
+        if links == 0 {
+            return Some(if self.connect.is_empty() {
+                "this node is connected to no zenoh peer or router: give it --connect <endpoint of the plant or router>".into()
+            } else {
+                format!(
+                    "this node is connected to no zenoh peer or router: nothing answered at {} (is a node or `cosim router` listening there, is the port open, with TLS: same CA?)",
+                    self.connect.join(", ")
+                )
+            });
+        }
+        // Other runs on this network: a wrong run id shows up here.
+        let mut runs = std::collections::BTreeSet::new();
+        if let Ok(replies) = self
+            .session
+            .liveliness()
+            .get("cosim/*/alive/*")
+            .timeout(Duration::from_millis(500))
+            .wait()
+        {
+            while let Ok(reply) = replies.recv() {
+                if let Ok(sample) = reply.result() {
+                    let key = sample.key_expr().as_str();
+                    if let Some(other) = key.split('/').nth(1) {
+                        if other != run.as_str() {
+                            runs.insert(other.to_string());
+                        }
+                    }
+                }
+            }
+        }
+        let runs: Vec<String> = runs.into_iter().map(|r| format!("`{r}`")).collect();
+        Some(if runs.is_empty() {
+            format!("connected to {links} zenoh peer(s) or router(s), none of them in run `{run}`")
+        } else {
+            format!(
+                "connected to {links} zenoh peer(s) or router(s); nodes of other runs are there: {} — check --run-id",
+                runs.join(", ")
+            )
+        })
     }
 
     fn close(&mut self) {

@@ -54,9 +54,8 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
     let child_zenoh = ZenohArgs {
         connect: connect_to,
         listen: Vec::new(),
-        zenoh_config: opts.zenoh.zenoh_config.clone(),
-        multicast_scouting: opts.zenoh.multicast_scouting,
-        low_latency: opts.zenoh.low_latency,
+        tls_identity: None,
+        ..opts.zenoh.clone()
     };
     let common: Vec<String> = ["--run-id".to_string(), opts.run_id.to_string()]
         .into_iter()
@@ -98,14 +97,16 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
     Ok(outcome)
 }
 
-/// Open the trace sink's session and subscriptions (not yet declared alive). Returns the
-/// bus and the endpoints other nodes should connect to.
+/// Open the launcher's trace sink session and subscriptions (not yet declared alive): a peer
+/// listens on a loopback port for the children it starts (a client has the router). Returns
+/// the bus and the endpoints the children connect to.
 pub fn open_sink(run_id: &RunId, zenoh: &ZenohArgs, full: bool) -> Result<(Bus, Vec<String>)> {
     let mut zenoh = zenoh.clone();
     let mut connect_to = zenoh.connect.clone();
-    if zenoh.listen.is_empty() {
+    if zenoh.listen.is_empty() && zenoh.mode.as_deref() != Some("client") {
         let port = bus::free_loopback_port().context("no free loopback port")?;
-        zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
+        let proto = if zenoh.tls_certs.is_some() { "tls" } else { "tcp" };
+        zenoh.listen = vec![format!("{proto}/127.0.0.1:{port}")];
     }
     connect_to.extend(zenoh.listen.iter().cloned());
     let mut bus = Bus::open(&zenoh, run_id.clone(), Node::Trace)?;
@@ -134,7 +135,10 @@ pub fn sink_only(
     quiet: bool,
 ) -> Result<(Scenario, Outcome)> {
     let stop = bus::stop_flag();
-    let (mut bus, _) = open_sink(run_id, zenoh, true)?;
+    // Joins nodes started elsewhere: the listen default of the options (every interface
+    // when --connect names another host), not a loopback port of its own.
+    let mut bus = Bus::open(zenoh, run_id.clone(), Node::Trace)?;
+    subscribe_sink(&mut bus, true)?;
     let scenario = match scenario {
         Some(s) => s.clone(),
         None => {

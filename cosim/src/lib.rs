@@ -5,9 +5,11 @@
 //! run's state machine ([`run`]), child supervision ([`children`]) and the trace sink
 //! ([`sink`]) the last two share; the trace records and CSV ([`record`]), the run summary
 //! ([`metrics`]), the terminal progress line ([`progress`]), the offline report of a recorded
-//! run ([`report`]) and its figures ([`plots`]).
+//! run ([`report`]) and its figures ([`plots`]); certificates for mutual TLS ([`certs`]) and a
+//! zenoh router ([`router`]) for runs across hosts.
 //! Must not: contain equations (they live in the node libraries and `vessel`).
 
+pub mod certs;
 pub mod children;
 pub mod distributed;
 pub mod faultreport;
@@ -18,5 +20,6 @@ pub mod plots;
 pub mod progress;
 pub mod record;
 pub mod report;
+pub mod router;
 pub mod run;
 pub mod sink;

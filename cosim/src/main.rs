@@ -35,6 +35,32 @@ enum Cmd {
     /// Join a run as its trace sink (node `trace`) and write its trace and summary; for
     /// nodes started by hand (start the plant with `--require trace`).
     Trace(TraceArgs),
+    /// Run a zenoh router (until Ctrl-C): nodes on several hosts connect to it, in client
+    /// mode every message goes through it. Default listen endpoint tcp/0.0.0.0:7447.
+    Router {
+        #[command(flatten)]
+        zenoh: bus::ZenohArgs,
+    },
+    /// Make a certificate authority and one certificate per node for mutual TLS
+    /// (`--tls-certs DIR` on every node). Keeps an existing CA in DIR.
+    Certs(CertsArgs),
+}
+
+#[derive(clap::Args)]
+struct CertsArgs {
+    /// Folder to write ca.pem, ca.key and <node>.pem, <node>.key into.
+    dir: PathBuf,
+    /// Comma-separated names: each becomes a certificate's common name (what access control
+    /// matches) and its file name.
+    #[arg(long, value_delimiter = ',', default_value = "plant,observer,controller,recorder,trace,router")]
+    nodes: Vec<String>,
+    /// Addresses or host names the certificates are valid for, besides localhost and
+    /// 127.0.0.1: every address others dial (repeatable, or comma-separated).
+    #[arg(long, value_delimiter = ',', value_name = "ADDR")]
+    san: Vec<String>,
+    /// Common name of a new CA.
+    #[arg(long, default_value = "cosim CA")]
+    ca_name: String,
 }
 
 #[derive(clap::Args)]
@@ -143,6 +169,22 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Cmd::Run(args) => run_scenario(&args),
         Cmd::Trace(args) => trace_only(&args),
         Cmd::Report(args) => report(&args),
+        Cmd::Router { zenoh } => {
+            cosim::router::serve(&zenoh, bus::stop_flag())?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Certs(args) => {
+            let issued = cosim::certs::issue(&args.dir, &args.nodes, &args.san, &args.ca_name)?;
+            println!(
+                "{} {}",
+                if issued.created_ca { "new CA" } else { "kept CA" },
+                issued.ca.display()
+            );
+            for n in &issued.nodes {
+                println!("certificate {}", n.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }
 
