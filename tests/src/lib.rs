@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 pub mod fuzz;
+pub mod netns;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
