@@ -127,26 +127,47 @@ pub fn exit_code(
 /// For the nodes that follow the plant (observer, controller): notices the plant's
 /// liveliness token disappearing and gives its end of run a grace period to arrive, since the
 /// token and the last data travel on different queues.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct PlantWatch {
     gone: Option<Instant>,
+    grace: Duration,
+}
+
+impl Default for PlantWatch {
+    fn default() -> Self {
+        PlantWatch::new(PlantWatch::GRACE)
+    }
 }
 
 impl PlantWatch {
     /// Grace period for the end of run after the plant's token disappeared.
     pub const GRACE: Duration = Duration::from_secs(2);
 
+    /// A watch that waits `grace` (at least [`PlantWatch::GRACE`]) for a vanished plant: to
+    /// come back over a reconnected link, or for its end of run.
+    pub fn new(grace: Duration) -> PlantWatch {
+        PlantWatch {
+            gone: None,
+            grace: grace.max(PlantWatch::GRACE),
+        }
+    }
+
     /// Note a liveliness change.
     pub fn note(&mut self, node: Node, alive: bool) {
-        if node == Node::Plant && !alive {
-            self.gone.get_or_insert_with(Instant::now);
+        if node == Node::Plant {
+            if alive {
+                // Back (a reconnected link).
+                self.gone = None;
+            } else {
+                self.gone.get_or_insert_with(Instant::now);
+            }
         }
     }
 
     /// Fail once the plant has been gone longer than the grace period.
     pub fn check(&self, step: u64) -> Result<(), BusError> {
         match self.gone {
-            Some(t) if t.elapsed() > Self::GRACE => Err(BusError::PlantLeft { step }),
+            Some(t) if t.elapsed() > self.grace => Err(BusError::PlantLeft { step }),
             _ => Ok(()),
         }
     }
@@ -173,6 +194,8 @@ pub struct Follow {
     pub crash_at: Option<u64>,
     /// `[supervisor]`: the run goes on when the observer dies (the controller degrades).
     pub tolerate_observer_loss: bool,
+    /// How long a vanished plant may take to come back (`[runtime] reconnect_timeout`).
+    pub reconnect: Duration,
 }
 
 impl Follow {
@@ -193,7 +216,9 @@ impl Follow {
     /// From a scenario: its steps, h and timeouts; the first input may take the peer
     /// timeout on top of a step's.
     pub fn of(s: &scenario::Scenario) -> Follow {
-        let step_timeout = Duration::from_secs_f64(s.step_timeout);
+        let reconnect = Duration::from_secs_f64(s.reconnect_timeout);
+        // No input during a partition is not a dead plant while it may still come back.
+        let step_timeout = Duration::from_secs_f64(s.step_timeout).max(reconnect);
         Follow {
             steps: s.steps(),
             h: s.h,
@@ -204,6 +229,7 @@ impl Follow {
             rejoin: false,
             crash_at: None,
             tolerate_observer_loss: s.faults.supervision.tolerates(Node::Observer),
+            reconnect,
         }
     }
 }

@@ -370,7 +370,9 @@ pub fn collect(
         sink: TraceSink::new(scenario.steps() as usize + 1, sink_topics(full)),
         progress: Progress::new(scenario.duration, quiet),
         h: scenario.h,
-        quiet_limit: Duration::from_secs_f64(scenario.peer_timeout + scenario.step_timeout)
+        quiet_limit: Duration::from_secs_f64(
+            scenario.peer_timeout + scenario.step_timeout + scenario.reconnect_timeout,
+        )
             + QUIET_MARGIN,
         last_activity: Instant::now(),
         stop_sent: false,

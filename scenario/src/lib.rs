@@ -70,6 +70,10 @@ pub struct Scenario {
     pub peer_timeout: f64,
     /// How long a lockstep node waits for one message before giving up, s.
     pub step_timeout: f64,
+    /// How long a node whose link vanished may take to come back before its loss ends the
+    /// run, s of wall time (0: at once). Meanwhile the plant holds, then applies the safe
+    /// command; the others wait for the plant at least this long.
+    pub reconnect_timeout: f64,
     /// The `[[faults]]` entries and the `[fault_layer]` settings.
     #[serde(skip)]
     pub faults: FaultPlan,
@@ -357,6 +361,8 @@ struct RuntimeSection {
     peer_timeout: f64,
     #[serde(default = "default_step_timeout")]
     step_timeout: f64,
+    #[serde(default)]
+    reconnect_timeout: f64,
 }
 
 fn default_peer_timeout() -> f64 {
@@ -371,6 +377,7 @@ impl Default for RuntimeSection {
         RuntimeSection {
             peer_timeout: default_peer_timeout(),
             step_timeout: default_step_timeout(),
+            reconnect_timeout: 0.0,
         }
     }
 }
@@ -630,6 +637,11 @@ impl ScenarioFile {
             s0: finite("initial.s", self.initial.s)?,
             peer_timeout: timeout("runtime.peer_timeout", runtime.peer_timeout)?,
             step_timeout: timeout("runtime.step_timeout", runtime.step_timeout)?,
+            reconnect_timeout: if runtime.reconnect_timeout == 0.0 {
+                0.0
+            } else {
+                timeout("runtime.reconnect_timeout", runtime.reconnect_timeout)?
+            },
             faults: faults::resolve(self.fault_layer, self.supervisor, self.faults, h, duration)?,
         })
     }

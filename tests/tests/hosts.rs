@@ -418,3 +418,174 @@ fn bad_configuration_ends_a_node_with_one_clear_line() {
     );
     assert_eq!(e.lines().count(), 1, "{e}");
 }
+
+/// Wall clock now, ns since the epoch (what every envelope's `wall_ns` holds).
+fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+/// The events of a recording: (sender's wall clock ns, kind, detail).
+fn recorded_events(mcap: &Path) -> Vec<(u64, String, String)> {
+    let bytes = std::fs::read(mcap).unwrap();
+    let mut out = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic != "/events" {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        out.push((
+            m.publish_time,
+            v["kind"].as_str().unwrap_or("").to_string(),
+            v["detail"].as_str().unwrap_or("").to_string(),
+        ));
+    }
+    out
+}
+
+/// A network partition in real time: the controller's host loses its link for 10 s mid-run
+/// (`ip link set eth0 down`, then up). The run survives (the plant holds, then applies the
+/// safe command; everyone waits up to `[runtime] reconnect_timeout` for the others), zenoh
+/// re-dials (config/peer.json5: 3 s lease, retries every ≤ 1 s) and the vessel converges
+/// again.
+#[test]
+fn a_partitioned_controller_reconnects_and_the_vessel_converges_again() {
+    let _g = serial();
+    let net = match Net::new("part", 3) {
+        Ok(n) => n,
+        Err(why) => return skip("a_partitioned_controller_reconnects", &why),
+    };
+    let dir = Scratch::new("partition");
+    const RTF: f64 = 4.0;
+    let s = dir.scenario(
+        "paper-line",
+        &[
+            ("duration = 800.0", "duration = 400.0"),
+            (
+                "step_timeout = 10.0",
+                "step_timeout = 10.0\nreconnect_timeout = 20.0",
+            ),
+        ],
+    );
+    let run = run_id("partition");
+    let plant_at = format!("tcp/{}:7447", net.addr(0));
+    let peer = config("peer.json5");
+    let zenoh = ["--connect", &plant_at, "--zenoh-config", &peer];
+    let node = |host: usize, name: &str, extra: &[&str]| {
+        let mut c = net.command(host, &bin(name));
+        c.args(["--run-id", &run]).args(extra);
+        spawn(c, &dir.path(&format!("{name}.log")))
+    };
+    let mcap = dir.path("partition.mcap");
+    let rtf = RTF.to_string();
+    let mut children = vec![
+        (
+            "plant",
+            node(
+                0,
+                "plant",
+                &[
+                    "--scenario",
+                    s.to_str().unwrap(),
+                    "--require",
+                    "trace,recorder",
+                    "--realtime",
+                    &rtf,
+                    "--listen",
+                    &plant_at,
+                    "--zenoh-config",
+                    &peer,
+                ],
+            ),
+        ),
+        ("controller", node(1, "controller", &zenoh)),
+        ("observer", node(2, "observer", &zenoh)),
+        (
+            "recorder",
+            node(2, "recorder", &[&["--out", mcap.to_str().unwrap()], &zenoh[..]].concat()),
+        ),
+    ];
+    let trace = dir.path("partition.csv");
+    let mut sink = net.command(2, &bin("cosim"));
+    sink.args(["trace", "--run-id", &run, "--quiet", "--trace"])
+        .arg(&trace)
+        .args(zenoh);
+    let mut sink = spawn(sink, &dir.path("trace.log"));
+    // 400 s at RTF 4 is 100 s of wall time; cut the link 30 s in, for 10 s.
+    std::thread::sleep(Duration::from_secs(30));
+    let down_ns = wall_ns();
+    net.set_link(1, false).unwrap();
+    std::thread::sleep(Duration::from_secs(10));
+    net.set_link(1, true).unwrap();
+    let up_ns = wall_ns();
+    let names = ["plant", "controller", "observer", "recorder", "trace"];
+    let st = wait_timeout(&mut sink, RUN_TIMEOUT);
+    assert_eq!(st.code(), Some(0), "trace sink:\n{}", logs(&dir, &names));
+    for (name, child) in children.iter_mut() {
+        let st = wait_timeout(child, Duration::from_secs(30));
+        assert_eq!(st.code(), Some(0), "{name}:\n{}", logs(&dir, &names));
+    }
+    let events = recorded_events(&mcap);
+    let when = |kind: &str, text: &str| {
+        events
+            .iter()
+            .find(|(_, k, d)| k == kind && d.contains(text))
+            .map(|(t, _, _)| *t)
+            .unwrap_or_else(|| panic!("no {kind} event with {text:?}: {events:?}"))
+    };
+    let left = when("node_left", "controller left at step");
+    let safe = when("degraded", "safe command");
+    let back = when("node_joined", "controller is back");
+    let secs = |a: u64, b: u64| (a as f64 - b as f64) / 1e9;
+    eprintln!(
+        "partition: controller's loss noticed {:.2} s after the link went down, safe command {:.2} s after; back {:.2} s after the link came up",
+        secs(left, down_ns),
+        secs(safe, down_ns),
+        secs(back, up_ns)
+    );
+    assert!(secs(left, down_ns) < 6.0, "loss noticed late");
+    assert!(secs(back, up_ns) < 5.0, "reconnect took {:.2} s", secs(back, up_ns));
+    // The vessel on the path again: true cross-track error of the line (ψ_f = 40°, through
+    // the origin) within 1 m over the last 60 s.
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect())
+        .collect();
+    // The plant's record is complete; the trace has no rows for the steps the partition
+    // took the controller's outputs from (≈ lease + outage + reconnect of wall time).
+    let report = output(cosim().arg("report").arg(&mcap).arg("--json"), RUN_TIMEOUT);
+    assert_ok(&report, "cosim report");
+    let json: serde_json::Value = serde_json::from_slice(&report.stdout).unwrap();
+    let topic = |suffix: &str| {
+        json["topics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["key"].as_str().unwrap_or("").ends_with(suffix))
+            .cloned()
+            .unwrap_or_else(|| panic!("no {suffix} in {json}"))
+    };
+    let measurements = topic("plant/measurement");
+    assert_eq!(measurements["received"], 8001, "{measurements}");
+    assert_eq!(measurements["missing"], 0, "{measurements}");
+    let commands = topic("controller/command");
+    assert_eq!(commands["missing"], 0, "{commands}");
+    let gap = 8001 - rows.len();
+    let outage_steps = (secs(back, down_ns) * RTF / 0.05) as usize;
+    eprintln!("partition: {gap} steps without controller output (outage {outage_steps} steps)");
+    assert!(gap <= outage_steps + 80, "{gap} rows missing for an outage of {outage_steps} steps");
+    assert_eq!(rows.last().map(|r| r[0]), Some(400.0));
+    let psi_f = 40f64.to_radians();
+    let y_e = |r: &Vec<f64>| -r[1] * psi_f.sin() + r[2] * psi_f.cos();
+    let worst_end = rows
+        .iter()
+        .filter(|r| r[0] >= 340.0)
+        .map(|r| y_e(r).abs())
+        .fold(0.0, f64::max);
+    assert!(worst_end < 1.0, "|y_e| over the last 60 s up to {worst_end:.2} m");
+}

@@ -221,7 +221,7 @@ pub fn run(
         ..Held::default()
     };
     let mut deadline = Instant::now() + opts.follow.start_timeout;
-    let mut plant = PlantWatch::default();
+    let mut plant = PlantWatch::new(opts.follow.reconnect);
     let mut end_at: Option<Instant> = None;
     let end = loop {
         // Once the plant ended the run, only END_GRACE bounds the wait for the last inputs.
@@ -427,6 +427,7 @@ mod tests {
                 rejoin: false,
                 crash_at: None,
                 tolerate_observer_loss: false,
+                reconnect: Duration::ZERO,
             },
             debug_delay: Duration::ZERO,
             debug_delay_every: 1,

@@ -181,7 +181,7 @@ pub fn run(
         degraded_since: None,
     };
     let mut deadline = Instant::now() + opts.start_timeout;
-    let mut plant = PlantWatch::default();
+    let mut plant = PlantWatch::new(opts.reconnect);
     let end = loop {
         plant.check(f.expected)?;
         if Instant::now() > deadline {
@@ -264,6 +264,7 @@ mod tests {
             rejoin: false,
             crash_at: None,
             tolerate_observer_loss: false,
+            reconnect: Duration::ZERO,
         };
         let observer = std::thread::spawn(move || run_observer(bus, config, opts));
         let mut plant = Bus::new(Box::new(net.transport()), run.clone(), Node::Plant);

@@ -43,6 +43,9 @@ pub struct Options {
     /// Of those, the ones the launcher restarts on failure: in lockstep the plant holds the
     /// step after the loss until the new process is there (simulated time stands still).
     pub restarting: Vec<Node>,
+    /// How long a node whose liveliness vanished (a network partition, a lost link) may take
+    /// to come back before its loss ends the run (`[runtime] reconnect_timeout`); zero: at once.
+    pub reconnect: Duration,
 }
 
 impl Options {
@@ -64,7 +67,14 @@ impl Options {
                 .filter(|&n| s.faults.supervision.tolerates(n))
                 .collect(),
             restarting: s.faults.supervision.restart_on_failure.clone(),
+            reconnect: Duration::from_secs_f64(s.reconnect_timeout),
         }
+    }
+
+    /// Whether the loss of `node` lets the run go on (for good, `[supervisor]`, or for
+    /// `reconnect` while it may come back).
+    fn tolerates(&self, node: Node) -> bool {
+        node != Node::Plant && (self.tolerated.contains(&node) || !self.reconnect.is_zero())
     }
 }
 
@@ -140,6 +150,8 @@ struct Stepper<'a> {
     lost_nodes: std::collections::BTreeSet<Node>,
     /// Tolerated nodes that came back: the plant waits for the mesh before its next step.
     back: std::collections::BTreeSet<Node>,
+    /// Required nodes that vanished and may reconnect, since when.
+    gone_since: std::collections::BTreeMap<Node, Instant>,
     misses: u64,
     published: u64,
     start: Instant,
@@ -148,6 +160,17 @@ struct Stepper<'a> {
 impl Stepper<'_> {
     /// Wait for command k until `deadline` (real time) or the step timeout (lockstep).
     fn wait_command(&mut self, k: u64, deadline: Option<Instant>) -> Result<Wait, PlantError> {
+        if let Some((&node, _)) = self
+            .gone_since
+            .iter()
+            .find(|(_, since)| since.elapsed() > self.opts.reconnect)
+        {
+            return Err(PlantError::NodeLeft {
+                node,
+                step: k,
+                key: self.bus.run_id().alive(node),
+            });
+        }
         if scenario::Outage::any(&self.opts.outages, Node::Controller, k) {
             // The scenario killed the controller: command k is lost, whatever is queued.
             return Ok(Wait::Lost);
@@ -216,7 +239,7 @@ impl Stepper<'_> {
                 }) => return Ok(Wait::Stop),
                 Some(Incoming::Node { node, alive: false })
                     if self.opts.outages.iter().any(|o| o.node == node)
-                        || self.opts.tolerated.contains(&node) =>
+                        || self.opts.tolerates(node) =>
                 {
                     let _ = self.note(Incoming::Node { node, alive: false }, k)?;
                     if self.lost_nodes.contains(&Node::Controller) {
@@ -254,19 +277,22 @@ impl Stepper<'_> {
                 {
                     self.back.insert(node);
                 }
-                if !planned && self.opts.tolerated.contains(&node) && self.lost_nodes.insert(node) {
+                if !planned && self.opts.tolerates(node) && self.lost_nodes.insert(node) {
                     let t = k as f64 * self.opts.h;
-                    self.bus.event(
-                        EventKind::NodeLeft,
-                        k,
-                        t,
+                    let detail = if self.opts.tolerated.contains(&node) {
+                        format!("{node} left at step {k}: the run goes on without it ([supervisor])")
+                    } else {
+                        self.gone_since.insert(node, Instant::now());
                         format!(
-                            "{node} left at step {k}: the run goes on without it ([supervisor])"
-                        ),
-                    )?;
+                            "{node} left at step {k}: the run goes on, waiting up to {:.1} s for it to reconnect ([runtime] reconnect_timeout)",
+                            self.opts.reconnect.as_secs_f64()
+                        )
+                    };
+                    self.bus.event(EventKind::NodeLeft, k, t, detail)?;
                 }
             }
             Incoming::Node { node, alive: true } => {
+                self.gone_since.remove(&node);
                 let returning = self.lost_nodes.remove(&node) || self.back.contains(&node);
                 if returning {
                     self.back.insert(node);
@@ -467,6 +493,7 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
         departed: std::collections::BTreeSet::new(),
         lost_nodes: std::collections::BTreeSet::new(),
         back: std::collections::BTreeSet::new(),
+        gone_since: std::collections::BTreeMap::new(),
         misses: 0,
         published: 0,
         start: Instant::now(),
@@ -566,6 +593,7 @@ mod tests {
             outages: Vec::new(),
             tolerated: Vec::new(),
             restarting: Vec::new(),
+            reconnect: Duration::ZERO,
         }
     }
 

@@ -35,6 +35,9 @@ pub struct Options {
     pub live: Option<Box<dyn LiveSink>>,
     /// No traffic for this long (before the end of run) is an error.
     pub quiet_limit: Duration,
+    /// How long a vanished plant may take to come back before the recording drains
+    /// (at least `PlantWatch::GRACE`; `[runtime] reconnect_timeout`).
+    pub plant_grace: Duration,
 }
 
 impl Options {
@@ -57,7 +60,10 @@ impl Options {
             },
             polyline: recorder::path_polyline(s)?,
             live,
-            quiet_limit: Duration::from_secs_f64(s.peer_timeout + s.step_timeout),
+            quiet_limit: Duration::from_secs_f64(
+                s.peer_timeout + s.step_timeout + s.reconnect_timeout,
+            ),
+            plant_grace: Duration::from_secs_f64(s.reconnect_timeout).max(PlantWatch::GRACE),
         })
     }
 }
@@ -175,7 +181,7 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
                 Phase::Recording
                     if bus
                         .gone_for(Node::Plant)
-                        .is_some_and(|d| d > PlantWatch::GRACE) =>
+                        .is_some_and(|d| d > opts.plant_grace) =>
                 {
                     Phase::Draining {
                         since: Instant::now(),
@@ -292,6 +298,7 @@ mod tests {
             polyline: recorder::path_polyline(&s).unwrap(),
             live: None,
             quiet_limit: Duration::from_secs(10),
+            plant_grace: PlantWatch::GRACE,
         };
         let node = std::thread::spawn(move || run(bus, opts, Arc::new(AtomicBool::new(false))));
         let mut plant = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Plant);
