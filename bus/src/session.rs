@@ -73,7 +73,11 @@ fn split_endpoint(endpoint: &str) -> Option<(&str, &str, &str)> {
     let (proto, rest) = endpoint.split_once('/')?;
     let addr = rest.split(['#', '?']).next()?;
     let (host, port) = addr.rsplit_once(':')?;
-    Some((proto, host.trim_start_matches('[').trim_end_matches(']'), port))
+    Some((
+        proto,
+        host.trim_start_matches('[').trim_end_matches(']'),
+        port,
+    ))
 }
 
 /// Whether an endpoint's host is this machine's loopback (by address or by name).
@@ -409,9 +413,8 @@ mod tests {
 
     #[test]
     fn the_shipped_configs_parse_and_keep_the_listen_default() {
-        let config = |name: &str| {
-            PathBuf::from(format!("{}/../config/{name}", env!("CARGO_MANIFEST_DIR")))
-        };
+        let config =
+            |name: &str| PathBuf::from(format!("{}/../config/{name}", env!("CARGO_MANIFEST_DIR")));
         let peer = ZenohArgs {
             zenoh_config: Some(config("peer.json5")),
             ..ZenohArgs::default()
@@ -425,12 +428,18 @@ mod tests {
             connect: vec!["tcp/10.77.0.4:7447".into()],
             ..ZenohArgs::default()
         };
-        assert_eq!(client.config("plant").unwrap().get_json("mode").unwrap(), r#""client""#);
+        assert_eq!(
+            client.config("plant").unwrap().get_json("mode").unwrap(),
+            r#""client""#
+        );
         for f in ["router.json5", "mtls-acl.json5", "router-mtls-acl.json5"] {
             zenoh::Config::from_file(config(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         }
         let acl = zenoh::Config::from_file(config("mtls-acl.json5")).unwrap();
-        assert_eq!(acl.get_json("access_control/default_permission").unwrap(), r#""deny""#);
+        assert_eq!(
+            acl.get_json("access_control/default_permission").unwrap(),
+            r#""deny""#
+        );
     }
 
     #[test]

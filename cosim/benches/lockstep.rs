@@ -122,12 +122,16 @@ fn in_memory() -> Result<(u64, f64)> {
 }
 
 fn lockstep(record: Option<PathBuf>) -> Result<(u64, f64, f64)> {
+    lockstep_with(record, ZenohArgs::default())
+}
+
+fn lockstep_with(record: Option<PathBuf>, zenoh: ZenohArgs) -> Result<(u64, f64, f64)> {
     let (scenario, text) = circle()?;
     let opts = cosim::distributed::Options {
         bin_dir: bin_dir(),
         run_id: RunId::new(&format!("bench-{}", std::process::id()))?,
         realtime: None,
-        zenoh: ZenohArgs::default(),
+        zenoh,
         controller_args: Vec::new(),
         observer_args: Vec::new(),
         record,
@@ -181,6 +185,29 @@ fn main() -> Result<()> {
         "| slow-down by the recorder | {:+.1} % (target ≤ 10 %) |",
         100.0 * (steps_per_s / rsteps_per_s - 1.0)
     );
+    // Every link over mutual TLS (certificates made here) against plain TCP, alternating.
+    let pki = std::env::temp_dir().join(format!("cosim-bench-pki-{}", std::process::id()));
+    let names: Vec<String> = ["plant", "observer", "controller", "trace"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    cosim::certs::issue(&pki, &names, &[], "bench CA")?;
+    let tls = ZenohArgs {
+        tls_certs: Some(pki.clone()),
+        ..ZenohArgs::default()
+    };
+    let (mut tcp_runs, mut tls_runs) = (Vec::new(), Vec::new());
+    for _ in 0..3 {
+        tcp_runs.push(lockstep(None)?);
+        tls_runs.push(lockstep_with(None, tls.clone())?);
+    }
+    let _ = std::fs::remove_dir_all(&pki);
+    let (tsteps, tstepping, _) = median(&mut tcp_runs);
+    let (ssteps, sstepping, _) = median(&mut tls_runs);
+    let (tcp_rate, tls_rate) = (tsteps as f64 / tstepping, ssteps as f64 / sstepping);
+    println!("| lockstep paper circle over plain TCP (median of 3, alternating with TLS) | {tcp_rate:.0} steps/s |");
+    println!("| lockstep paper circle over mutual TLS (median of 3) | {tls_rate:.0} steps/s |");
+    println!("| ratio TLS / TCP | {:.3} |", tls_rate / tcp_rate);
     let (msteps, mwall) = in_memory()?;
     println!(
         "| lockstep paper circle, node loops on threads over the in-memory transport | {:.0} steps/s ({msteps} steps in {mwall:.2} s) |",

@@ -83,7 +83,9 @@ pub fn issue(dir: &Path, names: &[String], sans: &[String], ca_name: &str) -> Re
             KeyUsagePurpose::CrlSign,
             KeyUsagePurpose::DigitalSignature,
         ];
-        let cert = params.self_signed(&key).context("sign the CA certificate")?;
+        let cert = params
+            .self_signed(&key)
+            .context("sign the CA certificate")?;
         std::fs::write(&ca_pem, cert.pem())
             .with_context(|| format!("write {}", ca_pem.display()))?;
         write_private(&ca_key_path, &key.serialize_pem())?;
@@ -100,7 +102,9 @@ pub fn issue(dir: &Path, names: &[String], sans: &[String], ca_name: &str) -> Re
         let key = KeyPair::generate().with_context(|| format!("generate the key of {name}"))?;
         let mut params = CertificateParams::new(alt.clone())
             .with_context(|| format!("subject alternative names {alt:?}"))?;
-        params.distinguished_name.push(DnType::CommonName, name.as_str());
+        params
+            .distinguished_name
+            .push(DnType::CommonName, name.as_str());
         params.extended_key_usages = vec![
             ExtendedKeyUsagePurpose::ServerAuth,
             ExtendedKeyUsagePurpose::ClientAuth,
@@ -148,7 +152,10 @@ mod tests {
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt;
-            let mode = std::fs::metadata(dir.join("ca.key")).unwrap().permissions().mode();
+            let mode = std::fs::metadata(dir.join("ca.key"))
+                .unwrap()
+                .permissions()
+                .mode();
             assert_eq!(mode & 0o777, 0o600);
         }
         let _ = std::fs::remove_dir_all(&dir);
@@ -157,7 +164,9 @@ mod tests {
     #[test]
     fn bad_names_are_refused() {
         let dir = scratch("bad");
-        let e = issue(&dir, &["../x".into()], &[], "CA").unwrap_err().to_string();
+        let e = issue(&dir, &["../x".into()], &[], "CA")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("node name `../x`"), "{e}");
         let e = issue(&dir, &[], &[], "CA").unwrap_err().to_string();
         assert!(e.contains("no node names"), "{e}");

@@ -105,7 +105,11 @@ pub fn open_sink(run_id: &RunId, zenoh: &ZenohArgs, full: bool) -> Result<(Bus, 
     let mut connect_to = zenoh.connect.clone();
     if zenoh.listen.is_empty() && zenoh.mode.as_deref() != Some("client") {
         let port = bus::free_loopback_port().context("no free loopback port")?;
-        let proto = if zenoh.tls_certs.is_some() { "tls" } else { "tcp" };
+        let proto = if zenoh.tls_certs.is_some() {
+            "tls"
+        } else {
+            "tcp"
+        };
         zenoh.listen = vec![format!("{proto}/127.0.0.1:{port}")];
     }
     connect_to.extend(zenoh.listen.iter().cloned());

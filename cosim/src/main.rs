@@ -52,7 +52,11 @@ struct CertsArgs {
     dir: PathBuf,
     /// Comma-separated names: each becomes a certificate's common name (what access control
     /// matches) and its file name.
-    #[arg(long, value_delimiter = ',', default_value = "plant,observer,controller,recorder,trace,router")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "plant,observer,controller,recorder,trace,router"
+    )]
     nodes: Vec<String>,
     /// Addresses or host names the certificates are valid for, besides localhost and
     /// 127.0.0.1: every address others dial (repeatable, or comma-separated).
@@ -177,7 +181,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let issued = cosim::certs::issue(&args.dir, &args.nodes, &args.san, &args.ca_name)?;
             println!(
                 "{} {}",
-                if issued.created_ca { "new CA" } else { "kept CA" },
+                if issued.created_ca {
+                    "new CA"
+                } else {
+                    "kept CA"
+                },
                 issued.ca.display()
             );
             for n in &issued.nodes {

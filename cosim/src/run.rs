@@ -372,8 +372,7 @@ pub fn collect(
         h: scenario.h,
         quiet_limit: Duration::from_secs_f64(
             scenario.peer_timeout + scenario.step_timeout + scenario.reconnect_timeout,
-        )
-            + QUIET_MARGIN,
+        ) + QUIET_MARGIN,
         last_activity: Instant::now(),
         stop_sent: false,
         stop_at: None,

@@ -72,8 +72,18 @@ impl Net {
             net.hosts.push(host.clone());
             let port = format!("vb{i}");
             ip(&[
-                "-n", &host, "link", "add", "eth0", "type", "veth", "peer", "name", &port,
-                "netns", &net.bridge,
+                "-n",
+                &host,
+                "link",
+                "add",
+                "eth0",
+                "type",
+                "veth",
+                "peer",
+                "name",
+                &port,
+                "netns",
+                &net.bridge,
             ])?;
             ip(&["-n", &net.bridge, "link", "set", &port, "master", "br0"])?;
             ip(&["-n", &net.bridge, "link", "set", &port, "up"])?;

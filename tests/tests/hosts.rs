@@ -73,7 +73,7 @@ fn run_on_hosts(dir: &Scratch, layout: &Layout, run: &str) -> PathBuf {
         spawn(c, &dir.path(&format!("{name}.log")))
     };
     let mcap = dir.path("run.mcap");
-    let mut children = vec![
+    let mut children = [
         (
             "plant",
             node(
@@ -133,7 +133,10 @@ fn run_on_hosts(dir: &Scratch, layout: &Layout, run: &str) -> PathBuf {
 }
 
 fn assert_same_trace(got: &Path, reference: &Path, what: &str) {
-    let (a, b) = (std::fs::read(got).unwrap(), std::fs::read(reference).unwrap());
+    let (a, b) = (
+        std::fs::read(got).unwrap(),
+        std::fs::read(reference).unwrap(),
+    );
     assert!(
         a == b,
         "{what}: trace differs from the in-process one ({} vs {} bytes)",
@@ -166,12 +169,7 @@ fn three_hosts_peer_to_peer_give_the_in_process_trace() {
             "--zenoh-config".into(),
             peer.clone(),
         ],
-        node_args: vec![
-            "--connect".into(),
-            plant_at,
-            "--zenoh-config".into(),
-            peer,
-        ],
+        node_args: vec!["--connect".into(), plant_at, "--zenoh-config".into(), peer],
     };
     let trace = run_on_hosts(&dir, &layout, &run_id("p2p"));
     let reference = dir.path("ref.csv");
@@ -222,7 +220,12 @@ fn three_hosts_through_a_router_give_the_in_process_trace() {
     let trace = run_on_hosts(&dir, &layout, &run_id("router"));
     signal(router.id(), SIGINT);
     let st = wait_timeout(&mut router, Duration::from_secs(10));
-    assert_eq!(st.code(), Some(0), "router exit: {}", logs(&dir, &["router"]));
+    assert_eq!(
+        st.code(),
+        Some(0),
+        "router exit: {}",
+        logs(&dir, &["router"])
+    );
     let reference = dir.path("ref.csv");
     in_process_trace(&scenario("paper-line"), &reference);
     assert_same_trace(&trace, &reference, "three hosts through a router");
@@ -286,7 +289,11 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
     let run = run_id("mtls");
     let port = free_port();
     let mut launcher = tls_run(&dir, &short, &run, port, &pki, "mtls-acl.json5");
-    drop(wait_for_port(port, Duration::from_secs(20), "the launcher's TLS endpoint"));
+    drop(wait_for_port(
+        port,
+        Duration::from_secs(20),
+        "the launcher's TLS endpoint",
+    ));
     // Our CA, client mode: gets in (opens, puts nothing, leaves).
     let ok = output(
         &mut intruder(&run, port, &pki, &["--mode", "client", "--seconds", "0"]),
@@ -298,7 +305,14 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
             &run,
             port,
             &foreign,
-            &["--mode", "client", "--tls-identity", "controller", "--seconds", "0"],
+            &[
+                "--mode",
+                "client",
+                "--tls-identity",
+                "controller",
+                "--seconds",
+                "0",
+            ],
         ),
         Duration::from_secs(30),
     );
@@ -307,7 +321,16 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
             &run,
             port,
             &pki,
-            &["--zenoh-config", &config("peer.json5"), "--steps", "801", "--seconds", "4", "--pause-ms", "100"],
+            &[
+                "--zenoh-config",
+                &config("peer.json5"),
+                "--steps",
+                "801",
+                "--seconds",
+                "4",
+                "--pause-ms",
+                "100",
+            ],
         ),
         Duration::from_secs(30),
     );
@@ -328,19 +351,36 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
         .and_then(|n| n.parse().ok())
         .unwrap_or(0);
     assert!(puts >= 801, "the intruder put {puts} commands");
-    assert_same_trace(&dir.path("mtls-acl.json5.csv"), &reference, "mTLS + ACL under attack");
+    assert_same_trace(
+        &dir.path("mtls-acl.json5.csv"),
+        &reference,
+        "mTLS + ACL under attack",
+    );
 
     // The same attack without access rules (mutual TLS only) changes the run.
     let run = run_id("mtls-open");
     let port = free_port();
     let mut launcher = tls_run(&dir, &short, &run, port, &pki, "peer.json5");
-    drop(wait_for_port(port, Duration::from_secs(20), "the launcher's TLS endpoint"));
+    drop(wait_for_port(
+        port,
+        Duration::from_secs(20),
+        "the launcher's TLS endpoint",
+    ));
     let attack = output(
         &mut intruder(
             &run,
             port,
             &pki,
-            &["--zenoh-config", &config("peer.json5"), "--steps", "801", "--seconds", "4", "--pause-ms", "100"],
+            &[
+                "--zenoh-config",
+                &config("peer.json5"),
+                "--steps",
+                "801",
+                "--seconds",
+                "4",
+                "--pause-ms",
+                "100",
+            ],
         ),
         Duration::from_secs(30),
     );
@@ -368,7 +408,12 @@ fn bad_configuration_ends_a_node_with_one_clear_line() {
     };
     // A missing certificate file.
     let (code, e) = err_of(&[
-        "--run-id", "bad-cert", "--scenario", line, "--tls-certs", "/nonexistent-certs",
+        "--run-id",
+        "bad-cert",
+        "--scenario",
+        line,
+        "--tls-certs",
+        "/nonexistent-certs",
     ]);
     assert_eq!(code, Some(1), "{e}");
     assert!(
@@ -378,15 +423,30 @@ fn bad_configuration_ends_a_node_with_one_clear_line() {
     assert_eq!(e.lines().count(), 1, "{e}");
     // A router that is not there (client mode: one attempt).
     let (code, e) = err_of(&[
-        "--run-id", "no-router", "--scenario", line, "--mode", "client", "--connect",
+        "--run-id",
+        "no-router",
+        "--scenario",
+        line,
+        "--mode",
+        "client",
+        "--connect",
         &format!("tcp/127.0.0.1:{closed}"),
     ]);
     assert_eq!(code, Some(1), "{e}");
-    assert!(e.contains(&format!("nothing answered at tcp/127.0.0.1:{closed}")), "{e}");
+    assert!(
+        e.contains(&format!("nothing answered at tcp/127.0.0.1:{closed}")),
+        "{e}"
+    );
     assert_eq!(e.lines().count(), 1, "{e}");
     // An unreachable endpoint (peer mode keeps trying; the start barrier's timeout ends it).
     let (code, e) = err_of(&[
-        "--run-id", "unreachable", "--scenario", line, "--peer-timeout", "2", "--connect",
+        "--run-id",
+        "unreachable",
+        "--scenario",
+        line,
+        "--peer-timeout",
+        "2",
+        "--connect",
         &format!("tcp/127.0.0.1:{closed}"),
     ]);
     assert_eq!(code, Some(1), "{e}");
@@ -400,14 +460,28 @@ fn bad_configuration_ends_a_node_with_one_clear_line() {
     let port = free_port();
     let listen = format!("tcp/127.0.0.1:{port}");
     let mut other = Command::new(bin("observer"))
-        .args(["--run-id", "the-other-run", "--scenario", line, "--listen", &listen])
+        .args([
+            "--run-id",
+            "the-other-run",
+            "--scenario",
+            line,
+            "--listen",
+            &listen,
+        ])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
     let (code, e) = err_of(&[
-        "--run-id", "my-run", "--scenario", line, "--peer-timeout", "3", "--connect", &listen,
+        "--run-id",
+        "my-run",
+        "--scenario",
+        line,
+        "--peer-timeout",
+        "3",
+        "--connect",
+        &listen,
     ]);
     let _ = other.kill();
     let _ = other.wait();
@@ -481,7 +555,7 @@ fn a_partitioned_controller_reconnects_and_the_vessel_converges_again() {
     };
     let mcap = dir.path("partition.mcap");
     let rtf = RTF.to_string();
-    let mut children = vec![
+    let mut children = [
         (
             "plant",
             node(
@@ -505,7 +579,11 @@ fn a_partitioned_controller_reconnects_and_the_vessel_converges_again() {
         ("observer", node(2, "observer", &zenoh)),
         (
             "recorder",
-            node(2, "recorder", &[&["--out", mcap.to_str().unwrap()], &zenoh[..]].concat()),
+            node(
+                2,
+                "recorder",
+                &[&["--out", mcap.to_str().unwrap()], &zenoh[..]].concat(),
+            ),
         ),
     ];
     let trace = dir.path("partition.csv");
@@ -547,14 +625,22 @@ fn a_partitioned_controller_reconnects_and_the_vessel_converges_again() {
         secs(back, up_ns)
     );
     assert!(secs(left, down_ns) < 6.0, "loss noticed late");
-    assert!(secs(back, up_ns) < 5.0, "reconnect took {:.2} s", secs(back, up_ns));
+    assert!(
+        secs(back, up_ns) < 5.0,
+        "reconnect took {:.2} s",
+        secs(back, up_ns)
+    );
     // The vessel on the path again: true cross-track error of the line (ψ_f = 40°, through
     // the origin) within 1 m over the last 60 s.
     let text = std::fs::read_to_string(&trace).unwrap();
     let rows: Vec<Vec<f64>> = text
         .lines()
         .skip(1)
-        .map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect())
+        .map(|l| {
+            l.split(',')
+                .map(|v| v.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
         .collect();
     // The plant's record is complete; the trace has no rows for the steps the partition
     // took the controller's outputs from (≈ lease + outage + reconnect of wall time).
@@ -578,7 +664,10 @@ fn a_partitioned_controller_reconnects_and_the_vessel_converges_again() {
     let gap = 8001 - rows.len();
     let outage_steps = (secs(back, down_ns) * RTF / 0.05) as usize;
     eprintln!("partition: {gap} steps without controller output (outage {outage_steps} steps)");
-    assert!(gap <= outage_steps + 80, "{gap} rows missing for an outage of {outage_steps} steps");
+    assert!(
+        gap <= outage_steps + 80,
+        "{gap} rows missing for an outage of {outage_steps} steps"
+    );
     assert_eq!(rows.last().map(|r| r[0]), Some(400.0));
     let psi_f = 40f64.to_radians();
     let y_e = |r: &Vec<f64>| -r[1] * psi_f.sin() + r[2] * psi_f.cos();
@@ -587,5 +676,8 @@ fn a_partitioned_controller_reconnects_and_the_vessel_converges_again() {
         .filter(|r| r[0] >= 340.0)
         .map(|r| y_e(r).abs())
         .fold(0.0, f64::max);
-    assert!(worst_end < 1.0, "|y_e| over the last 60 s up to {worst_end:.2} m");
+    assert!(
+        worst_end < 1.0,
+        "|y_e| over the last 60 s up to {worst_end:.2} m"
+    );
 }

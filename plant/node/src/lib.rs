@@ -280,7 +280,9 @@ impl Stepper<'_> {
                 if !planned && self.opts.tolerates(node) && self.lost_nodes.insert(node) {
                     let t = k as f64 * self.opts.h;
                     let detail = if self.opts.tolerated.contains(&node) {
-                        format!("{node} left at step {k}: the run goes on without it ([supervisor])")
+                        format!(
+                            "{node} left at step {k}: the run goes on without it ([supervisor])"
+                        )
                     } else {
                         self.gone_since.insert(node, Instant::now());
                         format!(
