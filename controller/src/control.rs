@@ -27,6 +27,11 @@ pub struct Controller {
     k_psi: f64,
     k_r: f64,
     h: f64,
+    /// The observer's K1, for the ground-velocity estimate (ERRATA E3), 1/s.
+    k_x1: f64,
+    k_y1: f64,
+    /// V_max, m/s: the gate on the correction.
+    v_max: f64,
     /// Path variable s, m.
     s: f64,
     /// ṡ of the last step, m/s.
@@ -45,6 +50,9 @@ impl Controller {
             k_psi: config.k_psi,
             k_r: config.k_r,
             h: config.h,
+            k_x1: config.k_x1,
+            k_y1: config.k_y1,
+            v_max: config.v_max,
             s: config.s0,
             s_dot: 0.0,
         })
@@ -89,8 +97,19 @@ impl Controller {
             .s_dot
             .v;
 
-        // Pass 1: first derivatives along the vector field (4), with the estimated current:
-        // ẋ = cos ψ u_r − sin ψ v_r + V̂_x, ẏ = sin ψ u_r + cos ψ v_r + V̂_y.
+        // Pass 1: first derivatives along the vessel's motion, estimated as the observer's own
+        // x̂̇ (ERRATA E3): ẋ = cos ψ u_r − sin ψ v_r + V̂_x + k_x1 (x − x̂), ẏ likewise. V̂ alone
+        // is biased while it converges; K1 (x − x̂) is what the observer adds for it. Its own
+        // derivative K1 (ẋ − x̂̇) is zero under this very estimate, V̂̇ = K2 (x − x̂) comes
+        // with the estimate, and V̂̈ is taken as 0.
+        // Gated: a correction larger than V_max cannot be a current-estimate error (the
+        // innovation of a fault: a frozen estimate, a position spike), and is left out.
+        let (mut correction_x, mut correction_y) =
+            (self.k_x1 * (m.x - e.x_hat), self.k_y1 * (m.y - e.y_hat));
+        let size = correction_x.hypot(correction_y);
+        if size.is_nan() || size > self.v_max {
+            (correction_x, correction_y) = (0.0, 0.0);
+        }
         let psi = Jet::new(m.psi, m.r, 0.0);
         let u_r = Jet::new(m.u_r, u_r_dot, 0.0);
         let (sin, cos) = psi.sin_cos();
@@ -104,8 +123,8 @@ impl Controller {
                 + model.y_slope() * u_r_dot * m.v_r
                 + model.y_of(m.u_r) * v_r_dot;
             let v_r = Jet::new(m.v_r, v_r_dot, v_r_ddot);
-            let x_dot = cos * u_r - sin * v_r + vx_hat;
-            let y_dot = sin * u_r + cos * v_r + vy_hat;
+            let x_dot = cos * u_r - sin * v_r + vx_hat + Jet::c(correction_x);
+            let y_dot = sin * u_r + cos * v_r + vy_hat + Jet::c(correction_y);
             (v_r, x_dot, y_dot)
         };
         let (v_r1, x_dot, y_dot) = velocity(0.0);
@@ -202,5 +221,61 @@ mod tests {
         assert_eq!(wrap_angle(-PI), PI);
         assert!((wrap_angle(3.0 * PI + 0.1) - (-PI + 0.1)).abs() < 1e-12);
         assert!((wrap_angle(-0.2) + 0.2).abs() < 1e-15);
+    }
+
+    fn controller() -> Controller {
+        Controller::new(&ControllerConfig {
+            vessel: protocol::VesselParams::moe2014(),
+            path: protocol::PathSpec::Line {
+                psi_f: 0.7,
+                origin_x: 0.0,
+                origin_y: 0.0,
+            },
+            u_rd: 5.0,
+            delta: 50.0,
+            k_ur: 0.1,
+            k_psi: 0.04,
+            k_r: 0.1,
+            h: 0.05,
+            s0: 0.0,
+            k_x1: 4.0,
+            k_y1: 4.0,
+            v_max: 4.0,
+        })
+        .unwrap()
+    }
+
+    /// The ground velocity behind ψ̇_d is the observer's x̂̇ = R ν_r + V̂ + K1 (x − x̂): an
+    /// innovation changes ψ̇_d, and one whose correction exceeds V_max (or is not finite) is
+    /// gated out. (Its match with the sampled ψ_d is cosim/tests/paper.rs.)
+    #[test]
+    fn innovation_enters_the_ground_velocity_and_is_gated_at_v_max() {
+        let m = Measurement {
+            x: 10.0,
+            y: 40.0,
+            psi: 0.3,
+            u_r: 4.0,
+            v_r: 0.2,
+            r: 0.01,
+        };
+        let e = |dx: f64, vx: f64| Estimate {
+            x_hat: m.x - dx,
+            y_hat: m.y,
+            vx_hat: vx,
+            vy_hat: 0.5,
+            ..Estimate::default()
+        };
+        let psi_d_dot = |est: Estimate| controller().step(&m, &est).0.psi_d_dot;
+        // A 0.1 m innovation: 0.4 m/s more ground velocity in x, a different ψ̇_d.
+        let base = psi_d_dot(e(0.0, -1.0));
+        let innov = psi_d_dot(e(0.1, -1.0));
+        assert!((innov - base).abs() > 1e-6, "the innovation changes ψ̇_d");
+        // Gate: 2 m × 4/s = 8 m/s > V_max = 4 m/s → left out.
+        assert_eq!(psi_d_dot(e(2.0, -1.0)), base);
+        // Non-finite innovation → left out too.
+        assert_eq!(psi_d_dot(e(f64::NAN, -1.0)), base);
+        let mut only_y = e(0.0, -1.0);
+        only_y.y_hat = f64::NAN;
+        assert_eq!(psi_d_dot(only_y), base);
     }
 }

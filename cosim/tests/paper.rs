@@ -64,8 +64,9 @@ fn paper_line_meets_the_acceptance_numbers() {
     let rows = run(&s);
     let y200 = at(&rows, 200.0).guidance.y_bf;
     assert!(y200.abs() < 2.0, "|y_b/f(200 s)| = {y200}");
+    // 250.35 s before the feed-forward followed the observer's own x̂̇ (ERRATA E3); 229.30 s now.
     let t_on = on_path_from(&rows);
-    assert!(t_on <= 260.0, "on the path from {t_on} s");
+    assert!(t_on <= 235.0, "on the path from {t_on} s");
     let end = rows.last().unwrap();
     assert!(
         end.guidance.y_bf.abs() < 0.05,
@@ -91,8 +92,9 @@ fn paper_line_meets_the_acceptance_numbers() {
 fn paper_circle_meets_the_acceptance_numbers() {
     let s = load("paper-circle");
     let rows = run(&s);
+    // 223.30 s (222.50 s before the ERRATA E3 feed-forward).
     let t_on = on_path_from(&rows);
-    assert!(t_on <= 250.0, "on the path from {t_on} s");
+    assert!(t_on <= 230.0, "on the path from {t_on} s");
     let end = rows.last().unwrap();
     assert!(
         end.guidance.y_bf.abs() < 0.1,
@@ -152,15 +154,30 @@ fn smaller_sample_time_tracks_better() {
     );
 }
 
-/// The jets' ψ̇_d agrees with the slope of the sampled ψ_d once the loop has settled.
+/// Largest |ψ̇_d − (ψ_d[k+1] − ψ_d[k−1]) / 2h| over steps with t in [from, to).
+fn feed_forward_error(rows: &[StepRecord], from: f64, to: f64) -> f64 {
+    rows.windows(3)
+        .filter(|w| w[1].t >= from && w[1].t < to)
+        .map(|w| {
+            let slope = (w[2].guidance.psi_d - w[0].guidance.psi_d) / (w[2].t - w[0].t);
+            (slope - w[1].guidance.psi_d_dot).abs()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The controller's ψ̇_d is the time derivative of its own ψ_d (ERRATA E3): against a central
+/// difference of the sampled ψ_d series, on the line and on the circle, while V̂ still
+/// converges (50–200 s) and after.
 #[test]
-fn psi_d_dot_matches_the_sampled_reference() {
-    let s = load("paper-circle");
-    let rows = run(&s);
-    let mut worst: f64 = 0.0;
-    for w in rows.windows(3).filter(|w| w[1].t > 50.0) {
-        let slope = (w[2].guidance.psi_d - w[0].guidance.psi_d) / (w[2].t - w[0].t);
-        worst = worst.max((slope - w[1].guidance.psi_d_dot).abs());
+fn psi_d_dot_is_the_derivative_of_the_sampled_psi_d() {
+    for name in ["paper-line", "paper-circle"] {
+        let rows = run(&load(name));
+        let early = feed_forward_error(&rows, 50.0, 200.0);
+        let late = feed_forward_error(&rows, 200.0, f64::INFINITY);
+        eprintln!(
+            "{name}: max |ψ̇_d − central difference| 50–200 s {early:.3e}, ≥ 200 s {late:.3e} rad/s"
+        );
+        assert!(early < 2e-3, "{name}: 50–200 s: {early} rad/s");
+        assert!(late < 5e-4, "{name}: t ≥ 200 s: {late} rad/s");
     }
-    assert!(worst < 2e-3, "max |ψ̇_d − Δψ_d/Δt| = {worst} rad/s");
 }

@@ -195,4 +195,12 @@ pub struct ControllerConfig {
     pub h: f64,
     /// Initial path variable s(0), m.
     pub s0: f64,
+    /// The observer's position gains K1 = diag(k_x1, k_y1) of (6), 1/s: the controller's
+    /// ground-velocity estimate is the observer's own x̂̇ = R(ψ) ν_r + V̂ + K1 (x − x̂) (ERRATA E3).
+    pub k_x1: f64,
+    pub k_y1: f64,
+    /// The current bound V_max of Assumption 5, m/s: an innovation whose correction
+    /// K1 (x − x̂) alone exceeds it cannot be a current-estimate error (a fault: a frozen
+    /// estimate, a position spike) and is left out.
+    pub v_max: f64,
 }

@@ -125,6 +125,9 @@ impl Scenario {
             k_r: self.k_r,
             h: self.h,
             s0: self.s0,
+            k_x1: self.k_x1,
+            k_y1: self.k_y1,
+            v_max: self.v_max,
         }
     }
 

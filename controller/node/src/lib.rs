@@ -190,6 +190,17 @@ impl Held {
         };
         self.measurement = Some(m);
         self.estimate = Some(e);
+        // With an input held, x − x̂ compares values of different steps: drop the observer's
+        // correction K1 (x − x̂) from the ground-velocity estimate (x̂ := x), keep V̂.
+        let e = if stale.is_empty() {
+            e
+        } else {
+            Estimate {
+                x_hat: m.x,
+                y_hat: m.y,
+                ..e
+            }
+        };
         Some((m, e, stale))
     }
 }
@@ -404,6 +415,9 @@ mod tests {
             k_r: 0.1,
             h: 0.05,
             s0: 0.0,
+            k_x1: 4.0,
+            k_y1: 4.0,
+            v_max: 4.0,
         }
     }
 
