@@ -2,7 +2,7 @@
 //! ERRATA E3, and the mapping of τ_u, τ_r to T, δ through the controller's own vessel model.
 
 use crate::guidance::{self, Inputs};
-use protocol::{Command, ControllerConfig, Estimate, Guidance, Measurement};
+use protocol::{Command, ControllerConfig, Estimate, Guidance, GuidanceLaw, Measurement};
 use std::f64::consts::PI;
 use vessel::{Jet, Path, PathError, VesselModel};
 
@@ -32,6 +32,12 @@ pub struct Controller {
     k_y1: f64,
     /// V_max, m/s: the gate on the correction.
     v_max: f64,
+    law: GuidanceLaw,
+    /// The LOS laws' integral state: y_int (ILOS, m) or β̂ (ALOS, rad).
+    integral: f64,
+    /// The LOS laws' last measured position: their ground velocity is its backward
+    /// difference (speed and course over ground, as a GNSS gives them).
+    last_position: Option<(f64, f64)>,
     /// Path variable s, m.
     s: f64,
     /// ṡ of the last step, m/s.
@@ -53,6 +59,9 @@ impl Controller {
             k_x1: config.k_x1,
             k_y1: config.k_y1,
             v_max: config.v_max,
+            law: config.law,
+            integral: 0.0,
+            last_position: None,
             s: config.s0,
             s_dot: 0.0,
         })
@@ -70,6 +79,9 @@ impl Controller {
     /// Compute guidance and the actuator command for step k from measurement k and
     /// estimate k, then advance s to step k+1 by explicit Euler of (8).
     pub fn step(&mut self, m: &Measurement, e: &Estimate) -> (Guidance, Command) {
+        if self.law != GuidanceLaw::Moe2014 {
+            return self.los_step(m);
+        }
         let model = &self.model;
         let p = *model.params();
 
@@ -197,17 +209,156 @@ impl Controller {
         (guidance, command)
     }
 
+    /// One step of an ILOS or ALOS law: ψ_d at the path point closest to the vessel, its
+    /// derivatives by the same jets along the motion, the same surge and yaw laws; then the
+    /// integral state advances by explicit Euler. The estimate is not used: these laws do not
+    /// know the current, so the ground velocity is the backward difference of the measured
+    /// positions (R(ψ) ν_r at the first step), its rate of change the model's d/dt (R(ψ) ν_r).
+    fn los_step(&mut self, m: &Measurement) -> (Guidance, Command) {
+        let model = &self.model;
+        let p = *model.params();
+        let tau_u = -model.f_ur(m.v_r, m.r) + model.d11_over_m11() * self.u_rd
+            - self.k_ur * (m.u_r - self.u_rd);
+        let (thrust_raw, _) = model.actuators_from_tau(tau_u, 0.0);
+        let thrust = thrust_raw.clamp(p.thrust_min, p.thrust_max);
+        let (tau_u_applied, _) = model.tau_from_actuators(thrust, 0.0);
+        let u_r_dot = model.f_ur(m.v_r, m.r) - model.d11_over_m11() * m.u_r + tau_u_applied;
+        let v_r_dot = model.x_of(m.u_r) * m.r + model.y_of(m.u_r) * m.v_r;
+        let psi = Jet::new(m.psi, m.r, 0.0);
+        let u_r = Jet::new(m.u_r, u_r_dot, 0.0);
+        let (sin, cos) = psi.sin_cos();
+        let relative = (
+            m.psi.cos() * m.u_r - m.psi.sin() * m.v_r,
+            m.psi.sin() * m.u_r + m.psi.cos() * m.v_r,
+        );
+        let ground = match self.last_position {
+            Some((x0, y0)) => ((m.x - x0) / self.h, (m.y - y0) / self.h),
+            None => relative,
+        };
+        let velocity = |r_dot: f64| {
+            let v_r_ddot = model.x_slope() * u_r_dot * m.r
+                + model.x_of(m.u_r) * r_dot
+                + model.y_slope() * u_r_dot * m.v_r
+                + model.y_of(m.u_r) * v_r_dot;
+            let v_r = Jet::new(m.v_r, v_r_dot, v_r_ddot);
+            (
+                cos * u_r - sin * v_r + Jet::c(ground.0 - relative.0),
+                sin * u_r + cos * v_r + Jet::c(ground.1 - relative.1),
+            )
+        };
+        // The closest point s*: continuous from the last step (a circle's projection wraps).
+        let raw = self.path.project(m.x, m.y);
+        let s_star = match &self.path {
+            Path::Circle { radius, .. } => {
+                let lap = 2.0 * PI * radius;
+                raw + lap * ((self.s - raw) / lap).round()
+            }
+            _ => raw,
+        };
+        let delta = self.delta;
+        // ψ_d and its jets for s along the closest point: x_b/f = 0 at all times, so
+        // ṡ = −A/B and s̈ = −C/B from the affine dependence of x_b/f's derivatives on ṡ, s̈.
+        let errors = |x: Jet, y: Jet, s: Jet| {
+            let f = self.path.at_jet(s);
+            let (x_bf, y_bf) = guidance::frenet_errors(x, y, f.x_f, f.y_f, f.psi_f);
+            (x_bf, y_bf, f)
+        };
+        let law = self.law;
+        let integral = self.integral;
+        let psi_d_of = |r_dot: f64| {
+            let (x_dot, y_dot) = velocity(r_dot);
+            let x1 = Jet::new(m.x, x_dot.v, 0.0);
+            let y1 = Jet::new(m.y, y_dot.v, 0.0);
+            let a = errors(x1, y1, Jet::new(s_star, 0.0, 0.0)).0.d1;
+            let b = errors(x1, y1, Jet::new(s_star, 1.0, 0.0)).0.d1 - a;
+            let s_dot = if b.abs() > 1e-9 { -a / b } else { 0.0 };
+            let x2 = Jet::new(m.x, x_dot.v, x_dot.d1);
+            let y2 = Jet::new(m.y, y_dot.v, y_dot.d1);
+            let c = errors(x2, y2, Jet::new(s_star, s_dot, 0.0)).0.d2;
+            let b2 = errors(x2, y2, Jet::new(s_star, s_dot, 1.0)).0.d2 - c;
+            let s_ddot = if b2.abs() > 1e-9 { -c / b2 } else { 0.0 };
+            let (_, y_bf, frame) = errors(x2, y2, Jet::new(s_star, s_dot, s_ddot));
+            // The integral state as a jet: its rate, then the rate's own derivative.
+            let rate = |z: Jet| match law {
+                GuidanceLaw::Ilos { sigma } => {
+                    let yz = y_bf + z * sigma;
+                    y_bf * delta / (yz.powi2() + delta * delta)
+                }
+                GuidanceLaw::Alos { gamma } => {
+                    y_bf * (gamma * delta) / (y_bf.powi2() + delta * delta).sqrt()
+                }
+                GuidanceLaw::Moe2014 => Jet::c(0.0),
+            };
+            let z0 = Jet::new(integral, rate(Jet::c(integral)).v, 0.0);
+            let r1 = rate(z0);
+            let z = Jet::new(integral, r1.v, r1.d1);
+            let psi_d = match law {
+                GuidanceLaw::Ilos { sigma } => {
+                    frame.psi_f - ((y_bf + z * sigma) * (1.0 / delta)).atan()
+                }
+                _ => frame.psi_f - z - (y_bf * (1.0 / delta)).atan(),
+            };
+            (psi_d, y_bf, frame, s_dot, r1.v)
+        };
+        let (out, y_bf, frame, s_dot, z_dot) = psi_d_of(0.0);
+        let a = out.d2;
+        let b = psi_d_of(1.0).0.d2 - a;
+        let (psi_d, psi_d_dot) = (out.v, out.d1);
+        let psi_err = wrap_angle(m.psi - psi_d);
+        let rate_err = m.r - psi_d_dot;
+        let rhs = a - self.k_psi * psi_err - self.k_r * rate_err;
+        let r_dot = if (1.0 - b).abs() > 1e-6 {
+            rhs / (1.0 - b)
+        } else {
+            rhs
+        };
+        let tau_r = r_dot - model.f_r(m.u_r, m.v_r, m.r);
+        let (_, rudder_raw) = model.actuators_from_tau(0.0, tau_r);
+        let rudder = rudder_raw.clamp(p.rudder_min, p.rudder_max);
+        let shown = match self.law {
+            GuidanceLaw::Ilos { sigma } => sigma * self.integral,
+            _ => self.integral,
+        };
+        let guidance = Guidance {
+            s: s_star,
+            s_dot,
+            x_bf: 0.0,
+            y_bf: y_bf.v,
+            psi_f: frame.psi_f.v,
+            psi_d,
+            psi_d_dot,
+            psi_d_ddot: a + b * r_dot,
+            g: shown,
+            kappa: frame.kappa,
+        };
+        let command = Command {
+            thrust,
+            rudder,
+            tau_u,
+            tau_r,
+            thrust_saturated: thrust != thrust_raw,
+            rudder_saturated: rudder != rudder_raw,
+        };
+        self.integral += self.h * z_dot;
+        self.last_position = Some((m.x, m.y));
+        self.s = s_star;
+        self.s_dot = s_dot;
+        (guidance, command)
+    }
+
     /// Re-acquire s after a restart: the projection of the measured position onto the path
     /// (the update law then goes on from there; ṡ is recomputed at the next step).
     pub fn reacquire(&mut self, m: &Measurement) {
         self.s = self.path.project(m.x, m.y);
         self.s_dot = 0.0;
+        self.last_position = None;
     }
 
     /// Skip `steps` control steps without new measurements (a real-time controller that
     /// fell behind jumps to the newest measurement): s keeps moving at the last ṡ.
     pub fn coast(&mut self, steps: u64) {
         self.s += steps as f64 * self.h * self.s_dot;
+        self.last_position = None;
     }
 }
 
@@ -241,6 +392,7 @@ mod tests {
             k_x1: 4.0,
             k_y1: 4.0,
             v_max: 4.0,
+            law: GuidanceLaw::Moe2014,
         })
         .unwrap()
     }

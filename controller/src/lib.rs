@@ -12,11 +12,15 @@
 //! # ψ̇_d and ψ̈_d
 //!
 //! ψ_d = ψ_ref of (9) depends on (x, y, s, v_r, V̂_x, V̂_y). Its time derivatives are taken
-//! along the model's vector field (4) with the estimated current and the observer's V̂̇,
-//! by forward-mode differentiation with second-order jets: no finite differences, no lag.
-//! ṡ and s̈ come from the update law (8) the same way. ψ̈_d depends on ṙ through v̈_r, so it
-//! is affine in ṙ (ERRATA E3); the yaw law is solved for ṙ exactly (two jet passes give the
-//! affine coefficients). u̇_r is the model's prediction under the saturated thrust.
+//! along the vessel's motion as the controller can estimate it (ERRATA E3): the observer's own
+//! ground velocity x̂̇ = R(ψ) ν_r + V̂ + K1 (x − x̂) (V̂ alone is biased for as long as it
+//! converges), with the observer's V̂̇ and V̂̈ = 0, by forward-mode differentiation with
+//! second-order jets: no finite differences, no lag. The correction K1 (x − x̂) is left out when
+//! it exceeds V_max (no current-estimate error can be that large: a fault) or while an input is
+//! held. ṡ and s̈ come from the update law (8) the same way. ψ̈_d depends on ṙ through v̈_r, so
+//! it is affine in ṙ (ERRATA E3); the yaw law is solved for ṙ exactly (two jet passes give the
+//! affine coefficients). u̇_r is the model's prediction under the saturated thrust. Checked
+//! against a central difference of the sampled ψ_d in `cosim/tests/paper.rs`.
 //!
 //! # The update law in discrete time
 //!

@@ -11,6 +11,7 @@
 
 pub mod certs;
 pub mod children;
+pub mod compare;
 pub mod distributed;
 pub mod faultreport;
 pub mod inprocess;

@@ -41,9 +41,25 @@ enum Cmd {
         #[command(flatten)]
         zenoh: bus::ZenohArgs,
     },
+    /// Runs side by side (e.g. the Moe law against ILOS and ALOS): one table of metrics and
+    /// overlay figures. Each input is a scenario (run in-process) or a recorded run (MCAP).
+    Compare(CompareArgs),
     /// Make a certificate authority and one certificate per node for mutual TLS
     /// (`--tls-certs DIR` on every node). Keeps an existing CA in DIR.
     Certs(CertsArgs),
+}
+
+#[derive(clap::Args)]
+struct CompareArgs {
+    /// Scenario files (.toml, run in-process) or recorded runs (.mcap), on one path.
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// Write compare-track.png, compare-cross-track.png and compare-rudder.png here.
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
+    /// Print the metrics as JSON instead of the table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -177,6 +193,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             cosim::router::serve(&zenoh, bus::stop_flag())?;
             Ok(ExitCode::SUCCESS)
         }
+        Cmd::Compare(args) => compare(&args),
         Cmd::Certs(args) => {
             let issued = cosim::certs::issue(&args.dir, &args.nodes, &args.san, &args.ca_name)?;
             println!(
@@ -196,6 +213,54 @@ fn run(cli: Cli) -> Result<ExitCode> {
     }
 }
 
+fn compare(args: &CompareArgs) -> Result<ExitCode> {
+    let mut runs = Vec::new();
+    let mut all = Vec::new();
+    let mut first: Option<Scenario> = None;
+    for file in &args.runs {
+        let name = file
+            .file_stem()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| file.display().to_string());
+        let (scenario, rows) = if file.extension().is_some_and(|e| e == "mcap") {
+            let (_, s, rows, _) = cosim::report::build(file)?;
+            (s, rows)
+        } else {
+            let s = load(file)?;
+            let mut rows = Vec::new();
+            cosim::inprocess::run(&s, |r, _| {
+                rows.push(*r);
+                true
+            })
+            .with_context(|| format!("run {}", file.display()))?;
+            (s, rows)
+        };
+        if let Some(f) = &first {
+            if f.path != scenario.path {
+                anyhow::bail!(
+                    "{}: another path than {} — compare runs on one path",
+                    file.display(),
+                    args.runs[0].display()
+                );
+            }
+        }
+        all.push(cosim::compare::metrics(&name, &scenario, &rows)?);
+        first.get_or_insert(scenario);
+        runs.push((name, rows));
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&all)?);
+    } else {
+        print!("{}", cosim::compare::table(&all));
+    }
+    if let (Some(dir), Some(s)) = (&args.plots, &first) {
+        for f in cosim::plots::write_compare(dir, s, &runs)? {
+            eprintln!("wrote {}", f.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 fn load(path: &std::path::Path) -> Result<Scenario> {
     Ok(Scenario::from_file(path)?)
 }
@@ -208,9 +273,14 @@ fn check(path: &std::path::Path) -> Result<ExitCode> {
     println!("Y(U_rd) = {:.4} 1/s", r.y_urd);
     println!("κ_max   = {:.6} 1/m", r.kappa_max);
     let mut ok = true;
+    println!("law     = {}", s.law.name());
     for c in &r.checks {
-        let status = if c.holds { "ok  " } else { "FAIL" };
-        ok &= c.holds;
+        let status = match (c.applies, c.holds) {
+            (false, _) => "n/a ",
+            (true, true) => "ok  ",
+            (true, false) => "FAIL",
+        };
+        ok &= c.holds || !c.applies;
         println!(
             "{status} {:<13} {:>8} = {:<10.6} {} {:<10.6} margin {:+.6} {}",
             c.assumption,
@@ -224,6 +294,12 @@ fn check(path: &std::path::Path) -> Result<ExitCode> {
     }
     if let Some(c) = r.first_violation() {
         eprintln!("error: {}", c.violation());
+    }
+    if r.checks.iter().any(|c| !c.applies) {
+        println!(
+            "n/a: Assumptions 9 and 10 bound Δ and κ for the Moe et al. law; law = \"{}\" is not analysed by them (shown for reference)",
+            s.law.name()
+        );
     }
     Ok(if ok {
         ExitCode::SUCCESS

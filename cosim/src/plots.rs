@@ -338,3 +338,111 @@ pub fn write_all(
     files.push(file);
     Ok(files)
 }
+
+const PALETTE: [RGBColor; 6] = [
+    BLUE_,
+    ORANGE,
+    GREEN_,
+    RED_,
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+/// Overlay figures of runs on the same path (`cosim compare`): compare-track.png (north up,
+/// with the desired path), compare-cross-track.png (y_e, the distance to the nearest path
+/// point) and compare-rudder.png, one colour per run. Returns the files written.
+pub fn write_compare(
+    dir: &Path,
+    scenario: &Scenario,
+    runs: &[(String, Vec<StepRecord>)],
+) -> Result<Vec<PathBuf>, PlotError> {
+    register_font();
+    std::fs::create_dir_all(dir).map_err(|e| PlotError {
+        file: dir.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    let path = vessel::Path::new(&scenario.path).map_err(|e| PlotError {
+        file: "compare-track.png".into(),
+        reason: e.to_string(),
+    })?;
+    let color = |i: usize| PALETTE[i % PALETTE.len()];
+    let mut files = Vec::new();
+
+    let (mut s0, mut s1) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (_, rows) in runs {
+        for r in rows {
+            let s = path.project(r.measurement.x, r.measurement.y);
+            s0 = s0.min(s);
+            s1 = s1.max(s);
+        }
+    }
+    let (s0, s1) = if s0.is_finite() { (s0, s1) } else { (0.0, 1.0) };
+    let mut track = vec![Series {
+        name: "desired path",
+        points: path
+            .polyline(s0 - 50.0, s1 + 50.0, 2.0)
+            .into_iter()
+            .map(|p| (p[1], p[0]))
+            .collect(),
+        color: RGBColor(120, 120, 120),
+    }];
+    for (i, (name, rows)) in runs.iter().enumerate() {
+        track.push(Series {
+            name,
+            points: rows
+                .iter()
+                .map(|r| (r.measurement.y, r.measurement.x))
+                .collect(),
+            color: color(i),
+        });
+    }
+    // Equal scales: a square range around everything.
+    let (x0, x1, y0, y1) = bounds(&track);
+    let half = (x1 - x0).max(y1 - y0) / 2.0;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let file = dir.join("compare-track.png");
+    draw(
+        &file,
+        "track (north up)",
+        ("east y (m)", "north x (m)"),
+        &track,
+        Some((cx - half, cx + half, cy - half, cy + half)),
+        (900, 900),
+        &[],
+    )?;
+    files.push(file);
+
+    let over_time = |f: &dyn Fn(&[StepRecord]) -> Vec<f64>| -> Vec<Series> {
+        runs.iter()
+            .enumerate()
+            .map(|(i, (name, rows))| Series {
+                name,
+                points: rows.iter().map(|r| r.t).zip(f(rows)).collect(),
+                color: color(i),
+            })
+            .collect()
+    };
+    let file = dir.join("compare-cross-track.png");
+    draw(
+        &file,
+        "cross-track error y_e",
+        ("t (s)", "y_e (m)"),
+        &over_time(&|rows| crate::compare::cross_track(&path, rows)),
+        None,
+        (1100, 500),
+        &[],
+    )?;
+    files.push(file);
+    let file = dir.join("compare-rudder.png");
+    draw(
+        &file,
+        "rudder δ",
+        ("t (s)", "δ (rad)"),
+        &over_time(&|rows| rows.iter().map(|r| r.command.rudder).collect()),
+        None,
+        (1100, 500),
+        &[],
+    )?;
+    files.push(file);
+    Ok(files)
+}

@@ -199,8 +199,43 @@ pub struct ControllerConfig {
     /// ground-velocity estimate is the observer's own x̂̇ = R(ψ) ν_r + V̂ + K1 (x − x̂) (ERRATA E3).
     pub k_x1: f64,
     pub k_y1: f64,
+    /// The guidance law that turns the path and the measurements into ψ_d.
+    pub law: GuidanceLaw,
     /// The current bound V_max of Assumption 5, m/s: an innovation whose correction
     /// K1 (x − x̂) alone exceeds it cannot be a current-estimate error (a fault: a frozen
     /// estimate, a position spike) and is left out.
     pub v_max: f64,
+}
+
+/// The guidance law of the controller (`[controller] law`). Every law feeds the same surge
+/// law (13) and yaw law (14); only ψ_d (and its derivatives) differ.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum GuidanceLaw {
+    /// Moe et al. (2014): the update law (8) for s and ψ_ref of (9) with g of (10)–(12), fed
+    /// by the observer's current estimate.
+    Moe2014,
+    /// Integral LOS (Børhaug, Pavlov and Pettersen 2008; Caharija et al. 2016):
+    /// ψ_d = γ_p − atan((y + σ y_int)/Δ), ẏ_int = Δ y / ((y + σ y_int)² + Δ²), at the point
+    /// of the path closest to the vessel. No observer input.
+    Ilos {
+        /// Integral gain σ, dimensionless (> 0).
+        sigma: f64,
+    },
+    /// Adaptive LOS (Fossen 2023): ψ_d = γ_p − β̂ − atan(y/Δ), β̂̇ = γ Δ y / √(Δ² + y²), at
+    /// the point of the path closest to the vessel. No observer input.
+    Alos {
+        /// Adaptation gain γ, 1/(m·s) (> 0).
+        gamma: f64,
+    },
+}
+
+impl GuidanceLaw {
+    /// The name used in scenario files and reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            GuidanceLaw::Moe2014 => "moe2014",
+            GuidanceLaw::Ilos { .. } => "ilos",
+            GuidanceLaw::Alos { .. } => "alos",
+        }
+    }
 }

@@ -79,7 +79,8 @@ pub mod topics;
 pub mod wire;
 
 pub use config::{
-    ControllerConfig, Current, InitialState, ObserverConfig, PathSpec, PlantConfig, VesselParams,
+    ControllerConfig, Current, GuidanceLaw, InitialState, ObserverConfig, PathSpec, PlantConfig,
+    VesselParams,
 };
 pub use keys::{Node, RunId};
 pub use messages::*;

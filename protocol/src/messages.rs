@@ -120,7 +120,7 @@ pub struct Guidance {
     pub psi_d_dot: f64,
     /// ψ̈_d, rad/s².
     pub psi_d_ddot: f64,
-    /// g of (10)–(12) (ERRATA E2), m.
+    /// g of (10)–(12) (ERRATA E2), m; under ILOS σ y_int (m), under ALOS β̂ (rad).
     pub g: f64,
     /// Path curvature κ(s), 1/m.
     pub kappa: f64,

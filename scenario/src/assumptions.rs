@@ -20,6 +20,9 @@ pub struct Check {
     pub op: &'static str,
     pub bound: f64,
     pub holds: bool,
+    /// Part of the analysis of the scenario's guidance law (Assumptions 9 and 10 are the
+    /// Moe et al. law's bounds on Δ and κ; under ILOS or ALOS they are shown, not enforced).
+    pub applies: bool,
 }
 
 impl Check {
@@ -43,6 +46,7 @@ impl Check {
             op,
             bound,
             holds,
+            applies: true,
         }
     }
 
@@ -107,7 +111,7 @@ pub struct Report {
 
 impl Report {
     pub fn first_violation(&self) -> Option<&Check> {
-        self.checks.iter().find(|c| !c.holds)
+        self.checks.iter().find(|c| c.applies && !c.holds)
     }
 }
 
@@ -171,6 +175,14 @@ pub fn evaluate(s: &Scenario) -> Result<Report, PathError> {
         ">",
         delta_bound,
     ));
+    if s.law != protocol::GuidanceLaw::Moe2014 {
+        for c in checks
+            .iter_mut()
+            .filter(|c| matches!(c.assumption, "Assumption 9" | "Assumption 10"))
+        {
+            c.applies = false;
+        }
+    }
     Ok(Report {
         x_urd,
         y_urd,

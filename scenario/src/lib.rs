@@ -54,6 +54,8 @@ pub struct Scenario {
     pub k_psi: f64,
     /// Yaw-rate gain k_r, 1/s.
     pub k_r: f64,
+    /// The controller's guidance law.
+    pub law: protocol::GuidanceLaw,
     /// Observer gain k_x1, 1/s.
     pub k_x1: f64,
     /// Observer gain k_y1, 1/s.
@@ -128,6 +130,7 @@ impl Scenario {
             k_x1: self.k_x1,
             k_y1: self.k_y1,
             v_max: self.v_max,
+            law: self.law,
         }
     }
 
@@ -327,6 +330,59 @@ struct ControllerSection {
     k_psi: f64,
     k_r: f64,
     vessel: Option<VesselSection>,
+    /// "moe2014" (default), "ilos" or "alos".
+    law: Option<String>,
+    /// ILOS integral gain σ.
+    sigma: Option<f64>,
+    /// ALOS adaptation gain γ.
+    gamma: Option<f64>,
+}
+
+/// ILOS σ when the scenario gives none (ours, see scenarios/compare/README.md).
+pub const DEFAULT_ILOS_SIGMA: f64 = 1.0;
+/// ALOS γ when the scenario gives none (ours, see scenarios/compare/README.md).
+pub const DEFAULT_ALOS_GAMMA: f64 = 3e-4;
+
+fn guidance_law(c: &ControllerSection) -> Result<protocol::GuidanceLaw, Bad> {
+    use protocol::GuidanceLaw;
+    let law = c.law.as_deref().unwrap_or("moe2014");
+    let only = |key: &str, what: &str| {
+        bad(
+            &format!("controller.{key}"),
+            format!("applies to law = \"{what}\" only (law is \"{law}\")"),
+        )
+    };
+    match law {
+        "moe2014" => {
+            if c.sigma.is_some() {
+                return Err(only("sigma", "ilos"));
+            }
+            if c.gamma.is_some() {
+                return Err(only("gamma", "alos"));
+            }
+            Ok(GuidanceLaw::Moe2014)
+        }
+        "ilos" => {
+            if c.gamma.is_some() {
+                return Err(only("gamma", "alos"));
+            }
+            Ok(GuidanceLaw::Ilos {
+                sigma: positive("controller.sigma", c.sigma.unwrap_or(DEFAULT_ILOS_SIGMA))?,
+            })
+        }
+        "alos" => {
+            if c.sigma.is_some() {
+                return Err(only("sigma", "ilos"));
+            }
+            Ok(GuidanceLaw::Alos {
+                gamma: positive("controller.gamma", c.gamma.unwrap_or(DEFAULT_ALOS_GAMMA))?,
+            })
+        }
+        other => Err(bad(
+            "controller.law",
+            format!("expected \"moe2014\", \"ilos\" or \"alos\", got \"{other}\""),
+        )),
+    }
 }
 
 #[derive(Debug, Deserialize)]
@@ -622,6 +678,7 @@ impl ScenarioFile {
                 }
                 v
             },
+            law: guidance_law(&self.controller)?,
             k_ur: positive("controller.k_ur", self.controller.k_ur)?,
             k_psi: positive("controller.k_psi", self.controller.k_psi)?,
             k_r: positive("controller.k_r", self.controller.k_r)?,

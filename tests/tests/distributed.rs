@@ -24,14 +24,21 @@ fn run_trace(args: &[&str], trace: &std::path::Path) -> std::process::Output {
 fn distributed_and_in_process_traces_are_byte_identical() {
     let _g = serial();
     let dir = Scratch::new("identical");
-    for name in ["paper-circle", "paper-line", "waypoints"] {
+    for name in [
+        "paper-circle",
+        "paper-line",
+        "waypoints",
+        "compare/line-ilos",
+    ] {
         let s = scenario(name);
         let s = s.to_str().unwrap();
-        let a = dir.path(&format!("{name}-distributed.csv"));
-        let b = dir.path(&format!("{name}-in-process.csv"));
+        // The ILOS law runs as the same controller node (its own law, the same processes).
+        let file = name.replace('/', "-");
+        let a = dir.path(&format!("{file}-distributed.csv"));
+        let b = dir.path(&format!("{file}-in-process.csv"));
         // The circle is recorded (trace assembled from the recorder's log); the others use
         // the launcher's live trace sink.
-        let mcap = dir.path(&format!("{name}.mcap"));
+        let mcap = dir.path(&format!("{file}.mcap"));
         let mut args = vec!["run", s];
         if name == "paper-circle" {
             args.extend(["--out", mcap.to_str().unwrap()]);

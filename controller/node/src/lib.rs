@@ -418,6 +418,7 @@ mod tests {
             k_x1: 4.0,
             k_y1: 4.0,
             v_max: 4.0,
+            law: protocol::GuidanceLaw::Moe2014,
         }
     }
 
