@@ -79,6 +79,18 @@ impl Controller {
     /// Compute guidance and the actuator command for step k from measurement k and
     /// estimate k, then advance s to step k+1 by explicit Euler of (8).
     pub fn step(&mut self, m: &Measurement, e: &Estimate) -> (Guidance, Command) {
+        // Between position fixes (x, y NaN) the position is the observer's estimate.
+        let with_position;
+        let m = if m.x.is_finite() && m.y.is_finite() {
+            m
+        } else {
+            with_position = Measurement {
+                x: e.x_hat,
+                y: e.y_hat,
+                ..*m
+            };
+            &with_position
+        };
         if self.law != GuidanceLaw::Moe2014 {
             return self.los_step(m);
         }

@@ -9,6 +9,29 @@ use crate::record::StepRecord;
 use scenario::Scenario;
 use serde::Serialize;
 
+/// One run to compare: its records and, where known, the true position of each (the plant's).
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub name: String,
+    pub rows: Vec<StepRecord>,
+    pub truth: Vec<(f64, f64)>,
+}
+
+impl Run {
+    /// The true positions if the run has them (noisy or multi-rate sensors), else the
+    /// measured ones.
+    pub fn positions(&self) -> Vec<(f64, f64)> {
+        if self.truth.len() == self.rows.len() {
+            self.truth.clone()
+        } else {
+            self.rows
+                .iter()
+                .map(|r| (r.measurement.x, r.measurement.y))
+                .collect()
+        }
+    }
+}
+
 /// One run's metrics.
 #[derive(Debug, Clone, Serialize)]
 pub struct Metrics {
@@ -34,21 +57,40 @@ pub struct Metrics {
     pub saturated_steps: u64,
 }
 
-/// y_e of every record: the signed distance to the nearest path point, m.
-pub fn cross_track(path: &vessel::Path, rows: &[StepRecord]) -> Vec<f64> {
-    rows.iter()
-        .map(|r| {
-            let (x, y) = (r.measurement.x, r.measurement.y);
+/// y_e at each position: the signed distance to the nearest path point, m.
+pub fn cross_track_at(path: &vessel::Path, positions: &[(f64, f64)]) -> Vec<f64> {
+    positions
+        .iter()
+        .map(|&(x, y)| {
             let p = path.at(path.project(x, y));
             -(x - p.x_f) * p.psi_f.sin() + (y - p.y_f) * p.psi_f.cos()
         })
         .collect()
 }
 
+/// y_e of every record's measured position (exact sensors), m.
+pub fn cross_track(path: &vessel::Path, rows: &[StepRecord]) -> Vec<f64> {
+    let positions: Vec<(f64, f64)> = rows
+        .iter()
+        .map(|r| (r.measurement.x, r.measurement.y))
+        .collect();
+    cross_track_at(path, &positions)
+}
+
 /// The metrics of one run of `s`.
-pub fn metrics(run: &str, s: &Scenario, rows: &[StepRecord]) -> Result<Metrics, vessel::PathError> {
+/// `truth`: the true position of each record (the plant's), or empty to use the measured one.
+pub fn metrics(
+    run: &str,
+    s: &Scenario,
+    rows: &[StepRecord],
+    truth: &[(f64, f64)],
+) -> Result<Metrics, vessel::PathError> {
     let path = vessel::Path::new(&s.path)?;
-    let y_e = cross_track(&path, rows);
+    let y_e = if truth.len() == rows.len() {
+        cross_track_at(&path, truth)
+    } else {
+        cross_track(&path, rows)
+    };
     let last_off = y_e.iter().rposition(|y| y.abs() >= 1.0);
     let time_to_path_s = match last_off {
         None => rows.first().map(|r| r.t),
@@ -173,7 +215,7 @@ mod tests {
             (y[0] - 5.0).abs() < 1e-9 && (y[2] + 1.5).abs() < 1e-9,
             "{y:?}"
         );
-        let m = metrics("hand", &s, &rows).unwrap();
+        let m = metrics("hand", &s, &rows, &[]).unwrap();
         assert_eq!(m.time_to_path_s, Some(0.15));
         assert!((m.overshoot_m - 1.5).abs() < 1e-9);
         assert!((m.max_after_m - 0.5).abs() < 1e-9);

@@ -222,18 +222,28 @@ fn compare(args: &CompareArgs) -> Result<ExitCode> {
             .file_stem()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| file.display().to_string());
-        let (scenario, rows) = if file.extension().is_some_and(|e| e == "mcap") {
-            let (_, s, rows, _) = cosim::report::build(file)?;
-            (s, rows)
+        let (scenario, rows, truth) = if file.extension().is_some_and(|e| e == "mcap") {
+            let (_, s, rows, log) = cosim::report::build(file)?;
+            let by_step: std::collections::BTreeMap<u64, (f64, f64)> = log
+                .truths
+                .iter()
+                .map(|t| (t.step, (t.body.x, t.body.y)))
+                .collect();
+            let truth: Vec<(f64, f64)> = rows
+                .iter()
+                .filter_map(|r| by_step.get(&r.step).copied())
+                .collect();
+            (s, rows, truth)
         } else {
             let s = load(file)?;
-            let mut rows = Vec::new();
-            cosim::inprocess::run(&s, |r, _| {
+            let (mut rows, mut truth) = (Vec::new(), Vec::new());
+            cosim::inprocess::run(&s, |r, t| {
                 rows.push(*r);
+                truth.push((t.x, t.y));
                 true
             })
             .with_context(|| format!("run {}", file.display()))?;
-            (s, rows)
+            (s, rows, truth)
         };
         if let Some(f) = &first {
             if f.path != scenario.path {
@@ -244,9 +254,9 @@ fn compare(args: &CompareArgs) -> Result<ExitCode> {
                 );
             }
         }
-        all.push(cosim::compare::metrics(&name, &scenario, &rows)?);
+        all.push(cosim::compare::metrics(&name, &scenario, &rows, &truth)?);
         first.get_or_insert(scenario);
-        runs.push((name, rows));
+        runs.push(cosim::compare::Run { name, rows, truth });
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&all)?);

@@ -354,7 +354,7 @@ const PALETTE: [RGBColor; 6] = [
 pub fn write_compare(
     dir: &Path,
     scenario: &Scenario,
-    runs: &[(String, Vec<StepRecord>)],
+    runs: &[crate::compare::Run],
 ) -> Result<Vec<PathBuf>, PlotError> {
     register_font();
     std::fs::create_dir_all(dir).map_err(|e| PlotError {
@@ -369,9 +369,9 @@ pub fn write_compare(
     let mut files = Vec::new();
 
     let (mut s0, mut s1) = (f64::INFINITY, f64::NEG_INFINITY);
-    for (_, rows) in runs {
-        for r in rows {
-            let s = path.project(r.measurement.x, r.measurement.y);
+    for run in runs {
+        for (x, y) in run.positions() {
+            let s = path.project(x, y);
             s0 = s0.min(s);
             s1 = s1.max(s);
         }
@@ -386,13 +386,10 @@ pub fn write_compare(
             .collect(),
         color: RGBColor(120, 120, 120),
     }];
-    for (i, (name, rows)) in runs.iter().enumerate() {
+    for (i, run) in runs.iter().enumerate() {
         track.push(Series {
-            name,
-            points: rows
-                .iter()
-                .map(|r| (r.measurement.y, r.measurement.x))
-                .collect(),
+            name: &run.name,
+            points: run.positions().into_iter().map(|(x, y)| (y, x)).collect(),
             color: color(i),
         });
     }
@@ -412,12 +409,12 @@ pub fn write_compare(
     )?;
     files.push(file);
 
-    let over_time = |f: &dyn Fn(&[StepRecord]) -> Vec<f64>| -> Vec<Series> {
+    let over_time = |f: &dyn Fn(&crate::compare::Run) -> Vec<f64>| -> Vec<Series> {
         runs.iter()
             .enumerate()
-            .map(|(i, (name, rows))| Series {
-                name,
-                points: rows.iter().map(|r| r.t).zip(f(rows)).collect(),
+            .map(|(i, run)| Series {
+                name: &run.name,
+                points: run.rows.iter().map(|r| r.t).zip(f(run)).collect(),
                 color: color(i),
             })
             .collect()
@@ -427,7 +424,7 @@ pub fn write_compare(
         &file,
         "cross-track error y_e",
         ("t (s)", "y_e (m)"),
-        &over_time(&|rows| crate::compare::cross_track(&path, rows)),
+        &over_time(&|run| crate::compare::cross_track_at(&path, &run.positions())),
         None,
         (1100, 500),
         &[],
@@ -438,7 +435,7 @@ pub fn write_compare(
         &file,
         "rudder δ",
         ("t (s)", "δ (rad)"),
-        &over_time(&|rows| rows.iter().map(|r| r.command.rudder).collect()),
+        &over_time(&|run| run.rows.iter().map(|r| r.command.rudder).collect()),
         None,
         (1100, 500),
         &[],

@@ -81,6 +81,14 @@ impl Axis {
         self.z[0] += self.h * (self.velocity_term + self.z[1]);
     }
 
+    /// The model over one interval with this step's relative-velocity term `a` but no
+    /// position (no innovation): x̂ += h (a + V̂), V̂ unchanged.
+    fn coast(&mut self, velocity_term: f64) {
+        self.innovation = 0.0;
+        self.velocity_term = velocity_term;
+        self.z[0] += self.h * (velocity_term + self.z[1]);
+    }
+
     /// Rate of V̂ over the last interval: (V̂_{k+1} − V̂_k)/h = L2 (x_k − x̂_k)/h, m/s².
     fn current_rate(&self) -> f64 {
         self.l2 * self.innovation / self.h
@@ -146,8 +154,25 @@ impl Observer {
         self.y.predict();
     }
 
-    /// Advance over [t_k, t_k+1] with measurement k held.
+    /// Advance over [t_k, t_k+1] with measurement k that has no position fix (x, y NaN: the
+    /// position sensor is slower than the control rate): the model with this step's heading
+    /// and relative velocities, no innovation, V̂ unchanged.
+    pub fn update_without_position(&mut self, m: &Measurement) {
+        let (sin, cos) = (m.psi + 0.5 * m.r * self.x.h).sin_cos();
+        self.x.coast(cos * m.u_r - sin * m.v_r);
+        self.y.coast(sin * m.u_r + cos * m.v_r);
+    }
+
+    /// Advance over [t_k, t_k+1] with measurement k held: without a position fix (x, y NaN)
+    /// the model with this step's velocities, without any usable velocity a prediction.
     pub fn update(&mut self, m: &Measurement) {
+        let motion = [m.psi, m.u_r, m.v_r, m.r].iter().all(|v| v.is_finite());
+        if !motion {
+            return self.predict();
+        }
+        if !(m.x.is_finite() && m.y.is_finite()) {
+            return self.update_without_position(m);
+        }
         let (sin, cos) = (m.psi + 0.5 * m.r * self.x.h).sin_cos();
         self.x.advance(m.x, cos * m.u_r - sin * m.v_r);
         self.y.advance(m.y, sin * m.u_r + cos * m.v_r);
@@ -205,6 +230,38 @@ mod tests {
         }
         let e = obs.estimate();
         (f64::hypot(vx, vy), f64::hypot(e.vx_hat - vx, e.vy_hat - vy))
+    }
+
+    /// A step without a position fix is the model with this step's velocities and no
+    /// innovation: the same as a full step fed x = x̂ (zero innovation), and a NaN position
+    /// never reaches the state.
+    #[test]
+    fn a_step_without_a_fix_is_a_step_with_zero_innovation() {
+        let s = scenario(4.0, 0.05, 0.05, 4.0);
+        let mut a = start(&s);
+        let mut b = start(&s);
+        let m = |x: f64, y: f64| Measurement {
+            x,
+            y,
+            psi: 0.4,
+            u_r: 5.0,
+            v_r: 0.2,
+            r: 0.01,
+        };
+        a.update(&m(1.0, 201.0));
+        b.update(&m(1.0, 201.0));
+        let [xh, yh, ..] = b.raw_state();
+        a.update(&m(f64::NAN, f64::NAN));
+        b.update(&m(xh, yh));
+        assert_eq!(a.raw_state(), b.raw_state());
+        assert!(a.raw_state().iter().all(|v| v.is_finite()));
+        let mut bad = m(1.0, 201.0);
+        bad.u_r = f64::NAN;
+        a.update(&bad);
+        assert!(
+            a.raw_state().iter().all(|v| v.is_finite()),
+            "a NaN velocity predicts"
+        );
     }
 
     proptest! {

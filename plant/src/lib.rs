@@ -29,6 +29,25 @@ pub struct Plant {
     applied: (f64, f64),
     saturated: (bool, bool),
     held: bool,
+    sensors: protocol::Sensors,
+    /// The step of the current state (k of t_k).
+    step: u64,
+}
+
+/// splitmix64: the sensor draws' hash.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A standard normal draw for (seed, step, quantity): Box–Muller on two uniforms of the hash.
+pub fn gaussian(seed: u64, step: u64, quantity: u64) -> f64 {
+    let h = mix(mix(mix(seed) ^ step) ^ quantity);
+    let u1 = ((mix(h) >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+    let u2 = ((mix(h ^ 0x5851_F42D_4C95_7F2D) >> 11) as f64) / (1u64 << 53) as f64;
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
 impl Plant {
@@ -42,6 +61,8 @@ impl Plant {
             current_y: config.current.v_y,
             h: config.h,
             substeps: config.substeps.max(1),
+            sensors: config.sensors,
+            step: 0,
             applied: (0.0, 0.0),
             saturated: (false, false),
             held: false,
@@ -49,7 +70,43 @@ impl Plant {
     }
 
     /// What the sensors report now (perfect sensors).
+    /// What the sensors read now: the truth plus their noise; x and y are NaN between
+    /// position fixes (`[sensors]`). Exact sensors give the true state.
     pub fn measurement(&self) -> Measurement {
+        let m = self.exact();
+        let n = &self.sensors;
+        if n.is_exact() {
+            return m;
+        }
+        let noise = |q: u64, sigma: f64| {
+            if sigma == 0.0 {
+                0.0
+            } else {
+                sigma * gaussian(n.seed, self.step, q)
+            }
+        };
+        #[allow(clippy::manual_is_multiple_of)] // rust-version 1.85
+        let fix = self.step % n.position_every.max(1) == 0;
+        Measurement {
+            x: if fix {
+                m.x + noise(0, n.sigma_pos)
+            } else {
+                f64::NAN
+            },
+            y: if fix {
+                m.y + noise(1, n.sigma_pos)
+            } else {
+                f64::NAN
+            },
+            psi: m.psi + noise(2, n.sigma_psi),
+            u_r: m.u_r + noise(3, n.sigma_vel),
+            v_r: m.v_r + noise(4, n.sigma_vel),
+            r: m.r + noise(5, n.sigma_r),
+        }
+    }
+
+    /// The true state as a measurement.
+    fn exact(&self) -> Measurement {
         let s = &self.state;
         Measurement {
             x: s[0],
@@ -63,7 +120,7 @@ impl Plant {
 
     /// Ground truth now, with the actuators applied over the last interval.
     pub fn truth(&self) -> Truth {
-        let m = self.measurement();
+        let m = self.exact();
         Truth {
             x: m.x,
             y: m.y,
@@ -108,6 +165,7 @@ impl Plant {
         self.saturated = (thrust != command.thrust, rudder != command.rudder);
         self.applied = (thrust, rudder);
         self.held = held;
+        self.step += 1;
         let dt = self.h / f64::from(self.substeps);
         for _ in 0..self.substeps {
             self.state = rk4::step(|s| self.derivative(s, thrust, rudder), &self.state, dt);
@@ -134,6 +192,7 @@ mod tests {
             },
             h: 0.05,
             substeps: 5,
+            sensors: protocol::Sensors::default(),
         }
     }
 

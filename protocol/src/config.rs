@@ -155,6 +155,52 @@ pub struct PlantConfig {
     pub h: f64,
     /// RK4 substeps per control interval.
     pub substeps: u32,
+    /// What the plant's sensors add to the truth (`[sensors]`).
+    pub sensors: Sensors,
+}
+
+/// The plant's sensors (`[sensors]`): Gaussian white noise per measured quantity, and a
+/// position fix (a GNSS) only every `position_every` control steps — between fixes the
+/// measurement's x and y are NaN ("no fix"). Every draw is a function of the seed, the step
+/// and the quantity, so a run is the same in-process and distributed. All zero (every step
+/// a fix): the exact measurements of the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Sensors {
+    pub seed: u64,
+    /// σ of x and y, m.
+    pub sigma_pos: f64,
+    /// σ of ψ, rad.
+    pub sigma_psi: f64,
+    /// σ of u_r and v_r, m/s.
+    pub sigma_vel: f64,
+    /// σ of r, rad/s.
+    pub sigma_r: f64,
+    /// A position fix at every `position_every`-th step (1: every step).
+    pub position_every: u64,
+}
+
+impl Default for Sensors {
+    fn default() -> Self {
+        Sensors {
+            seed: 1,
+            sigma_pos: 0.0,
+            sigma_psi: 0.0,
+            sigma_vel: 0.0,
+            sigma_r: 0.0,
+            position_every: 1,
+        }
+    }
+}
+
+impl Sensors {
+    /// Whether the sensors are exact and at the control rate (the paper).
+    pub fn is_exact(&self) -> bool {
+        self.sigma_pos == 0.0
+            && self.sigma_psi == 0.0
+            && self.sigma_vel == 0.0
+            && self.sigma_r == 0.0
+            && self.position_every <= 1
+    }
 }
 
 /// The observer (6): its gains, sample time and the bound of Assumption 8.

@@ -80,7 +80,7 @@ pub mod wire;
 
 pub use config::{
     ControllerConfig, Current, GuidanceLaw, InitialState, ObserverConfig, PathSpec, PlantConfig,
-    VesselParams,
+    Sensors, VesselParams,
 };
 pub use keys::{Node, RunId};
 pub use messages::*;

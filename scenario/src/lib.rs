@@ -56,6 +56,8 @@ pub struct Scenario {
     pub k_r: f64,
     /// The controller's guidance law.
     pub law: protocol::GuidanceLaw,
+    /// The plant's sensors (`[sensors]`).
+    pub sensors: protocol::Sensors,
     /// Observer gain k_x1, 1/s.
     pub k_x1: f64,
     /// Observer gain k_y1, 1/s.
@@ -99,6 +101,7 @@ impl Scenario {
             initial: self.initial,
             h: self.h,
             substeps: self.substeps,
+            sensors: self.sensors,
         }
     }
 
@@ -255,6 +258,7 @@ struct ScenarioFile {
     supervisor: faults::SupervisorSection,
     #[serde(default)]
     faults: Vec<faults::FaultEntry>,
+    sensors: Option<SensorsSection>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -336,6 +340,67 @@ struct ControllerSection {
     sigma: Option<f64>,
     /// ALOS adaptation gain γ.
     gamma: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SensorsSection {
+    #[serde(default = "default_sensor_seed")]
+    seed: u64,
+    #[serde(default)]
+    sigma_pos: f64,
+    #[serde(default)]
+    sigma_psi_deg: f64,
+    #[serde(default)]
+    sigma_vel: f64,
+    #[serde(default)]
+    sigma_r_deg_s: f64,
+    position_rate: Option<f64>,
+}
+
+fn default_sensor_seed() -> u64 {
+    1
+}
+
+fn sensors(s: Option<&SensorsSection>, h: f64) -> Result<protocol::Sensors, Bad> {
+    let Some(s) = s else {
+        return Ok(protocol::Sensors::default());
+    };
+    let sigma = |key: &str, v: f64| {
+        if v.is_finite() && v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(bad(
+                &format!("sensors.{key}"),
+                format!("must be ≥ 0, got {v}"),
+            ))
+        }
+    };
+    let rate = 1.0 / h;
+    let position_every = match s.position_rate {
+        None => 1,
+        Some(r) => {
+            let every = rate / r;
+            if !(r.is_finite() && r > 0.0)
+                || every < 1.0 - 1e-9
+                || (every - every.round()).abs() > 1e-6
+            {
+                return Err(bad(
+                    "sensors.position_rate",
+                    format!("{r} Hz must divide the control rate {rate} Hz (1/h), e.g. 1, 2, 4, 5 or {rate}"),
+                ));
+            }
+            every.round() as u64
+        }
+    };
+    Ok(protocol::Sensors {
+        seed: s.seed,
+        sigma_pos: sigma("sigma_pos", s.sigma_pos)?,
+        sigma_psi: sigma("sigma_psi_deg", s.sigma_psi_deg)? * PI / 180.0,
+        sigma_vel: sigma("sigma_vel", s.sigma_vel)?,
+        sigma_r: sigma("sigma_r_deg_s", s.sigma_r_deg_s)? * PI / 180.0,
+        position_every,
+    })
 }
 
 /// ILOS σ when the scenario gives none (ours, see scenarios/compare/README.md).
@@ -679,6 +744,7 @@ impl ScenarioFile {
                 v
             },
             law: guidance_law(&self.controller)?,
+            sensors: sensors(self.sensors.as_ref(), h)?,
             k_ur: positive("controller.k_ur", self.controller.k_ur)?,
             k_psi: positive("controller.k_psi", self.controller.k_psi)?,
             k_r: positive("controller.k_r", self.controller.k_r)?,

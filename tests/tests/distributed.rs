@@ -29,6 +29,7 @@ fn distributed_and_in_process_traces_are_byte_identical() {
         "paper-line",
         "waypoints",
         "compare/line-ilos",
+        "compare/noisy-line-moe2014",
     ] {
         let s = scenario(name);
         let s = s.to_str().unwrap();

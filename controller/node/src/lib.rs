@@ -161,8 +161,12 @@ impl Held {
                     ("r", &mut m.r),
                 ];
                 let old = last.map(|l| [l.x, l.y, l.psi, l.u_r, l.v_r, l.r]);
+                // No position fix with a fresh estimate: the controller library takes the
+                // observer's position (as in-process), nothing is held.
+                let fresh_estimate = matches!(e, Slot::Got(_));
                 for (i, (name, v)) in fields.into_iter().enumerate() {
-                    if !v.is_finite() {
+                    let from_estimate = i < 2 && fresh_estimate;
+                    if !v.is_finite() && !from_estimate {
                         *v = old?[i];
                         stale.push(name);
                     }

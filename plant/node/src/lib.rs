@@ -579,6 +579,7 @@ mod tests {
             initial: InitialState::default(),
             h: H,
             substeps: 5,
+            sensors: protocol::Sensors::default(),
         })
     }
 
