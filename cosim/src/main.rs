@@ -338,8 +338,9 @@ fn run_scenario(args: &RunArgs) -> Result<ExitCode> {
     let mut summary = SummaryBuilder::new(&s, "in-process");
     let mut progress = Progress::new(s.duration, args.quiet);
     let mut io_error = None;
-    cosim::inprocess::run(&s, |rec, _truth| {
+    cosim::inprocess::run(&s, |rec, truth| {
         summary.add(rec);
+        summary.true_current(Some((truth.current_x, truth.current_y)));
         progress.update(rec.t, rec.step + 1);
         if let Some(t) = trace.as_mut() {
             if let Err(e) = t.write(rec) {
@@ -493,7 +494,7 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         }
     };
     let wall = start.elapsed().as_secs_f64();
-    let summary = SummaryBuilder::new(
+    let mut summary = SummaryBuilder::new(
         s,
         if args.in_memory {
             "in-memory-lockstep"
@@ -504,6 +505,7 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         },
     );
     let misses = outcome.end.as_ref().map(|e| e.deadline_misses).unwrap_or(0);
+    summary.true_current(outcome.final_current);
     let summary = add_records(summary, &outcome.records, &mut trace, wall, misses)?;
     eprintln!(
         "run {}: {}",
@@ -584,7 +586,8 @@ fn trace_only(args: &TraceArgs) -> Result<ExitCode> {
     let (s, outcome) =
         cosim::distributed::sink_only(scenario.as_ref(), &run_id, &args.zenoh, args.quiet)?;
     let mut trace = open_trace(args.trace.as_deref())?;
-    let summary = SummaryBuilder::new(&s, "distributed-trace-sink");
+    let mut summary = SummaryBuilder::new(&s, "distributed-trace-sink");
+    summary.true_current(outcome.final_current);
     let misses = outcome.end.as_ref().map(|e| e.deadline_misses).unwrap_or(0);
     let wall = start.elapsed().as_secs_f64();
     let summary = add_records(summary, &outcome.records, &mut trace, wall, misses)?;

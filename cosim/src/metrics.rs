@@ -83,6 +83,14 @@ impl SummaryBuilder {
         self.last = Some(*r);
     }
 
+    /// The true current to compare the final estimate with, when it varies (`[current] kind`):
+    /// the plant's truth at the end.
+    pub fn true_current(&mut self, current: Option<(f64, f64)>) {
+        if let Some(c) = current {
+            self.current = c;
+        }
+    }
+
     pub fn finish(mut self, wall_time_s: f64, deadline_misses: u64) -> Summary {
         if let Some(r) = self.last {
             self.s.sim_time_s = r.t;

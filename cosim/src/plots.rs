@@ -269,9 +269,13 @@ pub fn write_all(
     )?;
     files.push(file);
 
-    let (vx, vy) = match truths.first() {
-        Some(tr) => (tr.current_x, tr.current_y),
-        None => (scenario.current_x, scenario.current_y),
+    // The true current per step (it may vary: `[current] kind`), from the plant's truth.
+    let true_current = |f: &dyn Fn(&Truth) -> f64, base: f64| -> Vec<(f64, f64)> {
+        if truths.len() == records.len() {
+            t.iter().zip(truths).map(|(&t, tr)| (t, f(tr))).collect()
+        } else {
+            t.iter().map(|&t| (t, base)).collect()
+        }
     };
     let file = dir.join("current.png");
     draw(
@@ -281,12 +285,12 @@ pub fn write_all(
         &[
             Series {
                 name: "V_x true",
-                points: t.iter().map(|&t| (t, vx)).collect(),
+                points: true_current(&|tr| tr.current_x, scenario.current_x),
                 color: GREEN_,
             },
             Series {
                 name: "V_y true",
-                points: t.iter().map(|&t| (t, vy)).collect(),
+                points: true_current(&|tr| tr.current_y, scenario.current_y),
                 color: ORANGE,
             },
             Series {

@@ -181,6 +181,10 @@ pub fn take_log(
         );
     }
     outcome.records = records_from_log(&recorded, outages);
+    outcome.final_current = recorded
+        .truths
+        .last()
+        .map(|t| (t.body.current_x, t.body.current_y));
     outcome.plant_saturated_steps = recorded
         .truths
         .iter()

@@ -110,6 +110,11 @@ pub fn build(
         })?;
     let records = records_from_log(&run, &scenario.faults.outages());
     let mut sb = SummaryBuilder::new(&scenario, "recorded");
+    sb.true_current(
+        run.truths
+            .last()
+            .map(|t| (t.body.current_x, t.body.current_y)),
+    );
     for r in &records {
         sb.add(r);
     }

@@ -15,6 +15,8 @@ pub struct TraceSink {
     guidance: Vec<Option<Guidance>>,
     commands: Vec<Option<Command>>,
     pub plant_saturated_steps: u64,
+    /// The true current of the newest truth seen (a varying current's end value).
+    pub final_current: Option<(f64, f64)>,
     pub events: BTreeMap<EventKind, u64>,
     /// The newest measurement's step.
     pub last_measurement: Option<u64>,
@@ -52,6 +54,7 @@ impl TraceSink {
             guidance: vec![None; rows],
             commands: vec![None; rows],
             plant_saturated_steps: 0,
+            final_current: None,
             events: BTreeMap::new(),
             last_measurement: None,
             end: None,
@@ -79,6 +82,7 @@ impl TraceSink {
                 put(&mut self.measurements, e.step, (e.t, e.body));
             }
             Data::Truth(e) => {
+                self.final_current = Some((e.body.current_x, e.body.current_y));
                 if e.body.thrust_saturated || e.body.rudder_saturated {
                     self.plant_saturated_steps += 1;
                 }

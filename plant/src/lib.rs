@@ -32,6 +32,11 @@ pub struct Plant {
     sensors: protocol::Sensors,
     /// The step of the current state (k of t_k).
     step: u64,
+    /// The current at t = 0 and how it varies.
+    current0: (f64, f64),
+    variation: protocol::CurrentVariation,
+    /// Gauss–Markov state: (speed, direction) now.
+    markov: (f64, f64),
 }
 
 /// splitmix64: the sensor draws' hash.
@@ -54,7 +59,7 @@ impl Plant {
     /// The plant at its initial state.
     pub fn new(config: &PlantConfig) -> Plant {
         let i = &config.initial;
-        Plant {
+        let mut plant = Plant {
             model: VesselModel::new(config.vessel),
             state: State::new(i.x, i.y, i.psi, i.u_r, i.v_r, i.r),
             current_x: config.current.v_x,
@@ -63,10 +68,18 @@ impl Plant {
             substeps: config.substeps.max(1),
             sensors: config.sensors,
             step: 0,
+            current0: (config.current.v_x, config.current.v_y),
+            variation: config.current.variation,
+            markov: (
+                config.current.v_x.hypot(config.current.v_y),
+                config.current.v_y.atan2(config.current.v_x),
+            ),
             applied: (0.0, 0.0),
             saturated: (false, false),
             held: false,
-        }
+        };
+        plant.vary_current();
+        plant
     }
 
     /// What the sensors report now (perfect sensors).
@@ -118,6 +131,52 @@ impl Plant {
         }
     }
 
+    /// The current over [t_k, t_k+1] for the step just reached (`[current] kind`).
+    fn vary_current(&mut self) {
+        use protocol::CurrentVariation as V;
+        let t = self.step as f64 * self.h;
+        let (x0, y0) = self.current0;
+        let (vx, vy) = match self.variation {
+            V::Constant => (x0, y0),
+            V::Step { at, v_x, v_y } => {
+                if t >= at {
+                    (v_x, v_y)
+                } else {
+                    (x0, y0)
+                }
+            }
+            V::Linear { rate_x, rate_y } => (x0 + rate_x * t, y0 + rate_y * t),
+            V::Tidal {
+                amplitude,
+                period,
+                direction,
+            } => {
+                let a = amplitude * (2.0 * std::f64::consts::PI * t / period).sin();
+                (x0 + a * direction.cos(), y0 + a * direction.sin())
+            }
+            V::GaussMarkov {
+                mu,
+                sigma_speed,
+                sigma_direction,
+                max_speed,
+                seed,
+            } => {
+                let (s0, d0) = (x0.hypot(y0), y0.atan2(x0));
+                let (s, d) = self.markov;
+                let sq = self.h.sqrt();
+                let speed =
+                    s - self.h * mu * (s - s0) + sigma_speed * sq * gaussian(seed, self.step, 10);
+                let dir = d - self.h * mu * (d - d0)
+                    + sigma_direction * sq * gaussian(seed, self.step, 11);
+                let speed = speed.clamp(0.0, max_speed);
+                self.markov = (speed, dir);
+                (speed * dir.cos(), speed * dir.sin())
+            }
+        };
+        self.current_x = vx;
+        self.current_y = vy;
+    }
+
     /// Ground truth now, with the actuators applied over the last interval.
     pub fn truth(&self) -> Truth {
         let m = self.exact();
@@ -166,6 +225,7 @@ impl Plant {
         self.applied = (thrust, rudder);
         self.held = held;
         self.step += 1;
+        self.vary_current();
         let dt = self.h / f64::from(self.substeps);
         for _ in 0..self.substeps {
             self.state = rk4::step(|s| self.derivative(s, thrust, rudder), &self.state, dt);
@@ -185,6 +245,7 @@ mod tests {
             current: Current {
                 v_x: -1.0,
                 v_y: 1.2,
+                variation: protocol::CurrentVariation::Constant,
             },
             initial: InitialState {
                 y: 200.0,

@@ -136,10 +136,47 @@ pub struct InitialState {
 /// The true ocean current (constant and irrotational, Assumption 5), NED, m/s.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Current {
-    /// V_x (north), m/s.
+    /// V_x (north), m/s: the current at t = 0.
     pub v_x: f64,
     /// V_y (east), m/s.
     pub v_y: f64,
+    /// How it changes in time (`[current] kind`); held over each control interval.
+    pub variation: CurrentVariation,
+}
+
+/// A time-varying current (beyond the paper's Assumption 5). The plant holds the current
+/// over each control interval [t_k, t_k+1] (like the command), so every kind is exact at the
+/// steps and deterministic.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub enum CurrentVariation {
+    /// The paper's constant current.
+    #[default]
+    Constant,
+    /// (v_x, v_y) from t = `at` on.
+    Step { at: f64, v_x: f64, v_y: f64 },
+    /// V(t) = V(0) + (rate_x, rate_y) t, m/s².
+    Linear { rate_x: f64, rate_y: f64 },
+    /// V(t) = V(0) + amplitude sin(2π t / period) (cos direction, sin direction): a tide.
+    Tidal {
+        amplitude: f64,
+        period: f64,
+        /// rad
+        direction: f64,
+    },
+    /// First-order Gauss–Markov processes on speed and direction (Fossen): ẋ = −μ (x − x₀) + w
+    /// for each, x₀ the initial speed and direction, w white with σ, the speed kept within
+    /// [0, max_speed]. Seeded; advanced once per control step.
+    GaussMarkov {
+        /// 1/s
+        mu: f64,
+        /// m/s/√s
+        sigma_speed: f64,
+        /// rad/√s
+        sigma_direction: f64,
+        /// m/s
+        max_speed: f64,
+        seed: u64,
+    },
 }
 
 /// The plant: the true ship in the true current.

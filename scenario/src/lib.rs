@@ -58,6 +58,8 @@ pub struct Scenario {
     pub law: protocol::GuidanceLaw,
     /// The plant's sensors (`[sensors]`).
     pub sensors: protocol::Sensors,
+    /// How the true current varies (`[current] kind`; the truth, for the plant only).
+    pub current_variation: protocol::CurrentVariation,
     /// Observer gain k_x1, 1/s.
     pub k_x1: f64,
     /// Observer gain k_y1, 1/s.
@@ -97,6 +99,7 @@ impl Scenario {
             current: Current {
                 v_x: self.current_x,
                 v_y: self.current_y,
+                variation: self.current_variation,
             },
             initial: self.initial,
             h: self.h,
@@ -296,6 +299,103 @@ struct VesselSection {
 struct CurrentSection {
     v_x: f64,
     v_y: f64,
+    /// "constant" (default), "step", "linear", "tidal", "gauss_markov".
+    kind: Option<String>,
+    at: Option<f64>,
+    to_x: Option<f64>,
+    to_y: Option<f64>,
+    rate_x: Option<f64>,
+    rate_y: Option<f64>,
+    amplitude: Option<f64>,
+    period: Option<f64>,
+    direction_deg: Option<f64>,
+    mu: Option<f64>,
+    sigma_speed: Option<f64>,
+    sigma_direction_deg: Option<f64>,
+    max_speed: Option<f64>,
+    seed: Option<u64>,
+}
+
+fn current_variation(c: &CurrentSection, v_max: f64) -> Result<protocol::CurrentVariation, Bad> {
+    use protocol::CurrentVariation as V;
+    let kind = c.kind.as_deref().unwrap_or("constant");
+    let given: [(&str, bool); 13] = [
+        ("at", c.at.is_some()),
+        ("to_x", c.to_x.is_some()),
+        ("to_y", c.to_y.is_some()),
+        ("rate_x", c.rate_x.is_some()),
+        ("rate_y", c.rate_y.is_some()),
+        ("amplitude", c.amplitude.is_some()),
+        ("period", c.period.is_some()),
+        ("direction_deg", c.direction_deg.is_some()),
+        ("mu", c.mu.is_some()),
+        ("sigma_speed", c.sigma_speed.is_some()),
+        ("sigma_direction_deg", c.sigma_direction_deg.is_some()),
+        ("max_speed", c.max_speed.is_some()),
+        ("seed", c.seed.is_some()),
+    ];
+    let allowed: &[&str] = match kind {
+        "constant" => &[],
+        "step" => &["at", "to_x", "to_y"],
+        "linear" => &["rate_x", "rate_y"],
+        "tidal" => &["amplitude", "period", "direction_deg"],
+        "gauss_markov" => &["mu", "sigma_speed", "sigma_direction_deg", "max_speed", "seed"],
+        other => {
+            return Err(bad(
+                "current.kind",
+                format!("expected \"constant\", \"step\", \"linear\", \"tidal\" or \"gauss_markov\", got \"{other}\""),
+            ))
+        }
+    };
+    if let Some((key, _)) = given.iter().find(|(k, g)| *g && !allowed.contains(k)) {
+        return Err(bad(
+            &format!("current.{key}"),
+            format!("does not apply to kind = \"{kind}\""),
+        ));
+    }
+    let need = |key: &str, v: Option<f64>| {
+        v.ok_or_else(|| {
+            bad(
+                &format!("current.{key}"),
+                format!("is required for kind = \"{kind}\""),
+            )
+        })
+        .and_then(|v| finite(&format!("current.{key}"), v))
+    };
+    Ok(match kind {
+        "constant" => V::Constant,
+        "step" => V::Step {
+            at: need("at", c.at)?,
+            v_x: need("to_x", c.to_x)?,
+            v_y: need("to_y", c.to_y)?,
+        },
+        "linear" => V::Linear {
+            rate_x: need("rate_x", c.rate_x)?,
+            rate_y: need("rate_y", c.rate_y)?,
+        },
+        "tidal" => V::Tidal {
+            amplitude: need("amplitude", c.amplitude)?,
+            period: positive("current.period", need("period", c.period)?)?,
+            direction: need("direction_deg", c.direction_deg)? * PI / 180.0,
+        },
+        _ => {
+            let max_speed = positive("current.max_speed", need("max_speed", c.max_speed)?)?;
+            if max_speed >= v_max {
+                return Err(bad(
+                    "current.max_speed",
+                    format!("{max_speed} m/s must stay below guidance.v_max = {v_max} m/s (Assumption 5)"),
+                ));
+            }
+            V::GaussMarkov {
+                mu: positive("current.mu", need("mu", c.mu)?)?,
+                sigma_speed: need("sigma_speed", c.sigma_speed)?.abs(),
+                sigma_direction: need("sigma_direction_deg", c.sigma_direction_deg)?.abs() * PI
+                    / 180.0,
+                max_speed,
+                seed: c.seed.unwrap_or(1),
+            }
+        }
+    })
 }
 
 #[derive(Debug, Deserialize)]
@@ -745,6 +845,7 @@ impl ScenarioFile {
             },
             law: guidance_law(&self.controller)?,
             sensors: sensors(self.sensors.as_ref(), h)?,
+            current_variation: current_variation(&self.current, self.guidance.v_max)?,
             k_ur: positive("controller.k_ur", self.controller.k_ur)?,
             k_psi: positive("controller.k_psi", self.controller.k_psi)?,
             k_r: positive("controller.k_r", self.controller.k_r)?,

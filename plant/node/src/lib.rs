@@ -575,6 +575,7 @@ mod tests {
             current: Current {
                 v_x: -1.0,
                 v_y: 1.2,
+                variation: protocol::CurrentVariation::Constant,
             },
             initial: InitialState::default(),
             h: H,
