@@ -436,6 +436,10 @@ struct ControllerSection {
     vessel: Option<VesselSection>,
     /// "moe2014" (default), "ilos" or "alos".
     law: Option<String>,
+    /// Relative errors of the controller's model against its ship table (the true one
+    /// unless `vessel` says otherwise): `{ d11 = 0.2, m22 = -0.1 }` is +20 % on d11, −10 % on
+    /// m22; `all` applies to every mass, damping and actuator coefficient at once.
+    model_error: Option<ModelErrorSection>,
     /// ILOS integral gain σ.
     sigma: Option<f64>,
     /// ALOS adaptation gain γ.
@@ -501,6 +505,54 @@ fn sensors(s: Option<&SensorsSection>, h: f64) -> Result<protocol::Sensors, Bad>
         sigma_r: sigma("sigma_r_deg_s", s.sigma_r_deg_s)? * PI / 180.0,
         position_every,
     })
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelErrorSection {
+    all: Option<f64>,
+    m11: Option<f64>,
+    m22: Option<f64>,
+    m23: Option<f64>,
+    m33: Option<f64>,
+    d11: Option<f64>,
+    d22: Option<f64>,
+    d23: Option<f64>,
+    d32: Option<f64>,
+    d33: Option<f64>,
+    b11: Option<f64>,
+    b22: Option<f64>,
+    b32: Option<f64>,
+}
+
+/// The controller's model with relative errors: each coefficient × (1 + all) × (1 + its own).
+fn with_model_error(mut v: VesselParams, e: &ModelErrorSection) -> Result<VesselParams, Bad> {
+    let factor = |key: &str, own: Option<f64>| -> Result<f64, Bad> {
+        let all = e.all.unwrap_or(0.0);
+        let own = own.unwrap_or(0.0);
+        for (k, x) in [("all", all), (key, own)] {
+            if !x.is_finite() || x <= -1.0 {
+                return Err(bad(
+                    &format!("controller.model_error.{k}"),
+                    format!("a relative error must be > −1 (−100 %), got {x}"),
+                ));
+            }
+        }
+        Ok((1.0 + all) * (1.0 + own))
+    };
+    v.m11 *= factor("m11", e.m11)?;
+    v.m22 *= factor("m22", e.m22)?;
+    v.m23 *= factor("m23", e.m23)?;
+    v.m33 *= factor("m33", e.m33)?;
+    v.d11 *= factor("d11", e.d11)?;
+    v.d22 *= factor("d22", e.d22)?;
+    v.d23 *= factor("d23", e.d23)?;
+    v.d32 *= factor("d32", e.d32)?;
+    v.d33 *= factor("d33", e.d33)?;
+    v.b11 *= factor("b11", e.b11)?;
+    v.b22 *= factor("b22", e.b22)?;
+    v.b32 *= factor("b32", e.b32)?;
+    Ok(v)
 }
 
 /// ILOS σ when the scenario gives none (ours, see scenarios/compare/README.md).
@@ -771,6 +823,10 @@ impl ScenarioFile {
         let controller_vessel = match &self.controller.vessel {
             Some(v) => v.resolve("controller.vessel")?,
             None => vessel,
+        };
+        let controller_vessel = match &self.controller.model_error {
+            Some(e) => with_model_error(controller_vessel, e)?,
+            None => controller_vessel,
         };
         let path = match self.path {
             PathSection::Line {
