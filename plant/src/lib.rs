@@ -37,6 +37,9 @@ pub struct Plant {
     variation: protocol::CurrentVariation,
     /// Gauss–Markov state: (speed, direction) now.
     markov: (f64, f64),
+    disturbance: Option<protocol::Disturbance>,
+    /// The disturbance τ_env = (X, Y, N) over the current interval.
+    tau_env: Vector3<f64>,
 }
 
 /// splitmix64: the sensor draws' hash.
@@ -74,6 +77,8 @@ impl Plant {
                 config.current.v_x.hypot(config.current.v_y),
                 config.current.v_y.atan2(config.current.v_x),
             ),
+            disturbance: config.disturbance,
+            tau_env: Vector3::zeros(),
             applied: (0.0, 0.0),
             saturated: (false, false),
             held: false,
@@ -128,6 +133,20 @@ impl Plant {
             u_r: s[3],
             v_r: s[4],
             r: s[5],
+        }
+    }
+
+    /// The disturbance over [t_k, t_k+1] for the step just reached (`[disturbance]`).
+    fn vary_disturbance(&mut self) {
+        let Some(d) = self.disturbance else {
+            return;
+        };
+        let sq = self.h.sqrt();
+        for i in 0..3 {
+            let x = self.tau_env[i];
+            let next = x - self.h * d.mu * x
+                + d.sigma[i] * sq * gaussian(d.seed, self.step, 20 + i as u64);
+            self.tau_env[i] = next.clamp(-d.max[i], d.max[i]);
         }
     }
 
@@ -194,6 +213,9 @@ impl Plant {
             thrust_saturated: self.saturated.0,
             rudder_saturated: self.saturated.1,
             command_held: self.held,
+            disturbance_x: self.tau_env[0],
+            disturbance_y: self.tau_env[1],
+            disturbance_n: self.tau_env[2],
         }
     }
 
@@ -201,9 +223,13 @@ impl Plant {
     pub fn derivative(&self, s: &State, thrust: f64, rudder: f64) -> State {
         let (sin, cos) = s[2].sin_cos();
         let (u_r, v_r, r) = (s[3], s[4], s[5]);
-        let nu_dot = self
+        let mut nu_dot = self
             .model
             .nu_r_dot(&Vector3::new(u_r, v_r, r), thrust, rudder);
+        if self.disturbance.is_some() {
+            // (2) with the environment's force and moment: M ν̇_r + … = B f + τ_env.
+            nu_dot += self.model.acceleration_of(&self.tau_env);
+        }
         State::new(
             cos * u_r - sin * v_r + self.current_x,
             sin * u_r + cos * v_r + self.current_y,
@@ -226,6 +252,7 @@ impl Plant {
         self.held = held;
         self.step += 1;
         self.vary_current();
+        self.vary_disturbance();
         let dt = self.h / f64::from(self.substeps);
         for _ in 0..self.substeps {
             self.state = rk4::step(|s| self.derivative(s, thrust, rudder), &self.state, dt);
@@ -254,6 +281,7 @@ mod tests {
             h: 0.05,
             substeps: 5,
             sensors: protocol::Sensors::default(),
+            disturbance: None,
         }
     }
 

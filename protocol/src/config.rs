@@ -194,6 +194,22 @@ pub struct PlantConfig {
     pub substeps: u32,
     /// What the plant's sensors add to the truth (`[sensors]`).
     pub sensors: Sensors,
+    /// A bounded environmental force and moment on the ship (`[disturbance]`), or none.
+    pub disturbance: Option<Disturbance>,
+}
+
+/// Wind and waves as first-order Gauss–Markov processes on the surge force, sway force and
+/// yaw moment: ẋ = −μ x + w (σ per component), each kept within ±max. Seeded; advanced once
+/// per control step and held over it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Disturbance {
+    /// 1/s
+    pub mu: f64,
+    /// σ of w for X (N/√s), Y (N/√s) and N (N·m/√s).
+    pub sigma: [f64; 3],
+    /// Bounds of |X| (N), |Y| (N), |N| (N·m).
+    pub max: [f64; 3],
+    pub seed: u64,
 }
 
 /// The plant's sensors (`[sensors]`): Gaussian white noise per measured quantity, and a

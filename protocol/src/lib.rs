@@ -79,8 +79,8 @@ pub mod topics;
 pub mod wire;
 
 pub use config::{
-    ControllerConfig, Current, CurrentVariation, GuidanceLaw, InitialState, ObserverConfig,
-    PathSpec, PlantConfig, Sensors, VesselParams,
+    ControllerConfig, Current, CurrentVariation, Disturbance, GuidanceLaw, InitialState,
+    ObserverConfig, PathSpec, PlantConfig, Sensors, VesselParams,
 };
 pub use keys::{Node, RunId};
 pub use messages::*;

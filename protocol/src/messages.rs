@@ -57,6 +57,11 @@ pub struct Truth {
     pub rudder_saturated: bool,
     /// The command applied over [t_{k-1}, t_k] was held from an earlier step (deadline miss).
     pub command_held: bool,
+    /// The environmental disturbance (`[disturbance]`: wind and waves) on the ship over
+    /// [t_k, t_k+1]: surge force X, N; sway force Y, N; yaw moment N, N·m.
+    pub disturbance_x: f64,
+    pub disturbance_y: f64,
+    pub disturbance_n: f64,
 }
 
 // ---------------------------------------------------------------- observer → controller

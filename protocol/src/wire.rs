@@ -14,7 +14,7 @@
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 /// Version of the wire format carried in every envelope. Bump on any layout change.
-pub const WIRE_VERSION: u16 = 2;
+pub const WIRE_VERSION: u16 = 3;
 
 /// Bytes of the CRC-32 trailer after the postcard envelope.
 pub const CHECKSUM_LEN: usize = 4;

@@ -235,6 +235,7 @@ impl McapRecorder {
         let mut meta = BTreeMap::new();
         meta.insert("run_id".to_string(), info.run_id.clone());
         meta.insert("scenario".to_string(), s.name.clone());
+        meta.insert("law".to_string(), s.law.name().to_string());
         meta.insert("scenario_file".to_string(), info.scenario_origin.clone());
         meta.insert(
             "software_version".to_string(),

@@ -60,6 +60,8 @@ pub struct Scenario {
     pub sensors: protocol::Sensors,
     /// How the true current varies (`[current] kind`; the truth, for the plant only).
     pub current_variation: protocol::CurrentVariation,
+    /// Wind and waves on the plant (`[disturbance]`).
+    pub disturbance: Option<protocol::Disturbance>,
     /// Observer gain k_x1, 1/s.
     pub k_x1: f64,
     /// Observer gain k_y1, 1/s.
@@ -105,6 +107,7 @@ impl Scenario {
             h: self.h,
             substeps: self.substeps,
             sensors: self.sensors,
+            disturbance: self.disturbance,
         }
     }
 
@@ -262,6 +265,51 @@ struct ScenarioFile {
     #[serde(default)]
     faults: Vec<faults::FaultEntry>,
     sensors: Option<SensorsSection>,
+    disturbance: Option<DisturbanceSection>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DisturbanceSection {
+    mu: f64,
+    sigma_x: f64,
+    sigma_y: f64,
+    sigma_n: f64,
+    max_x: f64,
+    max_y: f64,
+    max_n: f64,
+    #[serde(default = "default_sensor_seed")]
+    seed: u64,
+}
+
+fn disturbance(d: Option<&DisturbanceSection>) -> Result<Option<protocol::Disturbance>, Bad> {
+    let Some(d) = d else {
+        return Ok(None);
+    };
+    let non_negative = |key: &str, v: f64| {
+        if v.is_finite() && v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(bad(
+                &format!("disturbance.{key}"),
+                format!("must be ≥ 0, got {v}"),
+            ))
+        }
+    };
+    Ok(Some(protocol::Disturbance {
+        mu: positive("disturbance.mu", d.mu)?,
+        sigma: [
+            non_negative("sigma_x", d.sigma_x)?,
+            non_negative("sigma_y", d.sigma_y)?,
+            non_negative("sigma_n", d.sigma_n)?,
+        ],
+        max: [
+            non_negative("max_x", d.max_x)?,
+            non_negative("max_y", d.max_y)?,
+            non_negative("max_n", d.max_n)?,
+        ],
+        seed: d.seed,
+    }))
 }
 
 #[derive(Debug, Deserialize)]
@@ -902,6 +950,7 @@ impl ScenarioFile {
             law: guidance_law(&self.controller)?,
             sensors: sensors(self.sensors.as_ref(), h)?,
             current_variation: current_variation(&self.current, self.guidance.v_max)?,
+            disturbance: disturbance(self.disturbance.as_ref())?,
             k_ur: positive("controller.k_ur", self.controller.k_ur)?,
             k_psi: positive("controller.k_psi", self.controller.k_psi)?,
             k_r: positive("controller.k_r", self.controller.k_r)?,

@@ -49,6 +49,12 @@ impl VesselModel {
     }
 
     /// ν̇_r from (2) solved directly: ν̇_r = M⁻¹ (B f − C(ν_r) ν_r − D ν_r), f = [T, δ].
+    /// M⁻¹ τ: the acceleration an external force and moment τ = (X, Y, N) (N, N, N·m) adds.
+    #[inline]
+    pub fn acceleration_of(&self, tau: &Vector3<f64>) -> Vector3<f64> {
+        self.m_inv * tau
+    }
+
     pub fn nu_r_dot(&self, nu_r: &Vector3<f64>, thrust: f64, rudder: f64) -> Vector3<f64> {
         let rhs = -self.coriolis(nu_r) * nu_r - self.d * nu_r;
         self.m_inv * rhs + self.m_inv_b * Vector2::new(thrust, rudder)

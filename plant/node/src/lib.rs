@@ -581,6 +581,7 @@ mod tests {
             h: H,
             substeps: 5,
             sensors: protocol::Sensors::default(),
+            disturbance: None,
         })
     }
 
