@@ -16,6 +16,17 @@ pub fn wrap_angle(a: f64) -> f64 {
     }
 }
 
+/// The surge law's outputs for one step.
+#[derive(Debug, Clone, Copy)]
+struct Surge {
+    tau_u: f64,
+    thrust_raw: f64,
+    thrust: f64,
+    /// The model's u̇_r and v̇_r under the saturated thrust.
+    u_r_dot: f64,
+    v_r_dot: f64,
+}
+
 /// Path-following controller of Moe et al. (2014).
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -33,6 +44,10 @@ pub struct Controller {
     /// V_max, m/s: the gate on the correction.
     v_max: f64,
     law: GuidanceLaw,
+    /// The velocity observer: its gain (1: none), its ν̂ and the last command.
+    velocity_gain: f64,
+    nu_hat: Option<nalgebra::Vector3<f64>>,
+    last_command: (f64, f64),
     /// The LOS laws' integral state: y_int (ILOS, m) or β̂ (ALOS, rad).
     integral: f64,
     /// The LOS laws' last measured position: their ground velocity is its backward
@@ -60,6 +75,9 @@ impl Controller {
             k_y1: config.k_y1,
             v_max: config.v_max,
             law: config.law,
+            velocity_gain: config.velocity_gain,
+            nu_hat: None,
+            last_command: (0.0, 0.0),
             integral: 0.0,
             last_position: None,
             s: config.s0,
@@ -91,22 +109,57 @@ impl Controller {
             };
             &with_position
         };
-        if self.law != GuidanceLaw::Moe2014 {
-            return self.los_step(m);
-        }
-        let model = &self.model;
-        let p = *model.params();
+        let observed;
+        let m = if self.velocity_gain < 1.0 {
+            let (u, v, r) = self.observe_velocity(m);
+            observed = Measurement {
+                u_r: u,
+                v_r: v,
+                r,
+                ..*m
+            };
+            &observed
+        } else {
+            m
+        };
+        let (guidance, command) = if self.law != GuidanceLaw::Moe2014 {
+            self.los_step(m)
+        } else {
+            self.moe_step(m, e)
+        };
+        self.last_command = (command.thrust, command.rudder);
+        (guidance, command)
+    }
 
-        // Surge law (13) with u_rd = U_rd constant (u̇_rd = 0):
-        // τ_u = −F_ur(v_r, r) + (d11/m11) U_rd − k_ur (u_r − U_rd).
-        let tau_u = -model.f_ur(m.v_r, m.r) + model.d11_over_m11() * self.u_rd
-            - self.k_ur * (m.u_r - self.u_rd);
-        let (thrust_raw, _) = model.actuators_from_tau(tau_u, 0.0);
-        let thrust = thrust_raw.clamp(p.thrust_min, p.thrust_max);
-        let (tau_u_applied, _) = model.tau_from_actuators(thrust, 0.0);
-        // Predicted accelerations from the model (4).
-        let u_r_dot = model.f_ur(m.v_r, m.r) - model.d11_over_m11() * m.u_r + tau_u_applied;
-        let v_r_dot = model.x_of(m.u_r) * m.r + model.y_of(m.u_r) * m.v_r;
+    /// The velocity observer: ν̂ predicted over the last interval with the controller's model
+    /// under the last command (5 Euler substeps), then corrected by L (ν_meas − ν̂); a
+    /// non-finite measurement leaves the prediction.
+    fn observe_velocity(&mut self, m: &Measurement) -> (f64, f64, f64) {
+        let meas = nalgebra::Vector3::new(m.u_r, m.v_r, m.r);
+        let est = match self.nu_hat {
+            None => meas,
+            Some(mut nu) => {
+                let dt = self.h / 5.0;
+                for _ in 0..5 {
+                    nu += dt
+                        * self
+                            .model
+                            .nu_r_dot(&nu, self.last_command.0, self.last_command.1);
+                }
+                if meas.iter().all(|v| v.is_finite()) {
+                    nu + (meas - nu) * self.velocity_gain
+                } else {
+                    nu
+                }
+            }
+        };
+        self.nu_hat = Some(est);
+        (est[0], est[1], est[2])
+    }
+
+    /// One step of the Moe et al. law.
+    fn moe_step(&mut self, m: &Measurement, e: &Estimate) -> (Guidance, Command) {
+        let surge = self.surge(m);
 
         // Pass 0: values only, for ṡ.
         let mut inputs = Inputs {
@@ -134,23 +187,13 @@ impl Controller {
         if size.is_nan() || size > self.v_max {
             (correction_x, correction_y) = (0.0, 0.0);
         }
-        let psi = Jet::new(m.psi, m.r, 0.0);
-        let u_r = Jet::new(m.u_r, u_r_dot, 0.0);
-        let (sin, cos) = psi.sin_cos();
         let vx_hat = Jet::new(e.vx_hat, e.vx_hat_dot, 0.0);
         let vy_hat = Jet::new(e.vy_hat, e.vy_hat_dot, 0.0);
-        // v_r's second derivative depends on ṙ; it is filled per pass below.
-        let velocity = |r_dot: f64| {
-            // v̈_r = X' u̇_r r + X ṙ + Y' u̇_r v_r + Y v̇_r
-            let v_r_ddot = model.x_slope() * u_r_dot * m.r
-                + model.x_of(m.u_r) * r_dot
-                + model.y_slope() * u_r_dot * m.v_r
-                + model.y_of(m.u_r) * v_r_dot;
-            let v_r = Jet::new(m.v_r, v_r_dot, v_r_ddot);
-            let x_dot = cos * u_r - sin * v_r + vx_hat + Jet::c(correction_x);
-            let y_dot = sin * u_r + cos * v_r + vy_hat + Jet::c(correction_y);
-            (v_r, x_dot, y_dot)
-        };
+        let extra = [
+            (vx_hat, vy_hat),
+            (Jet::c(correction_x), Jet::c(correction_y)),
+        ];
+        let velocity = |r_dot: f64| self.motion(m, &surge, r_dot, &extra);
         let (v_r1, x_dot, y_dot) = velocity(0.0);
         inputs.x = Jet::new(m.x, x_dot.v, 0.0);
         inputs.y = Jet::new(m.y, y_dot.v, 0.0);
@@ -180,21 +223,7 @@ impl Controller {
         let psi_d = out.psi_ref.v;
         let psi_d_dot = out.psi_ref.d1;
 
-        // Yaw law (14) with ERRATA E3 and E4:
-        // ṙ = F_r + τ_r = ψ̈_d − k_ψ wrap(ψ − ψ_d) − k_r (r − ψ̇_d), solved for ṙ with
-        // ψ̈_d = A + B ṙ: ṙ = (A − k_ψ ψ̃ − k_r ψ̃̇)/(1 − B).
-        let psi_err = wrap_angle(m.psi - psi_d);
-        let rate_err = m.r - psi_d_dot;
-        let rhs = a - self.k_psi * psi_err - self.k_r * rate_err;
-        let r_dot = if (1.0 - b).abs() > 1e-6 {
-            rhs / (1.0 - b)
-        } else {
-            rhs
-        };
-        let tau_r = r_dot - model.f_r(m.u_r, m.v_r, m.r);
-        let (_, rudder_raw) = model.actuators_from_tau(0.0, tau_r);
-        let rudder = rudder_raw.clamp(p.rudder_min, p.rudder_max);
-
+        let (r_dot, command) = self.yaw(m, &surge, psi_d, psi_d_dot, a, b);
         let guidance = Guidance {
             s: self.s,
             s_dot,
@@ -206,14 +235,6 @@ impl Controller {
             psi_d_ddot: a + b * r_dot,
             g: out.g.v,
             kappa: out.kappa,
-        };
-        let command = Command {
-            thrust,
-            rudder,
-            tau_u,
-            tau_r,
-            thrust_saturated: thrust != thrust_raw,
-            rudder_saturated: rudder != rudder_raw,
         };
         // Update law (8), explicit Euler over [t_k, t_k+1].
         self.s += self.h * s_dot;
@@ -227,18 +248,7 @@ impl Controller {
     /// know the current, so the ground velocity is the backward difference of the measured
     /// positions (R(ψ) ν_r at the first step), its rate of change the model's d/dt (R(ψ) ν_r).
     fn los_step(&mut self, m: &Measurement) -> (Guidance, Command) {
-        let model = &self.model;
-        let p = *model.params();
-        let tau_u = -model.f_ur(m.v_r, m.r) + model.d11_over_m11() * self.u_rd
-            - self.k_ur * (m.u_r - self.u_rd);
-        let (thrust_raw, _) = model.actuators_from_tau(tau_u, 0.0);
-        let thrust = thrust_raw.clamp(p.thrust_min, p.thrust_max);
-        let (tau_u_applied, _) = model.tau_from_actuators(thrust, 0.0);
-        let u_r_dot = model.f_ur(m.v_r, m.r) - model.d11_over_m11() * m.u_r + tau_u_applied;
-        let v_r_dot = model.x_of(m.u_r) * m.r + model.y_of(m.u_r) * m.v_r;
-        let psi = Jet::new(m.psi, m.r, 0.0);
-        let u_r = Jet::new(m.u_r, u_r_dot, 0.0);
-        let (sin, cos) = psi.sin_cos();
+        let surge = self.surge(m);
         let relative = (
             m.psi.cos() * m.u_r - m.psi.sin() * m.v_r,
             m.psi.sin() * m.u_r + m.psi.cos() * m.v_r,
@@ -247,16 +257,10 @@ impl Controller {
             Some((x0, y0)) => ((m.x - x0) / self.h, (m.y - y0) / self.h),
             None => relative,
         };
+        let extra = [(Jet::c(ground.0 - relative.0), Jet::c(ground.1 - relative.1))];
         let velocity = |r_dot: f64| {
-            let v_r_ddot = model.x_slope() * u_r_dot * m.r
-                + model.x_of(m.u_r) * r_dot
-                + model.y_slope() * u_r_dot * m.v_r
-                + model.y_of(m.u_r) * v_r_dot;
-            let v_r = Jet::new(m.v_r, v_r_dot, v_r_ddot);
-            (
-                cos * u_r - sin * v_r + Jet::c(ground.0 - relative.0),
-                sin * u_r + cos * v_r + Jet::c(ground.1 - relative.1),
-            )
+            let (_, x_dot, y_dot) = self.motion(m, &surge, r_dot, &extra);
+            (x_dot, y_dot)
         };
         // The closest point s*: continuous from the last step (a circle's projection wraps).
         let raw = self.path.project(m.x, m.y);
@@ -316,17 +320,7 @@ impl Controller {
         let a = out.d2;
         let b = psi_d_of(1.0).0.d2 - a;
         let (psi_d, psi_d_dot) = (out.v, out.d1);
-        let psi_err = wrap_angle(m.psi - psi_d);
-        let rate_err = m.r - psi_d_dot;
-        let rhs = a - self.k_psi * psi_err - self.k_r * rate_err;
-        let r_dot = if (1.0 - b).abs() > 1e-6 {
-            rhs / (1.0 - b)
-        } else {
-            rhs
-        };
-        let tau_r = r_dot - model.f_r(m.u_r, m.v_r, m.r);
-        let (_, rudder_raw) = model.actuators_from_tau(0.0, tau_r);
-        let rudder = rudder_raw.clamp(p.rudder_min, p.rudder_max);
+        let (r_dot, command) = self.yaw(m, &surge, psi_d, psi_d_dot, a, b);
         let shown = match self.law {
             GuidanceLaw::Ilos { sigma } => sigma * self.integral,
             _ => self.integral,
@@ -343,19 +337,96 @@ impl Controller {
             g: shown,
             kappa: frame.kappa,
         };
-        let command = Command {
-            thrust,
-            rudder,
-            tau_u,
-            tau_r,
-            thrust_saturated: thrust != thrust_raw,
-            rudder_saturated: rudder != rudder_raw,
-        };
         self.integral += self.h * z_dot;
         self.last_position = Some((m.x, m.y));
         self.s = s_star;
         self.s_dot = s_dot;
         (guidance, command)
+    }
+
+    /// Surge law (13) with u_rd = U_rd constant (u̇_rd = 0):
+    /// τ_u = −F_ur(v_r, r) + (d11/m11) U_rd − k_ur (u_r − U_rd), the thrust it takes, and the
+    /// model's u̇_r (under the saturated thrust) and v̇_r that the derivative passes use.
+    fn surge(&self, m: &Measurement) -> Surge {
+        let model = &self.model;
+        let p = model.params();
+        let tau_u = -model.f_ur(m.v_r, m.r) + model.d11_over_m11() * self.u_rd
+            - self.k_ur * (m.u_r - self.u_rd);
+        let (thrust_raw, _) = model.actuators_from_tau(tau_u, 0.0);
+        let thrust = thrust_raw.clamp(p.thrust_min, p.thrust_max);
+        let (tau_u_applied, _) = model.tau_from_actuators(thrust, 0.0);
+        Surge {
+            tau_u,
+            thrust_raw,
+            thrust,
+            u_r_dot: model.f_ur(m.v_r, m.r) - model.d11_over_m11() * m.u_r + tau_u_applied,
+            v_r_dot: model.x_of(m.u_r) * m.r + model.y_of(m.u_r) * m.v_r,
+        }
+    }
+
+    /// The vessel's motion as jets for the derivative passes: v_r with v̈_r for a given ṙ
+    /// (v̈_r = X' u̇_r r + X ṙ + Y' u̇_r v_r + Y v̇_r), and ẋ, ẏ = R(ψ) ν_r + `extra` (the
+    /// law's estimate of what the current adds, term by term).
+    fn motion(
+        &self,
+        m: &Measurement,
+        surge: &Surge,
+        r_dot: f64,
+        extra: &[(Jet, Jet)],
+    ) -> (Jet, Jet, Jet) {
+        let model = &self.model;
+        let psi = Jet::new(m.psi, m.r, 0.0);
+        let u_r = Jet::new(m.u_r, surge.u_r_dot, 0.0);
+        let (sin, cos) = psi.sin_cos();
+        let v_r_ddot = model.x_slope() * surge.u_r_dot * m.r
+            + model.x_of(m.u_r) * r_dot
+            + model.y_slope() * surge.u_r_dot * m.v_r
+            + model.y_of(m.u_r) * surge.v_r_dot;
+        let v_r = Jet::new(m.v_r, surge.v_r_dot, v_r_ddot);
+        // Added one term after the other (the order fixes the rounding, hence the traces).
+        let mut x_dot = cos * u_r - sin * v_r;
+        let mut y_dot = sin * u_r + cos * v_r;
+        for &(ex, ey) in extra {
+            x_dot = x_dot + ex;
+            y_dot = y_dot + ey;
+        }
+        (v_r, x_dot, y_dot)
+    }
+
+    /// Yaw law (14) with ERRATA E3 and E4: ṙ = F_r + τ_r = ψ̈_d − k_ψ wrap(ψ − ψ_d) − k_r (r −
+    /// ψ̇_d), solved for ṙ with ψ̈_d = A + B ṙ: ṙ = (A − k_ψ ψ̃ − k_r ψ̃̇)/(1 − B); then δ and
+    /// the command. Returns ṙ and the command.
+    fn yaw(
+        &self,
+        m: &Measurement,
+        surge: &Surge,
+        psi_d: f64,
+        psi_d_dot: f64,
+        a: f64,
+        b: f64,
+    ) -> (f64, Command) {
+        let model = &self.model;
+        let p = model.params();
+        let psi_err = wrap_angle(m.psi - psi_d);
+        let rate_err = m.r - psi_d_dot;
+        let rhs = a - self.k_psi * psi_err - self.k_r * rate_err;
+        let r_dot = if (1.0 - b).abs() > 1e-6 {
+            rhs / (1.0 - b)
+        } else {
+            rhs
+        };
+        let tau_r = r_dot - model.f_r(m.u_r, m.v_r, m.r);
+        let (_, rudder_raw) = model.actuators_from_tau(0.0, tau_r);
+        let rudder = rudder_raw.clamp(p.rudder_min, p.rudder_max);
+        let command = Command {
+            thrust: surge.thrust,
+            rudder,
+            tau_u: surge.tau_u,
+            tau_r,
+            thrust_saturated: surge.thrust != surge.thrust_raw,
+            rudder_saturated: rudder != rudder_raw,
+        };
+        (r_dot, command)
     }
 
     /// Re-acquire s after a restart: the projection of the measured position onto the path
@@ -364,6 +435,7 @@ impl Controller {
         self.s = self.path.project(m.x, m.y);
         self.s_dot = 0.0;
         self.last_position = None;
+        self.nu_hat = None;
     }
 
     /// Skip `steps` control steps without new measurements (a real-time controller that
@@ -371,6 +443,7 @@ impl Controller {
     pub fn coast(&mut self, steps: u64) {
         self.s += steps as f64 * self.h * self.s_dot;
         self.last_position = None;
+        self.nu_hat = None;
     }
 }
 
@@ -405,6 +478,7 @@ mod tests {
             k_y1: 4.0,
             v_max: 4.0,
             law: GuidanceLaw::Moe2014,
+            velocity_gain: 1.0,
         })
         .unwrap()
     }

@@ -179,4 +179,9 @@ fn law_parameters_are_checked() {
         e.contains("controller.gamma") && e.contains("\"alos\" only"),
         "{e}"
     );
+    let e = with("velocity_gain = 1.5");
+    assert!(
+        e.contains("controller.velocity_gain") && e.contains("(0, 1]"),
+        "{e}"
+    );
 }

@@ -128,6 +128,47 @@ fn the_moe_law_stays_on_the_path_with_noisy_position_and_heading_at_2_hz() {
     assert!(rms < 1.0, "RMS {rms} m");
 }
 
+/// The full sensor set — σ_pos 0.5 m, σ_ψ 0.5°, σ_vel 0.05 m/s on u_r and v_r, position
+/// at 2 Hz: on the raw measurements the feedback-linearising yaw law chatters (RMS 1.5 m);
+/// with the controller's velocity observer (`velocity_gain = 0.05`: ν̂ predicted by its model
+/// under its own command, corrected by 5 % of the innovation) the Moe law stays on the path:
+/// RMS true cross-track error over the last 200 s below 1 m.
+#[test]
+fn the_moe_law_with_its_velocity_observer_stays_on_the_path_under_the_full_noise() {
+    let rms_of = |gain: Option<&str>| {
+        let mut s = scenario("seed = 7\nsigma_pos = 0.5\nsigma_psi_deg = 0.5\nsigma_vel = 0.05\nposition_rate = 2.0\n");
+        if let Some(g) = gain {
+            let path = format!(
+                "{}/../scenarios/paper-line.toml",
+                env!("CARGO_MANIFEST_DIR")
+            );
+            let text = std::fs::read_to_string(&path).unwrap().replacen(
+                "k_r = 0.1     # 1/s\n",
+                &format!("k_r = 0.1\nvelocity_gain = {g}\n"),
+                1,
+            ) + "\n[sensors]\nseed = 7\nsigma_pos = 0.5\nsigma_psi_deg = 0.5\nsigma_vel = 0.05\nposition_rate = 2.0\n";
+            s = Scenario::from_toml(&text, "noisy.toml").unwrap();
+        }
+        let path = vessel::Path::new(&s.path).unwrap();
+        let rows = run(&s);
+        let truth: Vec<(f64, f64)> = rows.iter().map(|(_, t)| (t.x, t.y)).collect();
+        let y_e = cosim::compare::cross_track_at(&path, &truth);
+        let last = &y_e[y_e.len() - 4001..];
+        (last.iter().map(|y| y * y).sum::<f64>() / last.len() as f64).sqrt()
+    };
+    let raw = rms_of(None);
+    let observed = rms_of(Some("0.05"));
+    eprintln!("RMS true y_e over the last 200 s: raw velocities {raw:.3} m, velocity observer {observed:.3} m");
+    assert!(
+        raw > 1.0,
+        "the raw law was expected to suffer from the velocity noise: {raw}"
+    );
+    assert!(
+        observed < 1.0,
+        "RMS {observed} m with the velocity observer"
+    );
+}
+
 /// Bad sensor settings are file:key errors.
 #[test]
 fn bad_sensor_settings_name_the_key() {

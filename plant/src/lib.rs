@@ -156,23 +156,6 @@ impl Plant {
         let t = self.step as f64 * self.h;
         let (x0, y0) = self.current0;
         let (vx, vy) = match self.variation {
-            V::Constant => (x0, y0),
-            V::Step { at, v_x, v_y } => {
-                if t >= at {
-                    (v_x, v_y)
-                } else {
-                    (x0, y0)
-                }
-            }
-            V::Linear { rate_x, rate_y } => (x0 + rate_x * t, y0 + rate_y * t),
-            V::Tidal {
-                amplitude,
-                period,
-                direction,
-            } => {
-                let a = amplitude * (2.0 * std::f64::consts::PI * t / period).sin();
-                (x0 + a * direction.cos(), y0 + a * direction.sin())
-            }
             V::GaussMarkov {
                 mu,
                 sigma_speed,
@@ -191,6 +174,7 @@ impl Plant {
                 self.markov = (speed, dir);
                 (speed * dir.cos(), speed * dir.sin())
             }
+            ref deterministic => vessel::current_at(deterministic, (x0, y0), t).unwrap_or((x0, y0)),
         };
         self.current_x = vx;
         self.current_y = vy;

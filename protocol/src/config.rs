@@ -300,6 +300,10 @@ pub struct ControllerConfig {
     pub k_y1: f64,
     /// The guidance law that turns the path and the measurements into ψ_d.
     pub law: GuidanceLaw,
+    /// Gain L (0 < L < 1) of a model-based velocity observer on u_r, v_r, r: ν̂ is predicted
+    /// with the controller's model under its last command, then corrected by L (ν_meas − ν̂).
+    /// 1: none (the paper's law on the raw measurements).
+    pub velocity_gain: f64,
     /// The current bound V_max of Assumption 5, m/s: an innovation whose correction
     /// K1 (x − x̂) alone exceeds it cannot be a current-estimate error (a fault: a frozen
     /// estimate, a position spike) and is left out.

@@ -197,25 +197,8 @@ pub fn max_current_speed(s: &Scenario) -> f64 {
     use protocol::CurrentVariation as V;
     let (x0, y0) = (s.current_x, s.current_y);
     let at = |t: f64| -> f64 {
-        match s.current_variation {
-            V::Constant | V::GaussMarkov { .. } => x0.hypot(y0),
-            V::Step { at, v_x, v_y } => {
-                if t >= at {
-                    v_x.hypot(v_y)
-                } else {
-                    x0.hypot(y0)
-                }
-            }
-            V::Linear { rate_x, rate_y } => (x0 + rate_x * t).hypot(y0 + rate_y * t),
-            V::Tidal {
-                amplitude,
-                period,
-                direction,
-            } => {
-                let a = amplitude * (2.0 * std::f64::consts::PI * t / period).sin();
-                (x0 + a * direction.cos()).hypot(y0 + a * direction.sin())
-            }
-        }
+        vessel::current_at(&s.current_variation, (x0, y0), t)
+            .map_or(x0.hypot(y0), |(x, y)| x.hypot(y))
     };
     let steps = s.steps();
     let mut worst = (0..=steps).map(|k| at(k as f64 * s.h)).fold(0.0, f64::max);

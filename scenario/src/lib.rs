@@ -56,6 +56,8 @@ pub struct Scenario {
     pub k_r: f64,
     /// The controller's guidance law.
     pub law: protocol::GuidanceLaw,
+    /// The controller's velocity-observer gain (1: none).
+    pub velocity_gain: f64,
     /// The plant's sensors (`[sensors]`).
     pub sensors: protocol::Sensors,
     /// How the true current varies (`[current] kind`; the truth, for the plant only).
@@ -140,6 +142,7 @@ impl Scenario {
             k_y1: self.k_y1,
             v_max: self.v_max,
             law: self.law,
+            velocity_gain: self.velocity_gain,
         }
     }
 
@@ -492,6 +495,8 @@ struct ControllerSection {
     sigma: Option<f64>,
     /// ALOS adaptation gain γ.
     gamma: Option<f64>,
+    /// Gain of the velocity observer (0 < L ≤ 1; absent: none).
+    velocity_gain: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -948,6 +953,16 @@ impl ScenarioFile {
                 v
             },
             law: guidance_law(&self.controller)?,
+            velocity_gain: match self.controller.velocity_gain {
+                None => 1.0,
+                Some(l) if l > 0.0 && l <= 1.0 => l,
+                Some(l) => {
+                    return Err(bad(
+                        "controller.velocity_gain",
+                        format!("must be in (0, 1], got {l}"),
+                    ))
+                }
+            },
             sensors: sensors(self.sensors.as_ref(), h)?,
             current_variation: current_variation(&self.current, self.guidance.v_max)?,
             disturbance: disturbance(self.disturbance.as_ref())?,

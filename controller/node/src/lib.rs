@@ -423,6 +423,7 @@ mod tests {
             k_y1: 4.0,
             v_max: 4.0,
             law: protocol::GuidanceLaw::Moe2014,
+            velocity_gain: 1.0,
         }
     }
 
