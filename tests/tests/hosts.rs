@@ -257,6 +257,38 @@ fn intruder(run: &str, port: u16, certs: &Path, extra: &[&str]) -> Command {
     c
 }
 
+/// The intruder (our CA, identity `intruder`) forging a full-thrust, 0.3 rad rudder command
+/// for each of the 801 steps of the shortened run, every 100 ms for 4 s.
+fn forge_commands(run: &str, port: u16, pki: &Path) -> std::process::Output {
+    output(
+        &mut intruder(
+            run,
+            port,
+            pki,
+            &[
+                "--zenoh-config",
+                &config("peer.json5"),
+                "--steps",
+                "801",
+                "--seconds",
+                "4",
+                "--pause-ms",
+                "100",
+            ],
+        ),
+        Duration::from_secs(30),
+    )
+}
+
+/// A launcher's TLS endpoint accepts connections.
+fn wait_for_launcher(port: u16) {
+    drop(wait_for_port(
+        port,
+        Duration::from_secs(20),
+        "the launcher's TLS endpoint",
+    ));
+}
+
 fn certs(dir: &Path, nodes: &str) {
     let o = output(
         cosim().arg("certs").arg(dir).args(["--nodes", nodes]),
@@ -289,11 +321,7 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
     let run = run_id("mtls");
     let port = free_port();
     let mut launcher = tls_run(&dir, &short, &run, port, &pki, "mtls-acl.json5");
-    drop(wait_for_port(
-        port,
-        Duration::from_secs(20),
-        "the launcher's TLS endpoint",
-    ));
+    wait_for_launcher(port);
     // Our CA, client mode: gets in (opens, puts nothing, leaves).
     let ok = output(
         &mut intruder(&run, port, &pki, &["--mode", "client", "--seconds", "0"]),
@@ -316,24 +344,7 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
         ),
         Duration::from_secs(30),
     );
-    let attack = output(
-        &mut intruder(
-            &run,
-            port,
-            &pki,
-            &[
-                "--zenoh-config",
-                &config("peer.json5"),
-                "--steps",
-                "801",
-                "--seconds",
-                "4",
-                "--pause-ms",
-                "100",
-            ],
-        ),
-        Duration::from_secs(30),
-    );
+    let attack = forge_commands(&run, port, &pki);
     let st = wait_timeout(&mut launcher, RUN_TIMEOUT);
     assert_eq!(st.code(), Some(0), "{}", logs(&dir, &["mtls-acl.json5"]));
     assert_ok(&ok, "a client with our CA's certificate");
@@ -361,29 +372,8 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
     let run = run_id("mtls-open");
     let port = free_port();
     let mut launcher = tls_run(&dir, &short, &run, port, &pki, "peer.json5");
-    drop(wait_for_port(
-        port,
-        Duration::from_secs(20),
-        "the launcher's TLS endpoint",
-    ));
-    let attack = output(
-        &mut intruder(
-            &run,
-            port,
-            &pki,
-            &[
-                "--zenoh-config",
-                &config("peer.json5"),
-                "--steps",
-                "801",
-                "--seconds",
-                "4",
-                "--pause-ms",
-                "100",
-            ],
-        ),
-        Duration::from_secs(30),
-    );
+    wait_for_launcher(port);
+    let attack = forge_commands(&run, port, &pki);
     assert_ok(&attack, "intruder without access rules");
     let _ = wait_timeout(&mut launcher, RUN_TIMEOUT);
     let open = std::fs::read(dir.path("peer.json5.csv")).unwrap_or_default();
