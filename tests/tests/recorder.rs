@@ -292,15 +292,17 @@ fn killed_recorder_leaves_a_readable_file() {
     );
     let mut err = String::new();
     std::io::Read::read_to_string(launcher.stderr.as_mut().unwrap(), &mut err).unwrap();
-    // The launcher names the dead node; the plant saw the recorder's token go, or the
-    // launcher's stop request came first (both race to the plant).
+    // The launcher names the dead node; the plant saw the recorder's token go, the launcher's
+    // stop request, or the launcher itself leaving on the failure (all three race to the plant).
     assert!(
         err.contains("error: recorder exited with signal: 9 (SIGKILL) before the run ended"),
         "{err}"
     );
     assert!(err.contains("(recorder: signal: 9"), "{err}");
     assert!(
-        err.contains("plant: error: recorder left the run at step") || err.contains("Stopped"),
+        err.contains("plant: error: recorder left the run at step")
+            || err.contains("plant: error: trace left the run at step")
+            || err.contains("Stopped"),
         "{err}"
     );
     for p in others {
