@@ -20,6 +20,7 @@ pub mod metrics;
 pub mod plots;
 pub mod progress;
 pub mod record;
+pub mod replay;
 pub mod report;
 pub mod router;
 pub mod run;

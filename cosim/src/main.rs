@@ -44,6 +44,10 @@ enum Cmd {
     /// Runs side by side (e.g. the Moe law against ILOS and ALOS): one table of metrics and
     /// overlay figures. Each input is a scenario (run in-process) or a recorded run (MCAP).
     Compare(CompareArgs),
+    /// Feed a node's logged inputs into today's library and compare its outputs with the logged
+    /// ones: the first divergent step and the largest difference per field. Exit 1 beyond the
+    /// tolerance (default 0: bit for bit).
+    Replay(ReplayArgs),
     /// Make a certificate authority and one certificate per node for mutual TLS
     /// (`--tls-certs DIR` on every node). Keeps an existing CA in DIR.
     Certs(CertsArgs),
@@ -58,6 +62,25 @@ struct CompareArgs {
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
     /// Print the metrics as JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+struct ReplayArgs {
+    /// The recorded run (MCAP).
+    file: PathBuf,
+    /// The node to replay.
+    #[arg(long, value_parser = ["controller", "observer"])]
+    node: String,
+    /// Largest difference allowed per output, in its unit (0: bit for bit).
+    #[arg(long, default_value_t = 0.0)]
+    tolerance: f64,
+    /// Replay with a changed gain, e.g. `--set k_psi=0.05` (repeatable): where does today's
+    /// choice depart from the recorded run?
+    #[arg(long, value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Print the result as JSON.
     #[arg(long)]
     json: bool,
 }
@@ -194,6 +217,26 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Compare(args) => compare(&args),
+        Cmd::Replay(args) => {
+            let (_, mut s, _, log) = cosim::report::build(&args.file)?;
+            cosim::replay::apply_overrides(&mut s, &args.set)?;
+            let node = if args.node == "observer" {
+                cosim::replay::ReplayNode::Observer
+            } else {
+                cosim::replay::ReplayNode::Controller
+            };
+            let r = cosim::replay::replay(&log, &s, node, args.tolerance)?;
+            if args.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print!("{}", cosim::replay::table(&r));
+            }
+            Ok(if r.first_divergent_step.is_none() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
         Cmd::Certs(args) => {
             let issued = cosim::certs::issue(&args.dir, &args.nodes, &args.san, &args.ca_name)?;
             println!(

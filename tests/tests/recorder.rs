@@ -23,6 +23,52 @@ fn record(dir: &Scratch, name: &str, trace: Option<&std::path::Path>) -> std::pa
     mcap
 }
 
+/// `cosim replay`: the controller and the observer of a recorded paper circle, fed their
+/// logged inputs, give their logged outputs bit for bit (exit 0); with one gain changed the
+/// replay names the first divergent step and exits 1.
+fn replay_finds_no_divergence_and_then_a_changed_gain(mcap: &std::path::Path) {
+    let replay = |args: &[&str]| {
+        let out = output(cosim().arg("replay").arg(mcap).args(args), RUN_TIMEOUT);
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+        )
+    };
+    for node in ["controller", "observer"] {
+        let (code, text) = replay(&["--node", node]);
+        assert_eq!(code, Some(0), "{text}");
+        assert!(text.contains("over 16001 steps: no divergence"), "{text}");
+    }
+    let (code, text) = replay(&["--node", "controller", "--set", "k_psi=0.041", "--json"]);
+    assert_eq!(code, Some(1), "{text}");
+    let r: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(r["first_divergent_step"], 0, "{r}");
+    let rudder = r["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["field"] == "command.rudder")
+        .unwrap()["max_abs"]
+        .as_f64()
+        .unwrap();
+    assert!(rudder > 0.0, "{r}");
+    // The observer with another K2: the first innovation reaches V̂ a few steps in.
+    let (code, text) = replay(&["--node", "observer", "--set", "k_x2=0.06", "--json"]);
+    assert_eq!(code, Some(1), "{text}");
+    let r: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let first = r["first_divergent_step"].as_u64().unwrap();
+    assert!((1..=5).contains(&first), "{r}");
+    let (code, _) = replay(&[
+        "--node",
+        "controller",
+        "--set",
+        "k_psi=0.041",
+        "--tolerance",
+        "1e9",
+    ]);
+    assert_eq!(code, Some(0), "a tolerance above every difference passes");
+}
+
 /// Byte identity of the trace exported from the log, the run's own trace and the
 /// in-process trace; 0 missing and 0 duplicates; one raw message per plant step; figures for
 /// both paper scenarios.
@@ -47,6 +93,9 @@ fn log_gives_the_same_trace_counts_and_plots() {
             RUN_TIMEOUT,
         );
         assert_ok(&out, "cosim report");
+        if name == "paper-circle" {
+            replay_finds_no_divergence_and_then_a_changed_gain(&mcap);
+        }
         let in_process = dir.path(&format!("{name}-inproc.csv"));
         assert_ok(
             &output(
