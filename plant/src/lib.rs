@@ -87,7 +87,6 @@ impl Plant {
         plant
     }
 
-    /// What the sensors report now (perfect sensors).
     /// What the sensors read now: the truth plus their noise; x and y are NaN between
     /// position fixes (`[sensors]`). Exact sensors give the true state.
     pub fn measurement(&self) -> Measurement {
@@ -234,13 +233,14 @@ impl Plant {
         self.saturated = (thrust != command.thrust, rudder != command.rudder);
         self.applied = (thrust, rudder);
         self.held = held;
-        self.step += 1;
-        self.vary_current();
-        self.vary_disturbance();
         let dt = self.h / f64::from(self.substeps);
         for _ in 0..self.substeps {
             self.state = rk4::step(|s| self.derivative(s, thrust, rudder), &self.state, dt);
         }
+        // The current and the disturbance of the interval that starts now, [t_k+1, t_k+2].
+        self.step += 1;
+        self.vary_current();
+        self.vary_disturbance();
     }
 }
 
@@ -266,6 +266,32 @@ mod tests {
             substeps: 5,
             sensors: protocol::Sensors::default(),
             disturbance: None,
+        }
+    }
+
+    /// A ship at rest without thrust drifts with the current alone, so x after k steps is
+    /// Σ h V(t_j) over j < k: a current that steps at t = 0.1 s acts from the interval that
+    /// starts at 0.1 s on, not one interval early.
+    #[test]
+    fn a_varying_current_is_held_over_the_interval_it_starts() {
+        let mut config = scenario();
+        config.initial = InitialState::default();
+        config.current.variation = protocol::CurrentVariation::Step {
+            at: 0.1,
+            v_x: 2.0,
+            v_y: 0.0,
+        };
+        let mut p = Plant::new(&config);
+        let xs: Vec<f64> = (0..4)
+            .map(|_| {
+                p.advance(&Command::default(), false);
+                p.truth().x
+            })
+            .collect();
+        let h = config.h;
+        let want = [-h, -2.0 * h, -2.0 * h + 2.0 * h, -2.0 * h + 4.0 * h];
+        for (got, want) in xs.iter().zip(want) {
+            assert!((got - want).abs() < 1e-12, "{xs:?}");
         }
     }
 
