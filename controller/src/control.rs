@@ -97,35 +97,18 @@ impl Controller {
     /// Compute guidance and the actuator command for step k from measurement k and
     /// estimate k, then advance s to step k+1 by explicit Euler of (8).
     pub fn step(&mut self, m: &Measurement, e: &Estimate) -> (Guidance, Command) {
+        let mut m = *m;
         // Between position fixes (x, y NaN) the position is the observer's estimate.
-        let with_position;
-        let m = if m.x.is_finite() && m.y.is_finite() {
-            m
-        } else {
-            with_position = Measurement {
-                x: e.x_hat,
-                y: e.y_hat,
-                ..*m
-            };
-            &with_position
-        };
-        let observed;
-        let m = if self.velocity_gain < 1.0 {
-            let (u, v, r) = self.observe_velocity(m);
-            observed = Measurement {
-                u_r: u,
-                v_r: v,
-                r,
-                ..*m
-            };
-            &observed
-        } else {
-            m
-        };
+        if !(m.x.is_finite() && m.y.is_finite()) {
+            (m.x, m.y) = (e.x_hat, e.y_hat);
+        }
+        if self.velocity_gain < 1.0 {
+            (m.u_r, m.v_r, m.r) = self.observe_velocity(&m);
+        }
         let (guidance, command) = if self.law != GuidanceLaw::Moe2014 {
-            self.los_step(m)
+            self.los_step(&m)
         } else {
-            self.moe_step(m, e)
+            self.moe_step(&m, e)
         };
         self.last_command = (command.thrust, command.rudder);
         (guidance, command)
