@@ -165,18 +165,33 @@ impl Observer {
 
     /// Advance over [t_k, t_k+1] with measurement k held: without a position fix (x, y NaN)
     /// the model with this step's velocities, without any usable velocity a prediction.
-    pub fn update(&mut self, m: &Measurement) {
+    /// Returns which of the three it was.
+    pub fn update(&mut self, m: &Measurement) -> Update {
         let motion = [m.psi, m.u_r, m.v_r, m.r].iter().all(|v| v.is_finite());
         if !motion {
-            return self.predict();
+            self.predict();
+            return Update::Predicted;
         }
         if !(m.x.is_finite() && m.y.is_finite()) {
-            return self.update_without_position(m);
+            self.update_without_position(m);
+            return Update::WithoutPosition;
         }
         let (sin, cos) = (m.psi + 0.5 * m.r * self.x.h).sin_cos();
         self.x.advance(m.x, cos * m.u_r - sin * m.v_r);
         self.y.advance(m.y, sin * m.u_r + cos * m.v_r);
+        Update::Full
     }
+}
+
+/// What [`Observer::update`] made of a measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Update {
+    /// Position and motion: the full step of (6).
+    Full,
+    /// No position fix (a slower position sensor): the model with this step's motion.
+    WithoutPosition,
+    /// No usable motion either: a prediction with the last velocity term.
+    Predicted,
 }
 
 #[cfg(test)]

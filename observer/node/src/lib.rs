@@ -138,17 +138,11 @@ impl Follower {
             }
         };
         if k < opts.steps {
-            let usable = [m.x, m.y, m.psi, m.u_r, m.v_r, m.r]
-                .iter()
-                .all(|v| v.is_finite());
-            // Between position fixes (a slower GNSS): the rest of the measurement is used.
-            let has_fix = m.x.is_finite() && m.y.is_finite();
-            let no_fix = !has_fix && [m.psi, m.u_r, m.v_r, m.r].iter().all(|v| v.is_finite());
-            let usable = usable || no_fix;
-            // update: the full step, the step without a fix, or a prediction.
-            observer.update(m);
+            // The full step, the step without a position fix (a slower GNSS: the rest of the
+            // measurement is used, not a fault), or a prediction.
+            let used = observer.update(m);
             let estimate = observer.estimate();
-            if usable {
+            if used != observer::Update::Predicted {
                 self.recover(bus, k, opts.h)?;
             } else {
                 self.degrade(
