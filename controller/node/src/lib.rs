@@ -165,7 +165,7 @@ impl Held {
                 // observer's position (as in-process), nothing is held.
                 let fresh_estimate = matches!(e, Slot::Got(_));
                 for (i, (name, v)) in fields.into_iter().enumerate() {
-                    let from_estimate = i < 2 && fresh_estimate;
+                    let from_estimate = matches!(name, "x" | "y") && fresh_estimate;
                     if !v.is_finite() && !from_estimate {
                         *v = old?[i];
                         stale.push(name);
@@ -195,8 +195,11 @@ impl Held {
         self.measurement = Some(m);
         self.estimate = Some(e);
         // With an input held, x − x̂ compares values of different steps: drop the observer's
-        // correction K1 (x − x̂) from the ground-velocity estimate (x̂ := x), keep V̂.
-        let e = if stale.is_empty() {
+        // correction K1 (x − x̂) from the ground-velocity estimate (x̂ := x), keep V̂. Without a
+        // position fix the library takes x̂ as the position, so the correction is zero already
+        // (and x̂ must stay the position, not become NaN).
+        let no_fix = !(m.x.is_finite() && m.y.is_finite());
+        let e = if stale.is_empty() || no_fix {
             e
         } else {
             Estimate {
@@ -399,6 +402,7 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
     use bus::MemoryNetwork;
     use protocol::{
         Command, ControllerConfig, EndReason, Guidance, Node, PathSpec, RunId, VesselParams,
@@ -427,6 +431,41 @@ mod tests {
         }
     }
 
+    /// A measurement lost right after a step without a position fix: the held measurement has
+    /// no position, so the controller gets the fresh estimate's x̂ as its position — never NaN.
+    #[test]
+    fn a_lost_measurement_after_a_step_without_a_fix_keeps_a_position() {
+        let mut held = Held::default();
+        let no_fix = Measurement {
+            x: f64::NAN,
+            y: f64::NAN,
+            psi: 0.3,
+            u_r: 5.0,
+            ..Measurement::default()
+        };
+        let e = Estimate {
+            x_hat: 10.0,
+            y_hat: 20.0,
+            ..Estimate::default()
+        };
+        let (m, e1, stale) = held
+            .resolve(Slot::Got((0.0, no_fix)), Slot::Got(e))
+            .unwrap();
+        assert!(stale.is_empty() && m.x.is_nan() && e1.x_hat == 10.0);
+        let e2 = Estimate {
+            x_hat: 11.0,
+            y_hat: 21.0,
+            ..e
+        };
+        let (m, e2, stale) = held.resolve(Slot::Lost, Slot::Got(e2)).unwrap();
+        assert_eq!(stale, vec!["measurement"]);
+        assert!(m.x.is_nan(), "the held measurement has no fix");
+        assert_eq!(
+            (e2.x_hat, e2.y_hat),
+            (11.0, 21.0),
+            "the position the library takes"
+        );
+    }
     #[test]
     fn commands_answer_each_step_once_both_inputs_are_in() {
         let net = MemoryNetwork::new();
