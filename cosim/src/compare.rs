@@ -77,20 +77,11 @@ pub fn cross_track(path: &vessel::Path, rows: &[StepRecord]) -> Vec<f64> {
     cross_track_at(path, &positions)
 }
 
-/// The metrics of one run of `s`.
-/// `truth`: the true position of each record (the plant's), or empty to use the measured one.
-pub fn metrics(
-    run: &str,
-    s: &Scenario,
-    rows: &[StepRecord],
-    truth: &[(f64, f64)],
-) -> Result<Metrics, vessel::PathError> {
+/// The metrics of one run of `s`, from its true positions where it has them (else measured).
+pub fn metrics(run: &Run, s: &Scenario) -> Result<Metrics, vessel::PathError> {
     let path = vessel::Path::new(&s.path)?;
-    let y_e = if truth.len() == rows.len() {
-        cross_track_at(&path, truth)
-    } else {
-        cross_track(&path, rows)
-    };
+    let rows = &run.rows;
+    let y_e = cross_track_at(&path, &run.positions());
     let last_off = y_e.iter().rposition(|y| y.abs() >= 1.0);
     let time_to_path_s = match last_off {
         None => rows.first().map(|r| r.t),
@@ -127,7 +118,7 @@ pub fn metrics(
         .filter(|r| r.command.thrust_saturated || r.command.rudder_saturated)
         .count() as u64;
     Ok(Metrics {
-        run: run.to_string(),
+        run: run.name.clone(),
         law: s.law.name().to_string(),
         time_to_path_s,
         overshoot_m,
@@ -215,7 +206,12 @@ mod tests {
             (y[0] - 5.0).abs() < 1e-9 && (y[2] + 1.5).abs() < 1e-9,
             "{y:?}"
         );
-        let m = metrics("hand", &s, &rows, &[]).unwrap();
+        let run = Run {
+            name: "hand".into(),
+            rows: rows.clone(),
+            truth: Vec::new(),
+        };
+        let m = metrics(&run, &s).unwrap();
         assert_eq!(m.time_to_path_s, Some(0.15));
         assert!((m.overshoot_m - 1.5).abs() < 1e-9);
         assert!((m.max_after_m - 0.5).abs() < 1e-9);

@@ -297,9 +297,10 @@ fn compare(args: &CompareArgs) -> Result<ExitCode> {
                 );
             }
         }
-        all.push(cosim::compare::metrics(&name, &scenario, &rows, &truth)?);
+        let run = cosim::compare::Run { name, rows, truth };
+        all.push(cosim::compare::metrics(&run, &scenario)?);
         first.get_or_insert(scenario);
-        runs.push(cosim::compare::Run { name, rows, truth });
+        runs.push(run);
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&all)?);
