@@ -289,27 +289,17 @@ fn disturbance(d: Option<&DisturbanceSection>) -> Result<Option<protocol::Distur
     let Some(d) = d else {
         return Ok(None);
     };
-    let non_negative = |key: &str, v: f64| {
-        if v.is_finite() && v >= 0.0 {
-            Ok(v)
-        } else {
-            Err(bad(
-                &format!("disturbance.{key}"),
-                format!("must be ≥ 0, got {v}"),
-            ))
-        }
-    };
     Ok(Some(protocol::Disturbance {
         mu: positive("disturbance.mu", d.mu)?,
         sigma: [
-            non_negative("sigma_x", d.sigma_x)?,
-            non_negative("sigma_y", d.sigma_y)?,
-            non_negative("sigma_n", d.sigma_n)?,
+            non_negative("disturbance.sigma_x", d.sigma_x)?,
+            non_negative("disturbance.sigma_y", d.sigma_y)?,
+            non_negative("disturbance.sigma_n", d.sigma_n)?,
         ],
         max: [
-            non_negative("max_x", d.max_x)?,
-            non_negative("max_y", d.max_y)?,
-            non_negative("max_n", d.max_n)?,
+            non_negative("disturbance.max_x", d.max_x)?,
+            non_negative("disturbance.max_y", d.max_y)?,
+            non_negative("disturbance.max_n", d.max_n)?,
         ],
         seed: d.seed,
     }))
@@ -523,16 +513,6 @@ fn sensors(s: Option<&SensorsSection>, h: f64) -> Result<protocol::Sensors, Bad>
     let Some(s) = s else {
         return Ok(protocol::Sensors::default());
     };
-    let sigma = |key: &str, v: f64| {
-        if v.is_finite() && v >= 0.0 {
-            Ok(v)
-        } else {
-            Err(bad(
-                &format!("sensors.{key}"),
-                format!("must be ≥ 0, got {v}"),
-            ))
-        }
-    };
     let rate = 1.0 / h;
     let position_every = match s.position_rate {
         None => 1,
@@ -552,10 +532,10 @@ fn sensors(s: Option<&SensorsSection>, h: f64) -> Result<protocol::Sensors, Bad>
     };
     Ok(protocol::Sensors {
         seed: s.seed,
-        sigma_pos: sigma("sigma_pos", s.sigma_pos)?,
-        sigma_psi: sigma("sigma_psi_deg", s.sigma_psi_deg)? * PI / 180.0,
-        sigma_vel: sigma("sigma_vel", s.sigma_vel)?,
-        sigma_r: sigma("sigma_r_deg_s", s.sigma_r_deg_s)? * PI / 180.0,
+        sigma_pos: non_negative("sensors.sigma_pos", s.sigma_pos)?,
+        sigma_psi: non_negative("sensors.sigma_psi_deg", s.sigma_psi_deg)? * PI / 180.0,
+        sigma_vel: non_negative("sensors.sigma_vel", s.sigma_vel)?,
+        sigma_r: non_negative("sensors.sigma_r_deg_s", s.sigma_r_deg_s)? * PI / 180.0,
         position_every,
     })
 }
@@ -715,6 +695,14 @@ type Bad = (String, String);
 
 fn bad(key: &str, msg: impl Into<String>) -> Bad {
     (key.to_string(), msg.into())
+}
+
+fn non_negative(key: &str, v: f64) -> Result<f64, Bad> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(bad(key, format!("must be ≥ 0, got {v}")))
+    }
 }
 
 fn positive(key: &str, v: f64) -> Result<f64, Bad> {
