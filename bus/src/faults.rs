@@ -26,22 +26,9 @@ use std::sync::mpsc;
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
-/// Deterministic uniform number in [0, 1) from the identity of a decision (splitmix64 over
-/// the words).
-pub fn unit(words: &[u64]) -> f64 {
-    let mut h: u64 = 0x9E37_79B9_7F4A_7C15;
-    for &w in words {
-        h = mix(h ^ w);
-    }
-    (h >> 11) as f64 / (1u64 << 53) as f64
-}
-
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+use vessel::random::mix;
+/// Deterministic uniform number in [0, 1) from the identity of a decision.
+pub use vessel::random::unit;
 
 /// Salts that keep the decisions of one message independent of each other.
 mod salt {

@@ -12,6 +12,7 @@ pub use vessel::VesselModel;
 
 use nalgebra::{Vector3, Vector6};
 use protocol::{Command, Measurement, PlantConfig, Truth};
+use vessel::random::gaussian;
 
 /// State [x, y, ψ, u_r, v_r, r] in SI units and radians.
 pub type State = Vector6<f64>;
@@ -40,22 +41,6 @@ pub struct Plant {
     disturbance: Option<protocol::Disturbance>,
     /// The disturbance τ_env = (X, Y, N) over the current interval.
     tau_env: Vector3<f64>,
-}
-
-/// splitmix64: the sensor draws' hash.
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// A standard normal draw for (seed, step, quantity): Box–Muller on two uniforms of the hash.
-pub fn gaussian(seed: u64, step: u64, quantity: u64) -> f64 {
-    let h = mix(mix(mix(seed) ^ step) ^ quantity);
-    let u1 = ((mix(h) >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
-    let u2 = ((mix(h ^ 0x5851_F42D_4C95_7F2D) >> 11) as f64) / (1u64 << 53) as f64;
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
 impl Plant {
