@@ -380,10 +380,83 @@ fn killed_recorder_leaves_a_readable_file() {
 
 /// The live view speaks Foxglove's WebSocket protocol: channel advertisements and at least
 /// one message on every channel.
+/// What one live client saw: the advertised channels and, per topic, the messages' log times.
+struct Watched {
+    server_info: bool,
+    channels: BTreeMap<u64, String>,
+    times: BTreeMap<String, Vec<u64>>,
+}
+
+/// Open a Foxglove WebSocket client on the live view, offering `protocol`.
+fn live_client(
+    port: u16,
+    protocol: &str,
+) -> (
+    tungstenite::WebSocket<std::net::TcpStream>,
+    tungstenite::handshake::client::Response,
+) {
+    use tungstenite::client::IntoClientRequest;
+    let stream = wait_for_port(port, Duration::from_secs(20), "the live server");
+    stream
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let mut req = format!("ws://127.0.0.1:{port}/")
+        .into_client_request()
+        .unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", protocol.parse().unwrap());
+    tungstenite::client(req, stream).expect("websocket handshake")
+}
+
+/// Subscribe to every advertised channel and read until the server closes (the run ended),
+/// a read times out or 40 s pass.
+fn watch(mut ws: tungstenite::WebSocket<std::net::TcpStream>) -> Watched {
+    use tungstenite::Message;
+    let mut w = Watched {
+        server_info: false,
+        channels: BTreeMap::new(),
+        times: BTreeMap::new(),
+    };
+    let deadline = Instant::now() + Duration::from_secs(40);
+    while Instant::now() < deadline {
+        let Ok(msg) = ws.read() else { break };
+        match msg {
+            Message::Text(t) => {
+                let v: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
+                match v["op"].as_str() {
+                    Some("serverInfo") => w.server_info = true,
+                    Some("advertise") => {
+                        let mut subs = Vec::new();
+                        for c in v["channels"].as_array().unwrap() {
+                            let id = c["id"].as_u64().unwrap();
+                            w.channels
+                                .insert(id, c["topic"].as_str().unwrap().to_string());
+                            subs.push(serde_json::json!({"id": id, "channelId": id}));
+                        }
+                        let sub = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+                        if ws.send(Message::Text(sub.to_string().into())).is_err() {
+                            break;
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            // op 1 = message data: u32 subscription id (= the channel id here), u64 log time,
+            // payload.
+            Message::Binary(b) if b.first() == Some(&1) && b.len() >= 13 => {
+                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap()) as u64;
+                let time = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                let topic = w.channels.get(&sub).cloned().unwrap_or_default();
+                w.times.entry(topic).or_default().push(time);
+            }
+            _ => {}
+        }
+    }
+    w
+}
+
 #[test]
 fn live_view_serves_every_channel() {
-    use tungstenite::client::IntoClientRequest;
-    use tungstenite::Message;
     let _g = serial();
     let dir = Scratch::new("live");
     let s = dir.scenario("paper-circle", &[("duration = 800.0", "duration = 60.0")]);
@@ -405,30 +478,10 @@ fn live_view_serves_every_channel() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let stream = wait_for_port(port, Duration::from_secs(20), "the live server");
-    stream
-        .set_read_timeout(Some(Duration::from_secs(5)))
-        .unwrap();
-    let mut req = format!("ws://127.0.0.1:{port}/")
-        .into_client_request()
-        .unwrap();
-    req.headers_mut()
-        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-    let (mut ws, _) = tungstenite::client(req, stream).expect("websocket handshake");
+    let (ws, _) = live_client(port, "foxglove.sdk.v1");
     // A client that offers only the protocol's older name (`@foxglove/ws-protocol`, Lichtblick
     // before 1.22) is answered in that name and served the same protocol.
-    let legacy = wait_for_port(port, Duration::from_secs(5), "the live server");
-    legacy
-        .set_read_timeout(Some(Duration::from_secs(5)))
-        .unwrap();
-    let mut req = format!("ws://127.0.0.1:{port}/")
-        .into_client_request()
-        .unwrap();
-    req.headers_mut().insert(
-        "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1".parse().unwrap(),
-    );
-    let (mut old, answer) = tungstenite::client(req, legacy).expect("handshake with the old name");
+    let (mut old, answer) = live_client(port, "foxglove.websocket.v1");
     assert_eq!(
         answer
             .headers()
@@ -440,57 +493,24 @@ fn live_view_serves_every_channel() {
     let text = first.into_text().expect("serverInfo is text");
     assert!(text.contains("\"op\":\"serverInfo\""), "{text}");
     drop(old);
-    let mut channels: BTreeMap<u64, String> = BTreeMap::new();
-    let mut received: BTreeMap<u32, u64> = BTreeMap::new();
-    let mut server_info = false;
-    let deadline = Instant::now() + Duration::from_secs(40);
-    while Instant::now() < deadline {
-        let msg = match ws.read() {
-            Ok(m) => m,
-            Err(_) => break,
-        };
-        match msg {
-            Message::Text(t) => {
-                let v: serde_json::Value = serde_json::from_str(t.as_str()).unwrap();
-                match v["op"].as_str() {
-                    Some("serverInfo") => server_info = true,
-                    Some("advertise") => {
-                        let mut subs = Vec::new();
-                        for c in v["channels"].as_array().unwrap() {
-                            let id = c["id"].as_u64().unwrap();
-                            channels.insert(id, c["topic"].as_str().unwrap().to_string());
-                            subs.push(serde_json::json!({"id": id, "channelId": id}));
-                        }
-                        let sub = serde_json::json!({"op": "subscribe", "subscriptions": subs});
-                        ws.send(Message::Text(sub.to_string().into())).unwrap();
-                    }
-                    _ => {}
-                }
-            }
-            // op 1 = message data: u32 subscription id, u64 log time, payload.
-            Message::Binary(b) if b.first() == Some(&1) && b.len() >= 13 => {
-                let sub = u32::from_le_bytes([b[1], b[2], b[3], b[4]]);
-                *received.entry(sub).or_insert(0) += 1;
-            }
-            _ => {}
-        }
-        let all = !channels.is_empty()
-            && channels
-                .keys()
-                .all(|id| received.contains_key(&(*id as u32)));
-        if all {
-            break;
-        }
-    }
+    // A client that joins 2 s into the 6 s run (wall) gets the latched history: the path, the
+    // trail so far, the events of the start.
+    let late = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_secs(2));
+        watch(live_client(port, "foxglove.sdk.v1").0)
+    });
+    let w = watch(ws);
+    let late = late.join().unwrap();
     let _ = wait_timeout(&mut launcher, Duration::from_secs(60));
-    assert!(server_info, "no serverInfo");
-    let topics: Vec<&String> = channels.values().collect();
+    assert!(w.server_info, "no serverInfo");
+    let topics: Vec<&String> = w.channels.values().collect();
     for t in [
         "/plant/measurement",
         "/plant/truth",
         "/observer/estimate",
         "/controller/command",
         "/controller/guidance",
+        "/events",
         "/tf",
         "/scene",
         "/plant/end",
@@ -500,27 +520,51 @@ fn live_view_serves_every_channel() {
             "{t} not advertised: {topics:?}"
         );
     }
-    for (id, topic) in &channels {
-        assert!(
-            received.get(&(*id as u32)).copied().unwrap_or(0) > 0,
-            "no message on {topic}"
-        );
+    for topic in w.channels.values() {
+        assert!(w.times.contains_key(topic), "no message on {topic}");
     }
-    // Advertised up front, so only its message shows the end of run was served live.
-    let end_id = channels
-        .iter()
-        .find(|(_, t)| *t == "/plant/end")
-        .map(|(id, _)| *id as u32);
+    let count = |w: &Watched, t: &str| w.times.get(t).map_or(0, |v| v.len());
+    // 1201 steps at h = 0.05 s, the scene once a second (steps 0, 20, …, 1200) after the path.
+    let scene_due = 1 + (1201 - 1) / 20 + 1;
+    for (who, w) in [("first", &w), ("late", &late)] {
+        // Advertised up front, so only its message shows the end of run was served live.
+        assert_eq!(count(w, "/plant/end"), 1, "{who}: /plant/end");
+        assert_eq!(count(w, "/scene"), scene_due, "{who}: /scene");
+        // node_joined of plant, observer, controller and recorder, at the start.
+        assert!(
+            count(w, "/events") >= 4,
+            "{who}: {:?}",
+            w.times.get("/events")
+        );
+        for t in ["/scene", "/events"] {
+            let v = &w.times[t];
+            assert!(
+                v.windows(2).all(|p| p[0] <= p[1]),
+                "{who}: {t} out of order {v:?}"
+            );
+        }
+        assert_eq!(w.times["/scene"][0], 0, "{who}: the path first");
+    }
+    // The late client joined late: its first live /tf is seconds of simulated time in, yet it
+    // has the whole scene and every event the first client saw before that time.
+    let late_start = late.times["/tf"][0];
+    assert!(
+        late_start > 5_000_000_000,
+        "late client's first /tf at {late_start} ns"
+    );
+    let before = |w: &Watched| {
+        w.times["/events"]
+            .iter()
+            .filter(|t| **t < late_start)
+            .count()
+    };
     assert_eq!(
-        end_id.and_then(|id| received.get(&id)).copied(),
-        Some(1),
-        "/plant/end"
+        before(&late),
+        before(&w),
+        "events before the late client joined"
     );
 }
 
-/// The end of a run never overtakes its last messages: in every one of many short recorded
-/// runs, every key holds exactly what its sender said it published (the controller's last
-/// command and guidance included), with nothing missing.
 #[test]
 fn every_recorded_run_holds_every_message_that_was_due() {
     let _g = serial();

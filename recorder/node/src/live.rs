@@ -11,16 +11,26 @@
 //! client's HTTP upgrade request, and when the client offers only the old name, hands the
 //! request to the crate's server (on a loopback port) with the new name, and the answer back
 //! with the old one; then it relays the bytes both ways untouched.
+//!
+//! # Latched topics
+//!
+//! A client that connects in the middle of a run would miss what is sent once or built up
+//! piece by piece: the path (the first `/scene` message), the vessel's trail (one `/scene`
+//! piece a second), the run's events (`/events`, mostly at the start) and the end of run. The
+//! server keeps the history of these [`LATCHED`] topics and sends it to each client when it
+//! subscribes, then the live messages after it, in order and without duplicates (one lock
+//! covers both, and these topics are sent to each subscribed client by itself).
 
+use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{
-    ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer,
-    WebSocketServerHandle,
+    ChannelBuilder, ChannelId, Context, PartialMetadata, RawChannel, Schema, SinkId,
+    WebSocketServer, WebSocketServerHandle,
 };
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::io::{self, Read, Write};
 use std::net::{Shutdown, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// The subprotocol of the `foxglove` crate's server.
@@ -29,12 +39,66 @@ pub const SDK_SUBPROTOCOL: &str = "foxglove.sdk.v1";
 pub const LEGACY_SUBPROTOCOL: &str = "foxglove.websocket.v1";
 /// The largest HTTP head the front reads before it gives up on a client.
 const MAX_HEAD: usize = 16 * 1024;
+/// Topics whose history a client gets when it subscribes (see the module's documentation).
+pub const LATCHED: [&str; 3] = ["/scene", "/events", "/plant/end"];
+/// The most messages kept per latched topic; beyond it the oldest but the first (the path)
+/// are dropped. An 800 s run has 801 `/scene` messages.
+pub const LATCH_LIMIT: usize = 8192;
+
+/// A latched topic: its channel, its history (bytes, log time ns) and the clients subscribed.
+struct Latched {
+    channel: Arc<RawChannel>,
+    history: VecDeque<(Vec<u8>, u64)>,
+    sinks: Vec<SinkId>,
+}
+
+impl Latched {
+    fn send(&self, bytes: &[u8], log_time_ns: u64, sink: SinkId) {
+        self.channel.log_with_meta_to_sink(
+            bytes,
+            PartialMetadata {
+                log_time: Some(log_time_ns),
+            },
+            Some(sink),
+        );
+    }
+}
+
+type LatchMap = Arc<Mutex<HashMap<ChannelId, Latched>>>;
+
+/// Sends a latched topic's history to a client as it subscribes and adds it to the topic's
+/// receivers.
+struct Latch(LatchMap);
+
+impl ServerListener for Latch {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        let (Ok(mut map), Some(sink)) = (self.0.lock(), client.sink_id()) else {
+            return;
+        };
+        if let Some(l) = map.get_mut(&channel.id()) {
+            for (bytes, time) in &l.history {
+                l.send(bytes, *time, sink);
+            }
+            l.sinks.push(sink);
+        }
+    }
+
+    fn on_unsubscribe(&self, client: Client, channel: ChannelView) {
+        let (Ok(mut map), Some(sink)) = (self.0.lock(), client.sink_id()) else {
+            return;
+        };
+        if let Some(l) = map.get_mut(&channel.id()) {
+            l.sinks.retain(|s| *s != sink);
+        }
+    }
+}
 
 /// A running Foxglove WebSocket server with one channel per mirror topic.
 pub struct LiveServer {
     ctx: Arc<Context>,
     handle: Option<WebSocketServerHandle>,
     channels: HashMap<String, Arc<RawChannel>>,
+    latched: LatchMap,
     /// The public port (the front's).
     port: u16,
     front_stop: Arc<AtomicBool>,
@@ -154,9 +218,13 @@ impl LiveServer {
         let front = TcpListener::bind((host, port)).map_err(|e| err(e.to_string()))?;
         let public = front.local_addr().map_err(|e| err(e.to_string()))?;
         let ctx = Context::new();
+        let latched = LatchMap::default();
         let handle = WebSocketServer::new()
             .name(name)
             .bind("127.0.0.1", 0)
+            .listener(Arc::new(Latch(latched.clone())))
+            // Room for the latched history on top of the live messages.
+            .message_backlog_size(LATCH_LIMIT * LATCHED.len() + 1024)
             .context(&ctx)
             .start_blocking()
             .map_err(|e| err(e.to_string()))?;
@@ -180,6 +248,7 @@ impl LiveServer {
             ctx,
             handle: Some(handle),
             channels: HashMap::new(),
+            latched,
             port: public.port(),
             front_stop,
         })
@@ -211,6 +280,18 @@ impl recorder::LiveSink for LiveServer {
             .schema(schema)
             .build_raw()
         {
+            if LATCHED.contains(&topic) {
+                if let Ok(mut map) = self.latched.lock() {
+                    map.insert(
+                        ch.id(),
+                        Latched {
+                            channel: ch.clone(),
+                            history: VecDeque::new(),
+                            sinks: Vec::new(),
+                        },
+                    );
+                }
+            }
             self.channels.insert(topic.to_string(), ch);
         }
     }
@@ -218,6 +299,20 @@ impl recorder::LiveSink for LiveServer {
     /// Log a message with its simulation time as log time.
     fn log(&self, topic: &str, bytes: &[u8], log_time_ns: u64) {
         if let Some(ch) = self.channels.get(topic) {
+            if LATCHED.contains(&topic) {
+                if let Ok(mut map) = self.latched.lock() {
+                    if let Some(l) = map.get_mut(&ch.id()) {
+                        if l.history.len() >= LATCH_LIMIT {
+                            l.history.remove(1);
+                        }
+                        l.history.push_back((bytes.to_vec(), log_time_ns));
+                        for sink in &l.sinks {
+                            l.send(bytes, log_time_ns, *sink);
+                        }
+                    }
+                }
+                return;
+            }
             ch.log_with_meta(
                 bytes,
                 PartialMetadata {
