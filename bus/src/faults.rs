@@ -205,6 +205,8 @@ impl Shared {
                         fate_taken = true;
                     }
                 }
+                // A delay of 0 steps (a sweep's first value) delivers on time: no fault.
+                FaultKind::DelaySteps { steps: 0 } => {}
                 FaultKind::DelaySteps { steps } => {
                     let at = step.saturating_add(*steps);
                     self.notice(

@@ -25,3 +25,4 @@ pub mod report;
 pub mod router;
 pub mod run;
 pub mod sink;
+pub mod sweep;

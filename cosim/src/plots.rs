@@ -17,7 +17,7 @@ pub struct PlotError {
     pub reason: String,
 }
 
-fn register_font() {
+pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // The bundled font parses; if it did not, text would be missing, not the figure.

@@ -77,6 +77,8 @@ pub struct Outcome {
     pub plant_saturated_steps: u64,
     /// The true current at the end (from the plant's truth), if the sink saw it.
     pub final_current: Option<(f64, f64)>,
+    /// The plant's true position per step (x, y), m, where the sink saw the truth.
+    pub truth_positions: BTreeMap<u64, (f64, f64)>,
     /// The user asked for a stop.
     pub interrupted: bool,
     /// Wall time from the first measurement to the end of run as seen by the sink, s.
@@ -412,6 +414,7 @@ pub fn collect(
         events: sink.events.clone(),
         plant_saturated_steps: sink.plant_saturated_steps,
         final_current: sink.final_current,
+        truth_positions: sink.truth_positions(),
         interrupted,
         stepping_wall_s: match (sink.first_measurement_at, sink.end_received_at) {
             (Some(a), Some(b)) => (b - a).as_secs_f64(),

@@ -14,6 +14,8 @@ pub struct TraceSink {
     estimates: Vec<Option<Estimate>>,
     guidance: Vec<Option<Guidance>>,
     commands: Vec<Option<Command>>,
+    /// The plant's true position per step (x, y), m.
+    truth: Vec<Option<(f64, f64)>>,
     pub plant_saturated_steps: u64,
     /// The true current of the newest truth seen (a varying current's end value).
     pub final_current: Option<(f64, f64)>,
@@ -53,6 +55,7 @@ impl TraceSink {
             estimates: vec![None; rows],
             guidance: vec![None; rows],
             commands: vec![None; rows],
+            truth: vec![None; rows],
             plant_saturated_steps: 0,
             final_current: None,
             events: BTreeMap::new(),
@@ -82,6 +85,7 @@ impl TraceSink {
                 put(&mut self.measurements, e.step, (e.t, e.body));
             }
             Data::Truth(e) => {
+                put(&mut self.truth, e.step, (e.body.x, e.body.y));
                 self.final_current = Some((e.body.current_x, e.body.current_y));
                 if e.body.thrust_saturated || e.body.rudder_saturated {
                     self.plant_saturated_steps += 1;
@@ -129,6 +133,15 @@ impl TraceSink {
     }
 
     /// The complete rows, in step order (see [`crate::record::assemble`]).
+    /// The plant's true positions by step, m.
+    pub fn truth_positions(&self) -> BTreeMap<u64, (f64, f64)> {
+        self.truth
+            .iter()
+            .enumerate()
+            .filter_map(|(k, v)| Some((k as u64, (*v)?)))
+            .collect()
+    }
+
     pub fn records(&self) -> Vec<StepRecord> {
         fn by_step<T: Copy>(slots: &[Option<T>]) -> BTreeMap<u64, T> {
             slots

@@ -628,9 +628,7 @@ impl FaultEntry {
                     if self.jitter_ms.is_some() {
                         return Err(bad(key("jitter_ms"), "jitter goes with `ms`, not with `steps` (a delay in steps is exact)"));
                     }
-                    if steps == 0 {
-                        return Err(bad(key("steps"), "must be at least 1"));
-                    }
+                    // steps = 0 is allowed: on time, no fault (the start of a sweep's axis).
                     FaultKind::DelaySteps { steps }
                 }
                 (None, Some(ms)) => {

@@ -144,6 +144,8 @@ struct Stepper<'a> {
     last_step: Option<u64>,
     /// Steps in a row without a fresh command.
     holding: u64,
+    /// The safe command is applied (the newest command is older than `hold_steps`).
+    safe: bool,
     /// Nodes of an outage whose old process has left.
     departed: std::collections::BTreeSet<Node>,
     /// Tolerated nodes that left unplanned and are not back.
@@ -435,6 +437,7 @@ impl Stepper<'_> {
                 )?;
             }
             self.holding = 0;
+            self.safe = false;
             self.last = command;
             self.last_step = Some(k);
         }
@@ -451,12 +454,15 @@ impl Stepper<'_> {
 }
 
 impl Stepper<'_> {
-    /// Command k was lost or missed its deadline: the last command (zero-order hold) for up
-    /// to `hold_steps` steps in a row, then the safe command: zero thrust and the rudder amidships (the ship slows
-    /// down and drifts with the current instead of turning on an old order).
+    /// Command k was lost or missed its deadline: the newest command received (zero-order
+    /// hold) while it is at most `hold_steps` old, then the safe command: zero thrust and the
+    /// rudder amidships (the ship slows down and drifts with the current instead of turning
+    /// on an old order). The newest command may be a late one (a delayed link): under a
+    /// constant delay of d ≤ `hold_steps` steps the plant applies the commands d steps late.
     fn hold(&mut self, k: u64, t: f64) -> Result<Command, PlantError> {
         self.holding += 1;
-        let safe = self.holding > self.opts.hold_steps || self.last_step.is_none();
+        let age = self.last_step.map(|j| k.saturating_sub(j));
+        let safe = age.is_none_or(|a| a > self.opts.hold_steps);
         if self.holding == 1 {
             let what = match self.last_step {
                 Some(j) => format!("holding command {j}"),
@@ -465,17 +471,18 @@ impl Stepper<'_> {
             self.bus
                 .event(EventKind::Degraded, k, t, format!("no command {k}: {what}"))?;
         }
-        if safe && self.holding == self.opts.hold_steps + 1 {
+        if safe && !self.safe && self.last_step.is_some() {
             self.bus.event(
                 EventKind::Degraded,
                 k,
                 t,
                 format!(
-                    "{} steps without a command: safe command (zero thrust, rudder amidships)",
+                    "no command newer than {} steps: safe command (zero thrust, rudder amidships)",
                     self.opts.hold_steps
                 ),
             )?;
         }
+        self.safe = safe;
         Ok(if safe { Command::default() } else { self.last })
     }
 }
@@ -492,6 +499,7 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
         last: Command::default(),
         last_step: None,
         holding: 0,
+        safe: false,
         departed: std::collections::BTreeSet::new(),
         lost_nodes: std::collections::BTreeSet::new(),
         back: std::collections::BTreeSet::new(),
