@@ -422,3 +422,94 @@ fn metrics_agree_with_an_independent_computation() {
         Some(m.saturated_steps as f64)
     );
 }
+
+/// The cluster files run exactly `cosim sweep … --shard I/N` and `cosim sweep merge`: the
+/// Slurm array script with SLURM_ARRAY_TASK_ID / _COUNT, the Kubernetes Indexed Job's
+/// command with JOB_COMPLETION_INDEX (run by sh as the pod would), and their merge is the
+/// whole sweep.
+#[test]
+fn the_slurm_script_and_the_indexed_job_shard_and_merge() {
+    let d = Dir::new("cluster");
+    let file = d.sweep("tiny", "paper-line.toml", "[set]\n\"time.duration\" = 20.0\n[[axis]]\nkey = \"current.speed\"\nvalues = [0.5, 1.0, 1.5, 2.0]\n");
+    let f = file.to_str().unwrap();
+    let whole = d.join("whole");
+    ok(&cosim(&[
+        "sweep",
+        f,
+        "--quiet",
+        "--out",
+        whole.to_str().unwrap(),
+    ]));
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let exe = env!("CARGO_BIN_EXE_cosim");
+    // Slurm: three array tasks.
+    let slurm = d.join("slurm");
+    for i in 1..=3 {
+        let out = Command::new("bash")
+            .arg(repo.join("docs/cluster/sweep.sbatch"))
+            .args([f, slurm.to_str().unwrap()])
+            .env("COSIM", exe)
+            .env("SLURM_ARRAY_TASK_ID", i.to_string())
+            .env("SLURM_ARRAY_TASK_COUNT", "3")
+            .output()
+            .unwrap();
+        ok(&out);
+    }
+    let shards: Vec<String> = (1..=3)
+        .map(|i| {
+            slurm
+                .join(format!("shard-{i}-of-3"))
+                .to_str()
+                .unwrap()
+                .to_string()
+        })
+        .collect();
+    let merged = d.join("slurm-merged");
+    let mut args = vec!["sweep", "merge", "--out", merged.to_str().unwrap()];
+    args.extend(shards.iter().map(|s| s.as_str()));
+    ok(&cosim(&args));
+    assert_eq!(files(&merged), files(&whole), "Slurm shards merged");
+    // Kubernetes: the container's command, with the image's paths mapped to this machine.
+    let yaml = std::fs::read_to_string(repo.join("docs/cluster/sweep-job.yaml")).unwrap();
+    let start = yaml.find("- >-").unwrap() + 4;
+    let end = start + yaml[start..].find("resources:").unwrap();
+    let script: String = yaml[start..end]
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ");
+    assert!(
+        script.contains("--shard \"$((JOB_COMPLETION_INDEX + 1))/$SHARDS\""),
+        "{script}"
+    );
+    let k8s = d.join("k8s");
+    std::fs::create_dir_all(&k8s).unwrap();
+    let script = script
+        .replace("target/release/cosim", exe)
+        .replace("\"/out/", &format!("\"{}/", k8s.display()));
+    for index in 0..3 {
+        let out = Command::new("sh")
+            .args(["-c", &script])
+            .env("SWEEP", f)
+            .env("SHARDS", "3")
+            .env("JOB_COMPLETION_INDEX", index.to_string())
+            .output()
+            .unwrap();
+        ok(&out);
+    }
+    let merged = d.join("k8s-merged");
+    let mut args = vec![
+        "sweep".to_string(),
+        "merge".into(),
+        "--out".into(),
+        merged.to_str().unwrap().into(),
+    ];
+    args.extend((1..=3).map(|i| {
+        k8s.join(format!("tiny/shard-{i}-of-3"))
+            .to_str()
+            .unwrap()
+            .to_string()
+    }));
+    let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+    ok(&cosim(&args));
+    assert_eq!(files(&merged), files(&whole), "Kubernetes shards merged");
+}

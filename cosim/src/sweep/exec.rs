@@ -81,7 +81,7 @@ impl Accumulator {
         }
         let p = self.path.at(self.path.project(x, y));
         let y_e = -(x - p.x_f) * p.psi_f.sin() + (y - p.y_f) * p.psi_f.cos();
-        if !(y_e.abs() <= self.max_cross_track_m) {
+        if y_e.is_nan() || y_e.abs() > self.max_cross_track_m {
             self.diverged = Some(format!(
                 "|y_e| = {:.1} m at t = {:.2} s is past limits.max_cross_track_m = {} m",
                 y_e.abs(),

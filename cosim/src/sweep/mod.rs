@@ -376,7 +376,7 @@ impl Sweep {
             }
         }
         let max_cross_track_m = file.limits.max_cross_track_m;
-        if !(max_cross_track_m > 0.0) {
+        if max_cross_track_m.is_nan() || max_cross_track_m <= 0.0 {
             return Err(err("limits.max_cross_track_m must be > 0".into()));
         }
         let name = file.name.unwrap_or_else(|| {
@@ -545,7 +545,7 @@ fn grid(g: &GridSection) -> Result<Vec<Value>, String> {
         ),
         (None, Some(step)) => {
             let (step, si) = num(step, "step")?;
-            if !(step > 0.0) {
+            if step.is_nan() || step <= 0.0 {
                 return Err("grid.step must be > 0".into());
             }
             let n = ((to - from).abs() / step).round() as usize + 1;
