@@ -100,7 +100,7 @@ pub enum FaultKind {
         loss_bad: f64,
         loss_good: f64,
     },
-    /// Delivered `steps` control steps late (deterministic; for lockstep).
+    /// Delivered `steps` control steps late (deterministic; for lockstep; 0: on time).
     DelaySteps { steps: u64 },
     /// Delivered `ms` ± `jitter_ms` (uniform) milliseconds late (for real-time runs).
     DelayMs { ms: f64, jitter_ms: f64 },

@@ -157,24 +157,8 @@ pub mod status {
 
 /// Run one run of the sweep (never panics: a panic is caught into its row).
 pub fn run_one(sweep: &Sweep, run: u64) -> Row {
-    let point = run / sweep.seeds;
-    let replicate = run % sweep.seeds;
-    let mut row = Row {
-        run,
-        point,
-        replicate,
-        seed: sweep.replicate_seed(replicate) >> 1,
-        params: sweep
-            .point_values(point)
-            .iter()
-            .map(|v| v.to_string())
-            .collect(),
-        status: status::OK.into(),
-        success: false,
-        reason: String::new(),
-        assumption: String::new(),
-        metrics: vec![None; METRICS.len()],
-    };
+    let mut row = Row::new(sweep, run);
+    let (point, replicate) = (row.point, row.replicate);
     let result = catch_unwind(AssertUnwindSafe(|| simulate(sweep, point, replicate, run)));
     match result {
         Ok(Ok(sim)) => {

@@ -10,7 +10,7 @@
 //!
 //! The points are the Cartesian product of the axes, the first axis outermost; each point
 //! runs `seeds` replicates. Run i is point i / seeds, replicate i % seeds. Replicate r has the
-//! seed `mix(seed ^ r)`, written into every seed key the run's scenario uses, so that the
+//! seed `mix(seed ^ r) >> 1`, written into every seed key the run's scenario uses, so that the
 //! points of one replicate share their random numbers (common random numbers: differences
 //! between points are the points', not the noise's). Shard I of N runs the runs with
 //! i mod N = I − 1: a deterministic slice, and costly regions of the grid are spread over the
@@ -126,6 +126,8 @@ pub struct Sweep {
     /// The base scenario's file and text.
     pub base_path: PathBuf,
     pub base_text: String,
+    /// `base_text` parsed once; each run edits a copy.
+    base_doc: DocumentMut,
     pub seeds: u64,
     pub seed: u64,
     /// Fixed overrides, applied to every run before the axes.
@@ -263,6 +265,9 @@ impl Sweep {
         let (base_path, base_text) = load_base(&file.base).map_err(&err)?;
         scenario::Scenario::from_toml(&base_text, &base_path.display().to_string())
             .map_err(|e| err(format!("the base scenario: {e}")))?;
+        let base_doc: DocumentMut = base_text
+            .parse()
+            .map_err(|e| err(format!("the base scenario: {e}")))?;
         let seed = file.seed.unwrap_or(1);
         let seeds = file.seeds.unwrap_or(1);
         if seeds == 0 {
@@ -390,6 +395,7 @@ impl Sweep {
             text: text.to_string(),
             base_path,
             base_text,
+            base_doc,
             seeds,
             seed,
             set,
@@ -447,18 +453,16 @@ impl Sweep {
         out
     }
 
-    /// The seed of replicate r.
+    /// The seed of replicate r, as written into the seed keys (63 bits: TOML integers are
+    /// signed).
     pub fn replicate_seed(&self, replicate: u64) -> u64 {
-        vessel::random::mix(self.seed ^ replicate)
+        vessel::random::mix(self.seed ^ replicate) >> 1
     }
 
     /// The scenario text of a point with a replicate's seed: the base, the fixed overrides,
     /// the point's values, the seed in every seed key the scenario uses.
     pub fn scenario_text(&self, point: u64, replicate: u64) -> Result<String, String> {
-        let mut doc: DocumentMut = self
-            .base_text
-            .parse()
-            .map_err(|e| format!("the base scenario: {e}"))?;
+        let mut doc = self.base_doc.clone();
         let values = self.point_values(point);
         let pairs = self.set.iter().map(|(k, v)| (k.as_str(), v)).chain(
             self.axes
@@ -502,7 +506,7 @@ impl Sweep {
                 &Value::Float(tidy(speed * towards.sin())),
             )?;
         }
-        let seed = Value::Int((self.replicate_seed(replicate) >> 1) as i64);
+        let seed = Value::Int(self.replicate_seed(replicate) as i64);
         let has = |doc: &DocumentMut, table: &str| doc.get(table).is_some_and(|t| t.is_table());
         let mut seed_keys = Vec::new();
         if has(&doc, "sensors") {
@@ -597,100 +601,69 @@ fn set_key(doc: &mut DocumentMut, key: &str, value: &Value) -> Result<(), String
         }
         parts.push((name.to_string(), index));
     }
-    let mut item: &mut Item = doc.as_item_mut();
-    let last = parts.len() - 1;
-    for (j, (name, index)) in parts.iter().enumerate() {
-        if item.is_none() {
-            *item = Item::Table(toml_edit::Table::new());
-        }
-        let Some(table) = item.as_table_like_mut() else {
-            return Err(format!(
-                "`{key}`: `{name}` is inside a value that is not a table"
-            ));
-        };
-        if j == last && index.is_none() {
-            let old = table.get(name);
-            let v = match (old.and_then(|o| o.as_value()), value) {
-                (Some(toml_edit::Value::Integer(_)), Value::Float(f)) => {
-                    if f.fract() != 0.0 {
-                        return Err(format!(
-                            "`{key}` = {f}: the scenario has a whole number there"
-                        ));
-                    }
-                    toml_edit::Value::from(*f as i64)
-                }
-                (Some(toml_edit::Value::Float(_)), Value::Int(i)) => {
-                    toml_edit::Value::from(*i as f64)
-                }
-                _ => value.to_edit(),
-            };
-            table.insert(name, Item::Value(v));
-            return Ok(());
-        }
-        if !table.contains_key(name) {
-            if index.is_some() {
-                return Err(format!(
-                    "`{key}`: the base scenario has no `{name}` entries (add them there, then sweep their keys)"
-                ));
-            }
-            table.insert(name, Item::Table(toml_edit::Table::new()));
-        }
-        let Some(next) = table.get_mut(name) else {
-            return Err(format!("`{key}`: no `{name}`"));
-        };
-        item = match index {
-            None => next,
-            Some(i) => {
-                let len = match &*next {
-                    Item::ArrayOfTables(a) => a.len(),
-                    _ => 0,
-                };
-                match next {
-                    Item::ArrayOfTables(a) if *i < a.len() => {
-                        let t = a.get_mut(*i).ok_or_else(|| format!("`{key}`: no entry {i}"))?;
-                        if j == last {
-                            return Err(format!("`{key}`: name a key of the entry, e.g. {key}.probability"));
-                        }
-                        // Walk on inside the entry.
-                        let rest: Vec<String> = parts[j + 1..]
-                            .iter()
-                            .map(|(n, ix)| match ix {
-                                Some(ix) => format!("{n}[{ix}]"),
-                                None => n.clone(),
-                            })
-                            .collect();
-                        return set_in_table(t, key, &rest.join("."), value);
-                    }
-                    _ => {
-                        return Err(format!(
-                            "`{key}`: the base scenario has {len} `[[{name}]]` entries (index {i} is past them)"
-                        ))
-                    }
-                }
-            }
-        };
-    }
-    Ok(())
+    set_in(doc.as_table_mut(), key, &parts, value)
 }
 
-/// [`set_key`] inside one `[[…]]` entry.
-fn set_in_table(
-    t: &mut toml_edit::Table,
+/// [`set_key`] from one table (the document's, a sub-table's or a `[[…]]` entry's) down the
+/// rest of the key's parts.
+fn set_in(
+    table: &mut dyn toml_edit::TableLike,
     key: &str,
-    rest: &str,
+    parts: &[(String, Option<usize>)],
     value: &Value,
 ) -> Result<(), String> {
-    let mut doc = DocumentMut::new();
-    for (k, v) in t.iter() {
-        doc.insert(k, v.clone());
+    let Some(((name, index), rest)) = parts.split_first() else {
+        return Err(format!("`{key}`: an empty key"));
+    };
+    if rest.is_empty() && index.is_none() {
+        let old = table.get(name);
+        let v = match (old.and_then(|o| o.as_value()), value) {
+            (Some(toml_edit::Value::Integer(_)), Value::Float(f)) => {
+                if f.fract() != 0.0 {
+                    return Err(format!(
+                        "`{key}` = {f}: the scenario has a whole number there"
+                    ));
+                }
+                toml_edit::Value::from(*f as i64)
+            }
+            (Some(toml_edit::Value::Float(_)), Value::Int(i)) => toml_edit::Value::from(*i as f64),
+            _ => value.to_edit(),
+        };
+        table.insert(name, Item::Value(v));
+        return Ok(());
     }
-    set_key(&mut doc, rest, value)
-        .map_err(|m| m.replace(&format!("`{rest}`"), &format!("`{key}`")))?;
-    t.clear();
-    for (k, v) in doc.iter() {
-        t.insert(k, v.clone());
+    if !table.contains_key(name) {
+        if index.is_some() {
+            return Err(format!(
+                "`{key}`: the base scenario has no `{name}` entries (add them there, then sweep their keys)"
+            ));
+        }
+        table.insert(name, Item::Table(toml_edit::Table::new()));
     }
-    Ok(())
+    let Some(next) = table.get_mut(name) else {
+        return Err(format!("`{key}`: no `{name}`"));
+    };
+    let inner: &mut dyn toml_edit::TableLike = match (index, next) {
+        (None, next) => next
+            .as_table_like_mut()
+            .ok_or_else(|| format!("`{key}`: `{name}` is a value, not a table"))?,
+        (Some(i), Item::ArrayOfTables(a)) if *i < a.len() => {
+            if rest.is_empty() {
+                return Err(format!(
+                    "`{key}`: name a key of the entry, e.g. {key}.probability"
+                ));
+            }
+            a.get_mut(*i)
+                .ok_or_else(|| format!("`{key}`: no entry {i}"))?
+        }
+        (Some(i), next) => {
+            let len = next.as_array_of_tables().map_or(0, |a| a.len());
+            return Err(format!(
+                "`{key}`: the base scenario has {len} `[[{name}]]` entries (index {i} is past them)"
+            ));
+        }
+    };
+    set_in(inner, key, rest, value)
 }
 
 #[cfg(test)]
@@ -733,7 +706,7 @@ mod tests {
         assert_eq!(sc.current_x, 0.2);
         assert_eq!(sc.law.name(), "ilos");
         // The replicate's seed went into the fault layer (the base has faults).
-        assert_eq!(sc.faults.seed, s.replicate_seed(1) >> 1);
+        assert_eq!(sc.faults.seed, s.replicate_seed(1));
         assert_ne!(s.replicate_seed(0), s.replicate_seed(1));
         // Random axes repeat with the seed and change with it.
         let r = |seed: u64| {

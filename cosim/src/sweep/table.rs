@@ -68,25 +68,36 @@ pub struct Row {
 }
 
 impl Row {
-    /// The row of a run whose worker did not return one (it cannot happen unless a worker
-    /// thread died outside the caught panic).
-    pub fn lost(sweep: &Sweep, run: u64) -> Row {
+    /// A run's row before it runs: its point, replicate, seed and axis values, status ok,
+    /// no metrics.
+    pub fn new(sweep: &Sweep, run: u64) -> Row {
         let point = run / sweep.seeds;
+        let replicate = run % sweep.seeds;
         Row {
             run,
             point,
-            replicate: run % sweep.seeds,
-            seed: sweep.replicate_seed(run % sweep.seeds) >> 1,
+            replicate,
+            seed: sweep.replicate_seed(replicate),
             params: sweep
                 .point_values(point)
                 .iter()
                 .map(|v| v.to_string())
                 .collect(),
-            status: status::PANIC.into(),
+            status: status::OK.into(),
             success: false,
-            reason: "the worker thread died".into(),
+            reason: String::new(),
             assumption: String::new(),
             metrics: vec![None; METRICS.len()],
+        }
+    }
+
+    /// The row of a run whose worker did not return one (it cannot happen unless a worker
+    /// thread died outside the caught panic).
+    pub fn lost(sweep: &Sweep, run: u64) -> Row {
+        Row {
+            status: status::PANIC.into(),
+            reason: "the worker thread died".into(),
+            ..Row::new(sweep, run)
         }
     }
 
