@@ -534,6 +534,9 @@ impl Transport for Detached {
     fn declare_token(&mut self, _: &str) -> Result<(), TransportError> {
         Ok(())
     }
+    fn undeclare_token(&mut self, _: &str) -> Result<(), TransportError> {
+        Ok(())
+    }
     fn watch_tokens(&mut self, _: &str, _: Deliver) -> Result<(), TransportError> {
         Ok(())
     }
@@ -624,6 +627,10 @@ impl Transport for FaultLayer {
 
     fn declare_token(&mut self, key: &str) -> Result<(), TransportError> {
         self.inner.declare_token(key)
+    }
+
+    fn undeclare_token(&mut self, key: &str) -> Result<(), TransportError> {
+        self.inner.undeclare_token(key)
     }
 
     fn watch_tokens(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError> {

@@ -452,8 +452,11 @@ impl Bus {
         }
     }
 
-    /// Record a liveliness change; declares link tokens for newly seen nodes. Returns the
-    /// node whose `alive` token changed, if any.
+    /// Record a liveliness change. A node seen (again) gets this node's `link/<self>/<node>`
+    /// token and its incarnation a `seen/<self>/<node>/<id>` token; when it disappears (it
+    /// left, or the link to it broke) they are withdrawn, so that the tokens always say what
+    /// this node sees now: after a partition a peer's mesh wait ends only once the links are
+    /// back, not on the tokens of before. Returns the node whose `alive` token changed.
     fn note_token(&mut self, key: &str, alive: bool) -> Result<Option<(Node, bool)>, BusError> {
         let prefix = self.run.prefix();
         let Some(rest) = key.strip_prefix(&prefix) else {
@@ -470,8 +473,12 @@ impl Bus {
             .and_then(|(n, id)| Some((Node::from_name(n)?, id)))
         {
             let key = format!("seen/{}/{other}/{id}", self.node);
-            if alive && other != self.node && self.sees.insert(key.clone()) {
-                self.transport.declare_token(&format!("{prefix}{key}"))?;
+            if other != self.node {
+                if alive && self.sees.insert(key.clone()) {
+                    self.transport.declare_token(&format!("{prefix}{key}"))?;
+                } else if !alive && self.sees.remove(&key) {
+                    self.transport.undeclare_token(&format!("{prefix}{key}"))?;
+                }
             }
         }
         let node = rest.strip_prefix("alive/").and_then(Node::from_name);
@@ -482,9 +489,13 @@ impl Bus {
             } else {
                 self.left_at.entry(other).or_insert_with(Instant::now);
             }
-            if alive && other != self.node && self.linked.insert(other) {
-                self.transport
-                    .declare_token(&format!("{prefix}link/{}/{other}", self.node))?;
+            let link = format!("{prefix}link/{}/{other}", self.node);
+            if other != self.node {
+                if alive && self.linked.insert(other) {
+                    self.transport.declare_token(&link)?;
+                } else if !alive && self.linked.remove(&other) {
+                    self.transport.undeclare_token(&link)?;
+                }
             }
         }
         Ok(node.map(|n| (n, alive)))
@@ -965,6 +976,47 @@ mod tests {
         assert_eq!(sink.dones_due(&done), vec![Node::Plant]);
         assert_eq!(sink.without_done(&done), vec![Node::Plant]);
         assert_eq!(sink.gone_for(Node::Observer), None);
+    }
+
+    /// The link and seen tokens say what a node sees now: withdrawn when the peer goes (a
+    /// partition, a kill), declared again when it is back, so a mesh wait after a partition
+    /// does not end on the tokens of before.
+    #[test]
+    fn link_tokens_follow_the_peer_away_and_back() {
+        let net = MemoryNetwork::new();
+        let run = RunId::new("links").unwrap();
+        let mut plant = Bus::new(Box::new(net.transport()), run.clone(), Node::Plant);
+        let mut ctrl = Bus::new(Box::new(net.transport()), run.clone(), Node::Controller);
+        let mut rec = Bus::new(Box::new(net.transport()), run.clone(), Node::Recorder);
+        for b in [&mut plant, &mut ctrl, &mut rec] {
+            b.watch_liveliness().unwrap();
+            b.declare_alive().unwrap();
+        }
+        for b in [&mut ctrl, &mut rec, &mut plant] {
+            b.drain().unwrap();
+        }
+        plant.drain().unwrap();
+        let all = [Node::Plant, Node::Controller, Node::Recorder];
+        assert_eq!(plant.missing_links(&all), vec![]);
+        assert!(plant.sees_incarnation(Node::Controller, Node::Recorder));
+        // The recorder goes: the controller withdraws its link and seen tokens for it.
+        rec.close();
+        ctrl.drain().unwrap();
+        plant.drain().unwrap();
+        assert!(!plant.seen.contains("link/controller/recorder"));
+        assert!(!plant.sees_incarnation(Node::Controller, Node::Recorder));
+        assert!(plant
+            .missing_links(&all)
+            .contains(&(Node::Controller, Node::Recorder)));
+        // A recorder again: the tokens come back once the controller has seen it.
+        let mut rec = Bus::new(Box::new(net.transport()), run, Node::Recorder);
+        rec.watch_liveliness().unwrap();
+        rec.declare_alive().unwrap();
+        rec.drain().unwrap();
+        ctrl.drain().unwrap();
+        plant.drain().unwrap();
+        assert_eq!(plant.missing_links(&all), vec![]);
+        assert!(plant.sees_incarnation(Node::Controller, Node::Recorder));
     }
 
     #[test]

@@ -32,6 +32,20 @@ struct Hub {
     queryables: Vec<(usize, String, Vec<u8>)>,
 }
 
+/// Tell the watchers that the tokens `keys` are gone.
+fn notify_gone(hub: &Hub, keys: &[String]) {
+    for key in keys {
+        for (_, p, w) in &hub.watchers {
+            if keyexpr_matches(p, key) {
+                w(Arrival::Token {
+                    key: key.clone(),
+                    alive: false,
+                });
+            }
+        }
+    }
+}
+
 /// A network in memory; [`MemoryNetwork::transport`] gives each node its end of it.
 #[derive(Clone, Default)]
 pub struct MemoryNetwork {
@@ -129,6 +143,18 @@ impl Transport for MemoryTransport {
         Ok(())
     }
 
+    fn undeclare_token(&mut self, key: &str) -> Result<(), TransportError> {
+        self.check_open(&format!("undeclare liveliness token {key}"))?;
+        let id = self.id;
+        let mut hub = self.net.hub();
+        let before = hub.tokens.len();
+        hub.tokens.retain(|(o, k)| !(*o == id && k == key));
+        if hub.tokens.len() < before {
+            notify_gone(&hub, std::slice::from_ref(&key.to_string()));
+        }
+        Ok(())
+    }
+
     fn watch_tokens(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError> {
         self.check_open(&format!("watch liveliness on {keyexpr}"))?;
         let mut hub = self.net.hub();
@@ -182,16 +208,7 @@ impl Transport for MemoryTransport {
             .map(|(_, k)| k.clone())
             .collect();
         hub.tokens.retain(|(o, _)| *o != id);
-        for key in gone {
-            for (_, p, w) in &hub.watchers {
-                if keyexpr_matches(p, &key) {
-                    w(Arrival::Token {
-                        key: key.clone(),
-                        alive: false,
-                    });
-                }
-            }
-        }
+        notify_gone(&hub, &gone);
     }
 }
 

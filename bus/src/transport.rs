@@ -85,6 +85,8 @@ pub trait Transport: Send {
     fn subscribe(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError>;
     /// Declare a liveliness token; it disappears when the transport closes.
     fn declare_token(&mut self, key: &str) -> Result<(), TransportError>;
+    /// Withdraw the liveliness token(s) declared on `key` (none: nothing to do).
+    fn undeclare_token(&mut self, key: &str) -> Result<(), TransportError>;
     /// Hand every liveliness token under `keyexpr` to `deliver` as [`Arrival::Token`], the
     /// ones already there first.
     fn watch_tokens(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError>;

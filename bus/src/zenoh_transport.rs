@@ -31,7 +31,7 @@ pub struct ZenohTransport {
     connect: Vec<String>,
     publishers: HashMap<String, Publisher<'static>>,
     subscribers: Vec<Subscriber<()>>,
-    tokens: Vec<LivelinessToken>,
+    tokens: Vec<(String, LivelinessToken)>,
     queryables: Vec<Queryable<()>>,
     closed: bool,
 }
@@ -105,7 +105,20 @@ impl Transport for ZenohTransport {
             .declare_token(key.to_string())
             .wait()
             .map_err(zerr(format!("declare liveliness token {key}")))?;
-        self.tokens.push(token);
+        self.tokens.push((key.to_string(), token));
+        Ok(())
+    }
+
+    fn undeclare_token(&mut self, key: &str) -> Result<(), TransportError> {
+        let (gone, kept): (Vec<_>, Vec<_>) = std::mem::take(&mut self.tokens)
+            .into_iter()
+            .partition(|(k, _)| k == key);
+        self.tokens = kept;
+        for (_, t) in gone {
+            t.undeclare()
+                .wait()
+                .map_err(zerr(format!("undeclare liveliness token {key}")))?;
+        }
         Ok(())
     }
 
@@ -206,7 +219,7 @@ impl Transport for ZenohTransport {
         self.closed = true;
         self.publishers.clear();
         self.queryables.clear();
-        for t in self.tokens.drain(..) {
+        for (_, t) in self.tokens.drain(..) {
             let _ = t.undeclare().wait();
         }
         self.subscribers.clear();

@@ -719,6 +719,9 @@ mod tests {
         fn declare_token(&mut self, key: &str) -> Result<(), TransportError> {
             self.inner.declare_token(key)
         }
+        fn undeclare_token(&mut self, key: &str) -> Result<(), TransportError> {
+            self.inner.undeclare_token(key)
+        }
         fn watch_tokens(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError> {
             self.inner.watch_tokens(keyexpr, deliver)
         }
