@@ -242,7 +242,12 @@ fn main() -> ExitCode {
         Err(e) => {
             // One line: the outermost context and its causes.
             eprintln!("error: {e:#}");
-            ExitCode::from(2)
+            // A run that failed is 1, like one whose nodes exited with an error.
+            if e.downcast_ref::<cosim::run::RunFailed>().is_some() {
+                ExitCode::from(1)
+            } else {
+                ExitCode::from(2)
+            }
         }
     }
 }

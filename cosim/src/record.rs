@@ -174,11 +174,12 @@ pub fn take_log(
     // The recorder subscribed like any other node: its file is what crossed the network.
     let recorded = recorder::RecordedRun::open(path)?;
     if !recorded.finished {
-        anyhow::bail!(
+        return Err(crate::run::RunFailed(format!(
             "the recorder did not finish {}: the run failed ({}); `cosim report` reads what it wrote",
             path.display(),
             crate::children::status_report(&outcome.children)
-        );
+        ))
+        .into());
     }
     outcome.records = records_from_log(&recorded, outages);
     outcome.final_current = recorded

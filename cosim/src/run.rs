@@ -12,7 +12,7 @@ use crate::children::{status_report, ChildStatus, ProcessSignal, Supervisor};
 use crate::progress::Progress;
 use crate::record::StepRecord;
 use crate::sink::TraceSink;
-use anyhow::{bail, Result};
+use anyhow::Result;
 use bus::{Bus, Incoming};
 use protocol::{EndOfRun, EndReason, EventKind, Node, StopRequest, Topic};
 use scenario::Scenario;
@@ -42,6 +42,12 @@ pub const POLL: Duration = Duration::from_millis(50);
 /// Extra silence allowed beyond the scenario's peer and step timeouts before the run is
 /// declared dead.
 pub const QUIET_MARGIN: Duration = Duration::from_secs(5);
+
+/// The run started and failed: a node died or went silent before the end, or the plant ended
+/// the run as failed. `cosim run` exits 1 on it (2 on an error before the run).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct RunFailed(pub String);
 
 /// The trace sink's topics: with `full` every data topic (it assembles the trace); without,
 /// only what it follows while the recorder holds the data (measurements for the progress
@@ -124,6 +130,9 @@ struct Run<'a> {
     supervision: scenario::faults::Supervision,
     /// Restarts after failures so far, per node.
     restarts: BTreeMap<Node, u32>,
+    /// The first node failure seen once the plant's end of run was in (the end and the
+    /// failure race to the launcher): a failed end names it, whichever came first.
+    late_failure: Option<String>,
 }
 
 impl Run<'_> {
@@ -256,6 +265,42 @@ impl Run<'_> {
         None
     }
 
+    /// A node that fails once the end of run is in: kept for [`Run::failed_end`] (a
+    /// tolerated node is excused as before the end).
+    fn note_late_failure(&mut self) {
+        if let Some((node, status)) = self.children.poll() {
+            if self.supervision.tolerates(node) {
+                self.children
+                    .excuse(node, "the run went on without it: [supervisor]");
+                return;
+            }
+            let completed = self
+                .sink
+                .end
+                .as_ref()
+                .is_some_and(|e| e.reason == EndReason::Completed);
+            let when = if completed { "after" } else { "before" };
+            self.late_failure.get_or_insert(format!(
+                "{node} exited with {} {when} the run ended",
+                status.text
+            ));
+        }
+    }
+
+    /// The plant ended the run as failed: why, as the launcher saw it (the node that failed
+    /// first, else the plant's word).
+    fn failed_end(&self) -> Option<String> {
+        let end = self.sink.end.as_ref()?;
+        (end.reason == EndReason::Failed).then(|| {
+            self.late_failure.clone().unwrap_or_else(|| {
+                format!(
+                    "the plant ended the run as failed after {} steps (its error and the run's events say why)",
+                    end.steps
+                )
+            })
+        })
+    }
+
     fn step(&mut self, phase: Phase, stop: &AtomicBool) -> Result<Phase> {
         if !matches!(phase, Phase::Running | Phase::Stopping { .. }) {
             // A stopped process cannot end its run: continue it (at once when failing).
@@ -291,6 +336,7 @@ impl Run<'_> {
                             since: Instant::now(),
                         });
                     }
+                    self.late_failure.get_or_insert(reason);
                 }
                 if self.last_activity.elapsed() > self.quiet_limit {
                     return Ok(Phase::Failing {
@@ -312,7 +358,7 @@ impl Run<'_> {
                 }
             }
             Phase::Draining { since } => {
-                self.children.poll();
+                self.note_late_failure();
                 let done = self.sink.end.is_some() && self.all_due_in();
                 let stopped_long_ago = self.stop_at.is_some_and(|t| t.elapsed() > STOP_GRACE);
                 if done || since.elapsed() > DRAIN_TIMEOUT || stopped_long_ago {
@@ -327,7 +373,7 @@ impl Run<'_> {
                 }
             }
             Phase::Leaving { since } => {
-                self.children.poll();
+                self.note_late_failure();
                 if self.children.all_exited() {
                     Phase::Over(None)
                 } else if since.elapsed() > EXIT_GRACE
@@ -384,6 +430,7 @@ pub fn collect(
         paused: Vec::new(),
         supervision: scenario.faults.supervision.clone(),
         restarts: BTreeMap::new(),
+        late_failure: None,
     };
     run.sink.outages = scenario.faults.outages();
     let mut phase = Phase::Running;
@@ -394,12 +441,13 @@ pub fn collect(
         }
     };
     run.progress.finish();
-    run.children.poll();
+    run.note_late_failure();
+    let failure = failure.or_else(|| run.failed_end());
     let without_done = run.bus.without_done(&run.sink.done_from);
     run.bus.close();
     let statuses = run.children.statuses();
     if let Some(f) = failure {
-        bail!("{f} ({})", status_report(&statuses));
+        return Err(RunFailed(format!("{f} ({})", status_report(&statuses))).into());
     }
     let sink = run.sink;
     let interrupted = run.stop_sent
@@ -422,4 +470,148 @@ pub fn collect(
         },
         without_done,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bus::MemoryNetwork;
+    use protocol::RunId;
+    use std::sync::Arc;
+
+    /// Children that fail the way the test says, and only once the sink has had the plant's
+    /// end of run for a while: the order that raced in CI (the end before the failure).
+    struct LateFailure {
+        /// Set by the test once the end of run is published.
+        end_sent: Arc<AtomicBool>,
+        polls_after_end: u32,
+        failure: Option<(Node, ChildStatus)>,
+        failed: bool,
+    }
+
+    impl Supervisor for LateFailure {
+        fn poll(&mut self) -> Option<(Node, ChildStatus)> {
+            if !self.end_sent.load(Ordering::SeqCst) {
+                return None;
+            }
+            self.polls_after_end += 1;
+            // Three polls: the sink has taken the end by then (each Running poll is followed
+            // by a receive).
+            if self.polls_after_end < 3 || self.failed {
+                return None;
+            }
+            self.failed = true;
+            // Like the real supervisors: only a failure is reported.
+            self.failure.clone().filter(|(_, s)| !s.success)
+        }
+        fn all_exited(&self) -> bool {
+            self.failed
+        }
+        fn is_empty(&self) -> bool {
+            false
+        }
+        fn kill_all(&mut self) {}
+        fn statuses(&self) -> Vec<(Node, Option<ChildStatus>)> {
+            match &self.failure {
+                Some((n, s)) if self.failed => vec![(*n, Some(s.clone()))],
+                _ => vec![(Node::Recorder, None)],
+            }
+        }
+        fn signal(&mut self, _: Node, _: ProcessSignal) -> Result<(), String> {
+            Ok(())
+        }
+        fn excuse(&mut self, _: Node, _: &str) {}
+    }
+
+    /// A sink collecting a run in which the plant publishes `reason` as its end of run and
+    /// its tally, and the children then fail with `failure` (or exit cleanly).
+    fn collect_with(reason: EndReason, failure: Option<(Node, ChildStatus)>) -> Result<Outcome> {
+        let text = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-line.toml"),
+        )
+        .unwrap();
+        let scenario = Scenario::from_toml(&text, "paper-line.toml").unwrap();
+        let net = MemoryNetwork::new();
+        let run = RunId::new("late-failure").unwrap();
+        let mut sink = Bus::new(Box::new(net.transport()), run.clone(), Node::Trace);
+        crate::distributed::subscribe_sink(&mut sink, true).unwrap();
+        sink.declare_alive().unwrap();
+        let mut plant = Bus::new(Box::new(net.transport()), run, Node::Plant);
+        let end_sent = Arc::new(AtomicBool::new(false));
+        let flag = end_sent.clone();
+        let publisher = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(200));
+            let end = EndOfRun {
+                steps: 7,
+                deadline_misses: 0,
+                reason,
+            };
+            plant.publish(7, 0.7, &end).unwrap();
+            let done = plant.tally();
+            plant.publish(7, 0.7, &done).unwrap();
+            flag.store(true, Ordering::SeqCst);
+            plant
+        });
+        let failed = failure.is_some();
+        let mut children = LateFailure {
+            end_sent,
+            polls_after_end: 0,
+            failure: failure.or(Some((
+                Node::Recorder,
+                ChildStatus {
+                    success: true,
+                    text: "exit status: 0".into(),
+                },
+            ))),
+            failed: false,
+        };
+        let stop = AtomicBool::new(false);
+        let outcome = collect(sink, &scenario, &mut children, &stop, true, true);
+        let _plant = publisher.join().unwrap();
+        assert!(children.failed || !failed, "the failure was never polled");
+        outcome
+    }
+
+    fn killed() -> Option<(Node, ChildStatus)> {
+        Some((
+            Node::Recorder,
+            ChildStatus {
+                success: false,
+                text: "signal: 9 (SIGKILL)".into(),
+            },
+        ))
+    }
+
+    #[test]
+    fn a_failure_polled_after_a_failed_end_names_the_node() {
+        let err = collect_with(EndReason::Failed, killed())
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            err,
+            "recorder exited with signal: 9 (SIGKILL) before the run ended (recorder: signal: 9 (SIGKILL))"
+        );
+    }
+
+    #[test]
+    fn a_failed_end_without_a_failed_child_is_an_error() {
+        let err = collect_with(EndReason::Failed, None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("the plant ended the run as failed after 7 steps"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_completed_run_with_a_late_failure_still_returns_its_outcome() {
+        // The run's data is complete: the caller prints it and exits 1 on the status.
+        let outcome = collect_with(EndReason::Completed, killed()).unwrap();
+        assert_eq!(outcome.end.unwrap().reason, EndReason::Completed);
+        assert_eq!(
+            status_report(&outcome.children),
+            "recorder: signal: 9 (SIGKILL)"
+        );
+    }
 }
