@@ -602,7 +602,12 @@ fn a_partitioned_controller_reconnects_and_the_vessel_converges_again() {
             .iter()
             .find(|(_, k, d)| k == kind && d.contains(text))
             .map(|(t, _, _)| *t)
-            .unwrap_or_else(|| panic!("no {kind} event with {text:?}: {events:?}"))
+            .unwrap_or_else(|| {
+                panic!(
+                    "no {kind} event with {text:?}: {events:?}\n{}",
+                    logs(&dir, &names)
+                )
+            })
     };
     let left = when("node_left", "controller left at step");
     let safe = when("degraded", "safe command");
@@ -649,8 +654,34 @@ fn a_partitioned_controller_reconnects_and_the_vessel_converges_again() {
     let measurements = topic("plant/measurement");
     assert_eq!(measurements["received"], 8001, "{measurements}");
     assert_eq!(measurements["missing"], 0, "{measurements}");
+    // Commands lost on the wire: only those in flight on the controller's link when it was
+    // cut (zenoh closes a transport after its lease and drops what it still held; at most
+    // the one or two of the step in progress), never one after the reconnect: every gap in
+    // the recorded sequence numbers straddles the partition.
+    let recorded = recorder::RecordedRun::open(&mcap).unwrap();
+    let mut commands: Vec<_> = recorded.commands.iter().collect();
+    commands.sort_by_key(|c| c.seq);
+    let mut lost = 0;
+    for pair in commands.windows(2) {
+        let (a, b) = (&pair[0], &pair[1]);
+        if b.seq > a.seq + 1 {
+            lost += b.seq - a.seq - 1;
+            assert!(
+                a.wall_ns < down_ns + 4_000_000_000 && b.wall_ns > up_ns,
+                "commands {}..{} lost outside the partition (steps {} → {})",
+                a.seq + 1,
+                b.seq,
+                a.step,
+                b.step
+            );
+        }
+    }
+    assert!(lost <= 2, "{lost} commands lost at the cut");
     let commands = topic("controller/command");
-    assert_eq!(commands["missing"], 0, "{commands}");
+    assert_eq!(commands["missing"], lost, "{commands}");
+    if lost > 0 {
+        eprintln!("partition: {lost} command(s) in flight at the cut were lost");
+    }
     let gap = 8001 - rows.len();
     let outage_steps = (secs(back, down_ns) * RTF / 0.05) as usize;
     eprintln!("partition: {gap} steps without controller output (outage {outage_steps} steps)");
