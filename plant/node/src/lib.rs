@@ -90,8 +90,15 @@ pub enum PlantError {
         key: String,
         run: String,
     },
-    #[error("{nodes} did not rejoin at step {step} within {secs:.1} s (the scenario restarts it there): is the launcher starting it again?")]
-    NoRejoin { nodes: String, step: u64, secs: f64 },
+    #[error("{nodes} did not rejoin at step {step} within {secs:.1} s ({missing}): {hint}")]
+    NoRejoin {
+        nodes: String,
+        step: u64,
+        secs: f64,
+        /// What was still missing: nodes not alive, new processes not seen, links.
+        missing: String,
+        hint: &'static str,
+    },
     #[error("{node} left the run at step {step} (its liveliness token {key} disappeared)")]
     NodeLeft { node: Node, step: u64, key: String },
     #[error("{run_error}; the end of run could not be published either: {end_error}")]
@@ -366,11 +373,51 @@ impl Stepper<'_> {
             }
             let now = Instant::now();
             if now >= deadline {
-                let names: Vec<&str> = due.iter().map(|n| n.name()).collect();
+                let names: Vec<&str> = due.iter().chain(&returned).map(|n| n.name()).collect();
+                let mut missing = Vec::new();
+                let gone: Vec<&str> = due
+                    .iter()
+                    .chain(&returned)
+                    .filter(|&&n| {
+                        !self.bus.is_alive(n) || (due.contains(&n) && !self.departed.contains(&n))
+                    })
+                    .map(|n| n.name())
+                    .collect();
+                if !gone.is_empty() {
+                    missing.push(format!("not back: {}", gone.join(", ")));
+                }
+                let unseen: Vec<String> = due
+                    .iter()
+                    .chain(&returned)
+                    .flat_map(|&n| {
+                        present
+                            .iter()
+                            .filter(move |&&x| x != n)
+                            .map(move |&x| (x, n))
+                    })
+                    .filter(|&(x, n)| !self.bus.sees_incarnation(x, n))
+                    .map(|(x, n)| format!("{x} has not seen the new {n}"))
+                    .collect();
+                missing.extend(unseen);
+                let links: Vec<String> = self
+                    .bus
+                    .missing_links(&present)
+                    .iter()
+                    .map(|(a, b)| format!("{a} → {b}"))
+                    .collect();
+                if !links.is_empty() {
+                    missing.push(format!("links missing: {}", links.join(", ")));
+                }
                 return Err(PlantError::NoRejoin {
                     nodes: names.join(", "),
                     step: k,
                     secs: self.opts.peer_timeout.as_secs_f64(),
+                    missing: missing.join("; "),
+                    hint: if due.is_empty() {
+                        "it came back after its link was lost, but the peers did not all reconnect to each other; check that every host reaches the others' listen endpoints"
+                    } else {
+                        "the scenario restarts it there; is the launcher starting it again?"
+                    },
                 });
             }
             if let Some(item) = self.bus.recv_timeout(deadline - now)? {
@@ -779,6 +826,41 @@ mod tests {
         launcher.publish(0, 0.0, &protocol::StopRequest {}).unwrap();
         let end = plant.join().unwrap().unwrap();
         assert_eq!((end.steps, end.reason), (0, EndReason::Stopped));
+    }
+
+    /// A controller that comes back after its link was lost but never hears the others (its
+    /// inbox is not read, so it declares no links): the plant names what is missing.
+    #[test]
+    fn a_node_back_without_its_links_is_named_with_what_is_missing() {
+        let net = MemoryNetwork::new();
+        let run_id = RunId::new("noback").unwrap();
+        let ctrl = fake_controller(&net, &run_id, 3, true);
+        let net2 = net.clone();
+        let run2 = run_id.clone();
+        let back = std::thread::spawn(move || {
+            ctrl.join().unwrap();
+            let mut bus = Bus::new(Box::new(net2.transport()), run2, Node::Controller);
+            bus.subscribe(Topic::Measurement).unwrap();
+            bus.declare_alive().unwrap();
+            std::thread::sleep(Duration::from_secs(3));
+        });
+        let mut bus = Bus::new(Box::new(net.transport()), run_id, Node::Plant);
+        subscribe(&mut bus).unwrap();
+        let opts = Options {
+            peer_timeout: Duration::from_secs(1),
+            reconnect: Duration::from_secs(5),
+            ..options(&[Node::Plant, Node::Controller], 10_000_000)
+        };
+        let err = run(bus, plant(), &opts).unwrap_err().to_string();
+        back.join().unwrap();
+        let (head, tail) = err.split_once(" at step ").unwrap();
+        assert_eq!(head, "controller did not rejoin", "{err}");
+        assert!(
+            tail.ends_with(
+                " within 1.0 s (links missing: controller → plant): it came back after its link was lost, but the peers did not all reconnect to each other; check that every host reaches the others' listen endpoints"
+            ),
+            "{err}"
+        );
     }
 
     #[test]
