@@ -95,11 +95,12 @@ impl Scratch {
 }
 
 impl Drop for Scratch {
-    /// Removed, unless the test failed and `COSIM_KEEP_FAILED` is set (its logs and
-    /// recordings are kept for a post-mortem; the folder is printed).
+    /// Removed, unless the test failed and `COSIM_KEEP_FAILED` is set, or `COSIM_KEEP_SCRATCH`
+    /// is set (its logs and recordings are kept for a post-mortem; the folder is printed).
     fn drop(&mut self) {
-        if std::thread::panicking() && std::env::var_os("COSIM_KEEP_FAILED").is_some() {
-            eprintln!("kept the failed test's folder {}", self.0.display());
+        let keep = |var: &str| std::env::var_os(var).is_some();
+        if (std::thread::panicking() && keep("COSIM_KEEP_FAILED")) || keep("COSIM_KEEP_SCRATCH") {
+            eprintln!("kept the test's folder {}", self.0.display());
             return;
         }
         let _ = std::fs::remove_dir_all(&self.0);
