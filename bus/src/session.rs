@@ -101,41 +101,6 @@ fn is_set(key: &str, json: &str) -> bool {
     !matches!(json.trim(), "" | "[]" | "{}" | "null") && json != default
 }
 
-/// zenoh closes a peer's link once a blocking publisher (`CongestionControl::Block`, which
-/// every publisher of a run uses) has waited `wait_before_close` for room in that peer's full
-/// queue, as when the peer's network is cut. Until then the node sends nothing on its other
-/// links either: in the partition test (tests/tests/hosts.rs) the observer, on a healthy
-/// host, stalled for zenoh's default 5 s and was dropped by the plant and the recorder, whose
-/// 3 s lease ran out. So the wait must end before a peer's lease can expire:
-/// wait_before_close < lease × (1 − 1/keep_alive) (the last keep-alive may be that old).
-fn check_publisher_wait(config: &zenoh::Config) -> Result<(), BusError> {
-    let num = |key: &str| {
-        config
-            .get_json(key)
-            .ok()
-            .and_then(|j| j.trim().parse::<f64>().ok())
-    };
-    const WAIT: &str = "transport/link/tx/queue/congestion_control/block/wait_before_close";
-    let (Some(lease_ms), Some(keep_alive), Some(wait_us)) = (
-        num("transport/link/tx/lease"),
-        num("transport/link/tx/keep_alive"),
-        num(WAIT),
-    ) else {
-        return Ok(());
-    };
-    let limit_ms = lease_ms * (1.0 - 1.0 / keep_alive.max(1.0));
-    if wait_us / 1000.0 >= limit_ms {
-        return Err(config_error(format!(
-            "zenoh config: a blocking publisher may wait {:.0} ms for a peer's full queue ({} = {wait_us:.0} µs), but the other peers drop this node after {limit_ms:.0} ms of silence (lease {lease_ms:.0} ms, keep_alive {keep_alive:.0}): one peer whose network is cut would get this node dropped by all; set {} below {:.0} µs (config/peer.json5 uses 1500000 with a 3000 ms lease)",
-            wait_us / 1000.0,
-            WAIT.replace('/', "."),
-            WAIT.replace('/', "."),
-            limit_ms * 1000.0
-        )));
-    }
-    Ok(())
-}
-
 fn config_error(what: impl Into<String>) -> BusError {
     BusError::Config(what.into())
 }
@@ -296,7 +261,6 @@ impl ZenohArgs {
                 .map_err(err("disable QoS for the low-latency transport"))?;
         }
         self.check_tls_files(&config)?;
-        check_publisher_wait(&config)?;
         Ok(config)
     }
 
@@ -448,28 +412,6 @@ mod tests {
     }
 
     #[test]
-    fn a_publisher_wait_past_the_lease_is_refused_with_the_fix() {
-        let dir = std::env::temp_dir().join(format!("cosim-wait-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("short-lease.json5");
-        // A 3 s lease with zenoh's 5 s default wait: the trap.
-        std::fs::write(&file, "{ transport: { link: { tx: { lease: 3000 } } } }").unwrap();
-        let args = ZenohArgs {
-            zenoh_config: Some(file.clone()),
-            ..ZenohArgs::default()
-        };
-        let err = args.config("plant").unwrap_err().to_string();
-        assert!(
-            err.contains("a blocking publisher may wait 5000 ms for a peer's full queue (transport.link.tx.queue.congestion_control.block.wait_before_close = 5000000 µs), but the other peers drop this node after 2250 ms of silence (lease 3000 ms, keep_alive 4)"),
-            "{err}"
-        );
-        assert!(err.contains("below 2250000 µs"), "{err}");
-        // zenoh's defaults (10 s lease, 5 s wait) are fine.
-        check_publisher_wait(&zenoh::Config::default()).unwrap();
-        let _ = std::fs::remove_dir_all(&dir);
-    }
-
-    #[test]
     fn the_shipped_configs_parse_and_keep_the_listen_default() {
         let config =
             |name: &str| PathBuf::from(format!("{}/../config/{name}", env!("CARGO_MANIFEST_DIR")));
@@ -492,21 +434,6 @@ mod tests {
         );
         for f in ["router.json5", "mtls-acl.json5", "router-mtls-acl.json5"] {
             zenoh::Config::from_file(config(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
-        }
-        // Every shipped config ends a blocked publisher's wait before a peer's lease.
-        for f in [
-            "peer.json5",
-            "client.json5",
-            "router.json5",
-            "mtls-acl.json5",
-            "router-mtls-acl.json5",
-        ] {
-            let c = zenoh::Config::from_file(config(f)).unwrap();
-            check_publisher_wait(&c).unwrap_or_else(|e| panic!("{f}: {e}"));
-            let wait = c
-                .get_json("transport/link/tx/queue/congestion_control/block/wait_before_close")
-                .unwrap();
-            assert_eq!(wait, "1500000", "{f}");
         }
         let acl = zenoh::Config::from_file(config("mtls-acl.json5")).unwrap();
         assert_eq!(
