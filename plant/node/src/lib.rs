@@ -336,26 +336,8 @@ impl Stepper<'_> {
         }
         let deadline = Instant::now() + self.opts.peer_timeout;
         loop {
-            let back = due
-                .iter()
-                .all(|n| self.departed.contains(n) && self.bus.is_alive(*n))
-                && returned.iter().all(|n| self.bus.is_alive(*n));
-            // The mesh among the nodes that are there (a node killed for good is not).
-            let present: Vec<Node> = self
-                .opts
-                .required
-                .iter()
-                .copied()
-                .filter(|&n| n == Node::Plant || self.bus.is_alive(n))
-                .collect();
-            // Every node there has seen the new process itself (so it holds its subscriptions),
-            // not only the one before it.
-            let seen_new = due.iter().chain(&returned).all(|&n| {
-                present
-                    .iter()
-                    .all(|&x| x == n || self.bus.sees_incarnation(x, n))
-            });
-            if back && seen_new && self.bus.missing_links(&present).is_empty() {
+            let missing = self.rejoin_missing(&due, &returned);
+            if missing.is_empty() {
                 for n in &due {
                     self.departed.remove(n);
                 }
@@ -374,40 +356,6 @@ impl Stepper<'_> {
             let now = Instant::now();
             if now >= deadline {
                 let names: Vec<&str> = due.iter().chain(&returned).map(|n| n.name()).collect();
-                let mut missing = Vec::new();
-                let gone: Vec<&str> = due
-                    .iter()
-                    .chain(&returned)
-                    .filter(|&&n| {
-                        !self.bus.is_alive(n) || (due.contains(&n) && !self.departed.contains(&n))
-                    })
-                    .map(|n| n.name())
-                    .collect();
-                if !gone.is_empty() {
-                    missing.push(format!("not back: {}", gone.join(", ")));
-                }
-                let unseen: Vec<String> = due
-                    .iter()
-                    .chain(&returned)
-                    .flat_map(|&n| {
-                        present
-                            .iter()
-                            .filter(move |&&x| x != n)
-                            .map(move |&x| (x, n))
-                    })
-                    .filter(|&(x, n)| !self.bus.sees_incarnation(x, n))
-                    .map(|(x, n)| format!("{x} has not seen the new {n}"))
-                    .collect();
-                missing.extend(unseen);
-                let links: Vec<String> = self
-                    .bus
-                    .missing_links(&present)
-                    .iter()
-                    .map(|(a, b)| format!("{a} → {b}"))
-                    .collect();
-                if !links.is_empty() {
-                    missing.push(format!("links missing: {}", links.join(", ")));
-                }
                 return Err(PlantError::NoRejoin {
                     nodes: names.join(", "),
                     step: k,
@@ -426,6 +374,47 @@ impl Stepper<'_> {
                 }
             }
         }
+    }
+
+    /// What keeps the nodes `due` back from a scheduled restart and the nodes `returned` after
+    /// a lost link from rejoining; empty once they may. Each is back (a restarted node's old
+    /// process has left and the new one is alive), every node there has seen the new process
+    /// itself (so it holds its subscriptions), not only the one before it, and the mesh among
+    /// the nodes that are there (a node killed for good is not) is complete.
+    fn rejoin_missing(&self, due: &[Node], returned: &[Node]) -> Vec<String> {
+        let rejoining = || due.iter().chain(returned).copied();
+        let present: Vec<Node> = self
+            .opts
+            .required
+            .iter()
+            .copied()
+            .filter(|&n| n == Node::Plant || self.bus.is_alive(n))
+            .collect();
+        let mut missing = Vec::new();
+        let gone: Vec<&str> = rejoining()
+            .filter(|n| !self.bus.is_alive(*n) || (due.contains(n) && !self.departed.contains(n)))
+            .map(|n| n.name())
+            .collect();
+        if !gone.is_empty() {
+            missing.push(format!("not back: {}", gone.join(", ")));
+        }
+        for n in rejoining() {
+            for &x in &present {
+                if x != n && !self.bus.sees_incarnation(x, n) {
+                    missing.push(format!("{x} has not seen the new {n}"));
+                }
+            }
+        }
+        let links: Vec<String> = self
+            .bus
+            .missing_links(&present)
+            .iter()
+            .map(|(a, b)| format!("{a} → {b}"))
+            .collect();
+        if !links.is_empty() {
+            missing.push(format!("links missing: {}", links.join(", ")));
+        }
+        missing
     }
 
     /// One step: measurement k out, then command k in and applied. Returns the next phase.
