@@ -110,6 +110,14 @@ enum Phase {
     Over(Option<String>),
 }
 
+/// How a tolerated node's failure shows in its status (`[supervisor] on_node_loss`).
+const TOLERATED: &str = "the run went on without it: [supervisor]";
+
+/// A node's failure as the run's error: `{node} exited with {status} {when} the run ended`.
+fn exited(node: Node, status: &ChildStatus, when: &str) -> String {
+    format!("{node} exited with {} {when} the run ended", status.text)
+}
+
 struct Run<'a> {
     bus: Bus,
     children: &'a mut dyn Supervisor,
@@ -248,16 +256,12 @@ impl Run<'_> {
                 return restarted.err();
             }
             if self.supervision.tolerates(node) {
-                self.children
-                    .excuse(node, "the run went on without it: [supervisor]");
+                self.children.excuse(node, TOLERATED);
                 let what = format!("{node} exited with {} at about step {step}; the run goes on without it ([supervisor])", status.text);
                 let _ = self.bus.event(EventKind::NodeLeft, step, t, what);
                 return None;
             }
-            return Some(format!(
-                "{node} exited with {} before the run ended",
-                status.text
-            ));
+            return Some(exited(node, &status, "before"));
         }
         if !self.children.is_empty() && self.children.all_exited() {
             return Some("every node exited but the plant published no end of run".into());
@@ -270,8 +274,7 @@ impl Run<'_> {
     fn note_late_failure(&mut self) {
         if let Some((node, status)) = self.children.poll() {
             if self.supervision.tolerates(node) {
-                self.children
-                    .excuse(node, "the run went on without it: [supervisor]");
+                self.children.excuse(node, TOLERATED);
                 return;
             }
             let completed = self
@@ -280,10 +283,7 @@ impl Run<'_> {
                 .as_ref()
                 .is_some_and(|e| e.reason == EndReason::Completed);
             let when = if completed { "after" } else { "before" };
-            self.late_failure.get_or_insert(format!(
-                "{node} exited with {} {when} the run ended",
-                status.text
-            ));
+            self.late_failure.get_or_insert(exited(node, &status, when));
         }
     }
 
@@ -479,17 +479,18 @@ mod tests {
     use protocol::RunId;
     use std::sync::Arc;
 
-    /// Children that fail the way the test says, and only once the sink has had the plant's
-    /// end of run for a while: the order that raced in CI (the end before the failure).
-    struct LateFailure {
+    /// One child, the recorder, that exits with the status the test says, and only once the
+    /// sink has had the plant's end of run for a while: the order that raced in CI (the end
+    /// before the failure).
+    struct LateExit {
         /// Set by the test once the end of run is published.
         end_sent: Arc<AtomicBool>,
         polls_after_end: u32,
-        failure: Option<(Node, ChildStatus)>,
-        failed: bool,
+        recorder: ChildStatus,
+        exited: bool,
     }
 
-    impl Supervisor for LateFailure {
+    impl Supervisor for LateExit {
         fn poll(&mut self) -> Option<(Node, ChildStatus)> {
             if !self.end_sent.load(Ordering::SeqCst) {
                 return None;
@@ -497,25 +498,22 @@ mod tests {
             self.polls_after_end += 1;
             // Three polls: the sink has taken the end by then (each Running poll is followed
             // by a receive).
-            if self.polls_after_end < 3 || self.failed {
+            if self.polls_after_end < 3 || self.exited {
                 return None;
             }
-            self.failed = true;
+            self.exited = true;
             // Like the real supervisors: only a failure is reported.
-            self.failure.clone().filter(|(_, s)| !s.success)
+            (!self.recorder.success).then(|| (Node::Recorder, self.recorder.clone()))
         }
         fn all_exited(&self) -> bool {
-            self.failed
+            self.exited
         }
         fn is_empty(&self) -> bool {
             false
         }
         fn kill_all(&mut self) {}
         fn statuses(&self) -> Vec<(Node, Option<ChildStatus>)> {
-            match &self.failure {
-                Some((n, s)) if self.failed => vec![(*n, Some(s.clone()))],
-                _ => vec![(Node::Recorder, None)],
-            }
+            vec![(Node::Recorder, self.exited.then(|| self.recorder.clone()))]
         }
         fn signal(&mut self, _: Node, _: ProcessSignal) -> Result<(), String> {
             Ok(())
@@ -524,8 +522,8 @@ mod tests {
     }
 
     /// A sink collecting a run in which the plant publishes `reason` as its end of run and
-    /// its tally, and the children then fail with `failure` (or exit cleanly).
-    fn collect_with(reason: EndReason, failure: Option<(Node, ChildStatus)>) -> Result<Outcome> {
+    /// its tally, and the recorder then exits with `recorder`.
+    fn collect_with(reason: EndReason, recorder: ChildStatus) -> Result<Outcome> {
         let text = std::fs::read_to_string(
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-line.toml"),
         )
@@ -552,34 +550,31 @@ mod tests {
             flag.store(true, Ordering::SeqCst);
             plant
         });
-        let failed = failure.is_some();
-        let mut children = LateFailure {
+        let mut children = LateExit {
             end_sent,
             polls_after_end: 0,
-            failure: failure.or(Some((
-                Node::Recorder,
-                ChildStatus {
-                    success: true,
-                    text: "exit status: 0".into(),
-                },
-            ))),
-            failed: false,
+            recorder,
+            exited: false,
         };
         let stop = AtomicBool::new(false);
         let outcome = collect(sink, &scenario, &mut children, &stop, true, true);
         let _plant = publisher.join().unwrap();
-        assert!(children.failed || !failed, "the failure was never polled");
+        assert!(children.exited, "the recorder's exit was never polled");
         outcome
     }
 
-    fn killed() -> Option<(Node, ChildStatus)> {
-        Some((
-            Node::Recorder,
-            ChildStatus {
-                success: false,
-                text: "signal: 9 (SIGKILL)".into(),
-            },
-        ))
+    fn killed() -> ChildStatus {
+        ChildStatus {
+            success: false,
+            text: "signal: 9 (SIGKILL)".into(),
+        }
+    }
+
+    fn clean() -> ChildStatus {
+        ChildStatus {
+            success: true,
+            text: "exit status: 0".into(),
+        }
     }
 
     #[test]
@@ -595,7 +590,7 @@ mod tests {
 
     #[test]
     fn a_failed_end_without_a_failed_child_is_an_error() {
-        let err = collect_with(EndReason::Failed, None)
+        let err = collect_with(EndReason::Failed, clean())
             .unwrap_err()
             .to_string();
         assert!(
