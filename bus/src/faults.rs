@@ -16,7 +16,7 @@
 //!
 //! Without a plan, or with a plan without faults for this node, a frame costs one atomic load.
 
-use crate::transport::{Arrival, Deliver, Frame, Transport, TransportError};
+use crate::transport::{Arrival, Deliver, Frame, Responder, Transport, TransportError};
 use protocol::{decode_envelope, Envelope, Measurement, Node, RunId, Topic};
 use protocol::{header_len, CHECKSUM_LEN};
 use scenario::{CorruptMode, Fault, FaultKind, FaultPlan};
@@ -540,10 +540,10 @@ impl Transport for Detached {
     fn watch_tokens(&mut self, _: &str, _: Deliver) -> Result<(), TransportError> {
         Ok(())
     }
-    fn serve(&mut self, _: &str, _: Vec<u8>) -> Result<(), TransportError> {
+    fn serve(&mut self, _: &str, _: Responder) -> Result<(), TransportError> {
         Ok(())
     }
-    fn query(&mut self, _: &str, _: Duration) -> Result<Option<Vec<u8>>, TransportError> {
+    fn query(&mut self, _: &str, _: &[u8], _: Duration) -> Result<Option<Vec<u8>>, TransportError> {
         Ok(None)
     }
     fn close(&mut self) {}
@@ -637,12 +637,17 @@ impl Transport for FaultLayer {
         self.inner.watch_tokens(keyexpr, deliver)
     }
 
-    fn serve(&mut self, key: &str, reply: Vec<u8>) -> Result<(), TransportError> {
-        self.inner.serve(key, reply)
+    fn serve(&mut self, key: &str, answer: Responder) -> Result<(), TransportError> {
+        self.inner.serve(key, answer)
     }
 
-    fn query(&mut self, key: &str, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
-        self.inner.query(key, timeout)
+    fn query(
+        &mut self,
+        key: &str,
+        request: &[u8],
+        timeout: Duration,
+    ) -> Result<Option<Vec<u8>>, TransportError> {
+        self.inner.query(key, request, timeout)
     }
 
     fn close(&mut self) {

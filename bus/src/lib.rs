@@ -25,6 +25,7 @@
 //! sink leaves once it holds the `Done` of every node it saw. So the end of a run never
 //! overtakes its last messages, and a sink knows what was due.
 
+pub mod cache;
 pub mod faults;
 mod memory;
 mod node;
@@ -36,9 +37,11 @@ mod zenoh_transport;
 pub use faults::{FaultHandle, FaultLayer};
 pub use memory::{keyexpr_matches, MemoryNetwork, MemoryTransport};
 pub use node::{NodeArgs, StartError};
-pub use session::ZenohArgs;
+pub use session::{ZenohArgs, QUEUE_BATCHES, WAIT_BEFORE_CLOSE_US, WAIT_BEFORE_DROP_US};
 pub use signals::stop_flag;
-pub use transport::{Arrival, Deliver, Frame, Transport, TransportError};
+pub use transport::{
+    Arrival, Deliver, Frame, Intercept, OnPut, Responder, Transport, TransportError,
+};
 pub use zenoh_transport::ZenohTransport;
 
 use protocol::{
@@ -47,8 +50,13 @@ use protocol::{
 };
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
+
+/// A lock that survives a panicked holder (the data is a cache: still usable).
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// Errors of the bus.
 #[derive(Debug, thiserror::Error)]
@@ -287,6 +295,8 @@ pub struct Bus {
     /// Bytes that could not be decoded, or that belong to another run.
     pub decode_errors: u64,
     faults: FaultHandle,
+    /// What this node published lately, for a sink's repair (served once it is alive).
+    cache: Arc<Mutex<cache::PublicationCache>>,
     /// Control sample time, s, for the time of fault events (set with the faults).
     h: f64,
     closed: bool,
@@ -319,6 +329,7 @@ impl Bus {
         Bus {
             transport,
             faults,
+            cache: Arc::new(Mutex::new(cache::PublicationCache::new(cache::CACHE_DEPTH))),
             h: 0.0,
             run,
             node,
@@ -414,6 +425,14 @@ impl Bus {
     /// restarted node's peers can be known to have its subscriptions (a peer's declarations
     /// come before its tokens), not only its predecessor's.
     pub fn declare_alive(&mut self) -> Result<(), BusError> {
+        let cache = self.cache.clone();
+        let incarnation = self.incarnation;
+        let answer: Responder = Arc::new(move |request| {
+            let req: protocol::CacheRequest = protocol::decode(request).ok()?;
+            let reply = lock(&cache).answer(&req, incarnation);
+            protocol::encode(&reply).ok()
+        });
+        self.transport.serve(&self.run.cache(self.node), answer)?;
         let key = self.run.alive(self.node);
         self.transport.declare_token(&key)?;
         let inc = format!(
@@ -426,7 +445,7 @@ impl Bus {
     }
 
     /// The incarnation id of `node`'s process alive now, as far as this node knows.
-    fn incarnation_of(&self, node: Node) -> Option<String> {
+    pub fn incarnation_of(&self, node: Node) -> Option<String> {
         if node == self.node {
             return Some(self.incarnation.to_string());
         }
@@ -728,6 +747,9 @@ impl Bus {
             body,
         };
         let payload = env.to_bytes()?;
+        if M::TOPIC != Topic::Done {
+            lock(&self.cache).keep(M::TOPIC, seq, &payload);
+        }
         self.transport.put(Frame { key, payload })?;
         // Numbered only once it went out: the `Done` tally counts what was published.
         if let Some(entry) = self.keys.get_mut(&M::TOPIC) {
@@ -796,7 +818,24 @@ impl Bus {
     pub fn serve_scenario(&mut self, text: &protocol::ScenarioText) -> Result<(), BusError> {
         let bytes = encode(text)?;
         let key = self.run.scenario();
-        Ok(self.transport.serve(&key, bytes)?)
+        Ok(self
+            .transport
+            .serve(&key, Arc::new(move |_| Some(bytes.clone())))?)
+    }
+
+    /// Ask `node`'s publication cache for `req` ([`cache`]); `None` if it did not answer
+    /// within `timeout`.
+    pub fn query_cache(
+        &mut self,
+        node: Node,
+        req: &protocol::CacheRequest,
+        timeout: Duration,
+    ) -> Result<Option<protocol::CacheReply>, BusError> {
+        let key = self.run.cache(node);
+        match self.transport.query(&key, &encode(req)?, timeout)? {
+            Some(bytes) => Ok(Some(protocol::decode(&bytes)?)),
+            None => Ok(None),
+        }
     }
 
     /// Fetch the scenario from the run's queryable, retrying until `timeout`.
@@ -807,7 +846,7 @@ impl Bus {
         let key = self.run.scenario();
         let deadline = Instant::now() + timeout;
         while Instant::now() < deadline {
-            if let Some(bytes) = self.transport.query(&key, Self::QUERY_TIMEOUT)? {
+            if let Some(bytes) = self.transport.query(&key, &[], Self::QUERY_TIMEOUT)? {
                 return Ok(protocol::decode(&bytes)?);
             }
             std::thread::sleep(Self::QUERY_RETRY);

@@ -2,7 +2,7 @@
 //! to each other synchronously, with zenoh's key-expression matching. Node loops run over it
 //! in threads exactly as over zenoh, so tests need no processes and no sockets.
 
-use crate::transport::{Arrival, Deliver, Frame, Transport, TransportError};
+use crate::transport::{Arrival, Deliver, Frame, Responder, Transport, TransportError};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
@@ -29,7 +29,7 @@ struct Hub {
     subscribers: Vec<(usize, String, Deliver)>,
     watchers: Vec<(usize, String, Deliver)>,
     tokens: Vec<(usize, String)>,
-    queryables: Vec<(usize, String, Vec<u8>)>,
+    queryables: Vec<(usize, String, Responder)>,
 }
 
 /// Tell the watchers that the tokens `keys` are gone.
@@ -171,24 +171,32 @@ impl Transport for MemoryTransport {
         Ok(())
     }
 
-    fn serve(&mut self, key: &str, reply: Vec<u8>) -> Result<(), TransportError> {
+    fn serve(&mut self, key: &str, answer: Responder) -> Result<(), TransportError> {
         self.check_open(&format!("declare queryable {key}"))?;
         self.net
             .hub()
             .queryables
-            .push((self.id, key.to_string(), reply));
+            .push((self.id, key.to_string(), answer));
         Ok(())
     }
 
-    fn query(&mut self, key: &str, _timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
+    fn query(
+        &mut self,
+        key: &str,
+        request: &[u8],
+        _timeout: Duration,
+    ) -> Result<Option<Vec<u8>>, TransportError> {
         self.check_open(&format!("query {key}"))?;
-        Ok(self
+        // Answer outside the lock: a responder may take its own locks.
+        let answers: Vec<Responder> = self
             .net
             .hub()
             .queryables
             .iter()
-            .find(|(_, k, _)| keyexpr_matches(k, key) || keyexpr_matches(key, k))
-            .map(|(_, _, r)| r.clone()))
+            .filter(|(_, k, _)| keyexpr_matches(k, key) || keyexpr_matches(key, k))
+            .map(|(_, _, r)| r.clone())
+            .collect();
+        Ok(answers.iter().find_map(|answer| answer(request)))
     }
 
     fn close(&mut self) {

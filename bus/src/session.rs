@@ -47,6 +47,42 @@ pub struct ZenohArgs {
     pub low_latency: bool,
 }
 
+/// Batches of the `Data` priority's queue towards each destination (zenoh's default is 2, its
+/// maximum 16): with `express` every message is a batch, so this is how many messages may wait
+/// for a destination's link before a `Drop` publisher waits (crate docs of `zenoh_transport`).
+pub const QUEUE_BATCHES: u32 = 16;
+
+/// How long a put waits for a free batch towards one destination before that destination's
+/// copy is dropped (zenoh's default: 1 ms). Waited once per congestion: zenoh then marks that
+/// transport congested and drops at once until a batch is free again. 20 ms rides out a busy
+/// core's scheduling delays of the sending thread; a cut-off host costs one such wait.
+pub const WAIT_BEFORE_DROP_US: u32 = 20_000;
+
+/// How long zenoh's own messages, which always block (declarations: subscribers, liveliness
+/// tokens), wait for a full queue towards one destination before zenoh closes that transport
+/// (zenoh's default: 5 s). Such a push can hold a receive task of the node, so it must end
+/// well inside the 3 s lease of the shipped configs: else the node's healthy peers hear
+/// nothing and drop it. A destination whose queue stayed full for 1 s is cut off; closing its
+/// transport is what its lease would do anyway, and the side that dialled re-dials.
+pub const WAIT_BEFORE_CLOSE_US: u32 = 1_000_000;
+
+/// The queue keys the publication scheme depends on, with their values; a `--zenoh-config`
+/// file that sets one of them (to a value other than zenoh's default) keeps its own.
+const QUEUE_KEYS: [(&str, u32); 4] = [
+    ("transport/link/tx/queue/size/data", QUEUE_BATCHES),
+    // Declarations go on the control priority: deep enough for every declaration a node
+    // makes while a peer is cut off and its lease not yet out.
+    ("transport/link/tx/queue/size/control", QUEUE_BATCHES),
+    (
+        "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+        WAIT_BEFORE_DROP_US,
+    ),
+    (
+        "transport/link/tx/queue/congestion_control/block/wait_before_close",
+        WAIT_BEFORE_CLOSE_US,
+    ),
+];
+
 /// The TLS file settings zenoh reads, and what each one is.
 const TLS_FILES: [(&str, &str); 5] = [
     ("root_ca_certificate", "the CA certificate"),
@@ -251,6 +287,15 @@ impl ZenohArgs {
                     },
                 )
                 .map_err(err("set multicast scouting"))?;
+        }
+        for (key, value) in QUEUE_KEYS {
+            let own = self.zenoh_config.is_some()
+                && config.get_json(key).is_ok_and(|j| is_set(key, &j));
+            if !own {
+                config
+                    .insert_json5(key, &value.to_string())
+                    .map_err(err(&format!("set {key}")))?;
+            }
         }
         if self.low_latency {
             config

@@ -63,6 +63,10 @@ pub enum Arrival {
 /// or the sender's thread in memory), so it must be quick: push into a channel, or store.
 pub type Deliver = Arc<dyn Fn(Arrival) + Send + Sync>;
 
+/// A queryable's answer to one query: the query's payload (empty when it carried none) →
+/// the reply, or `None` for no reply. Runs on the transport's thread, like [`Deliver`].
+pub type Responder = Arc<dyn Fn(&[u8]) -> Option<Vec<u8>> + Send + Sync>;
+
 /// The transport failed: what it was doing and why.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{transport}: {what}: {reason}")]
@@ -90,15 +94,74 @@ pub trait Transport: Send {
     /// Hand every liveliness token under `keyexpr` to `deliver` as [`Arrival::Token`], the
     /// ones already there first.
     fn watch_tokens(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError>;
-    /// Answer queries on `key` with `reply`.
-    fn serve(&mut self, key: &str, reply: Vec<u8>) -> Result<(), TransportError>;
-    /// Ask `key` once; `None` if nobody answered within `timeout`.
-    fn query(&mut self, key: &str, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError>;
+    /// Answer queries on `key` with `answer`.
+    fn serve(&mut self, key: &str, answer: Responder) -> Result<(), TransportError>;
+    /// Ask `key` once, with `request` as the query's payload (empty: none); the first reply,
+    /// or `None` if nobody answered within `timeout`.
+    fn query(
+        &mut self,
+        key: &str,
+        request: &[u8],
+        timeout: Duration,
+    ) -> Result<Option<Vec<u8>>, TransportError>;
     /// Withdraw tokens, subscriptions and queryables and close (flushing what was put).
     fn close(&mut self);
     /// What this transport sees of the network, for an error that says why nobody of run
     /// `run` answered (connected to nobody? other runs there?). `None`: nothing to add.
     fn diagnose(&self, _run: &RunId) -> Option<String> {
         None
+    }
+}
+
+/// What [`Intercept`] does with one outgoing frame: send it (possibly changed), swallow it
+/// (`Ok(None)`: lost on the wire, as a full queue or a closed link loses it), or fail the put.
+pub type OnPut = Box<dyn FnMut(Frame) -> Result<Option<Frame>, TransportError> + Send>;
+
+/// A transport that passes everything through to `inner` but hands each outgoing frame to
+/// `on_put` first: losses and failures of the network below the bus, for tests (the fault
+/// layer, by contrast, acts on what a node receives and publishes what it did).
+pub struct Intercept {
+    pub inner: Box<dyn Transport>,
+    pub on_put: OnPut,
+}
+
+impl Transport for Intercept {
+    fn put(&mut self, frame: Frame) -> Result<(), TransportError> {
+        match (self.on_put)(frame)? {
+            Some(frame) => self.inner.put(frame),
+            None => Ok(()),
+        }
+    }
+    fn advertise(&mut self, key: &str) -> Result<(), TransportError> {
+        self.inner.advertise(key)
+    }
+    fn subscribe(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError> {
+        self.inner.subscribe(keyexpr, deliver)
+    }
+    fn declare_token(&mut self, key: &str) -> Result<(), TransportError> {
+        self.inner.declare_token(key)
+    }
+    fn undeclare_token(&mut self, key: &str) -> Result<(), TransportError> {
+        self.inner.undeclare_token(key)
+    }
+    fn watch_tokens(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError> {
+        self.inner.watch_tokens(keyexpr, deliver)
+    }
+    fn serve(&mut self, key: &str, answer: Responder) -> Result<(), TransportError> {
+        self.inner.serve(key, answer)
+    }
+    fn query(
+        &mut self,
+        key: &str,
+        request: &[u8],
+        timeout: Duration,
+    ) -> Result<Option<Vec<u8>>, TransportError> {
+        self.inner.query(key, request, timeout)
+    }
+    fn close(&mut self) {
+        self.inner.close()
+    }
+    fn diagnose(&self, run: &RunId) -> Option<String> {
+        self.inner.diagnose(run)
     }
 }

@@ -1,16 +1,27 @@
 //! The transport of real runs: a zenoh session.
 //!
-//! QoS: every publisher uses `CongestionControl::Block` (a publisher waits rather than drops
-//! when a queue is full: nothing recorded may be lost) and `express` (no batching: the
-//! lockstep protocol is latency-bound). zenoh's TCP links are reliable and ordered.
+//! QoS: every publisher uses `CongestionControl::Drop`, one priority (`Data`) and `express`
+//! (no batching: the lockstep protocol is latency-bound). zenoh's TCP links are reliable and
+//! ordered, and one priority keeps a node's messages in the order it put them (its last
+//! measurement before its end of run, its `Done` last).
+//!
+//! Why `Drop` and not `Block`: zenoh pushes a message to its destinations one after another,
+//! on the publisher's thread. With `Block`, one destination that stopped reading (a host cut
+//! off by a partition) holds the publisher for up to `wait_before_close` (5 s), and its
+//! healthy peers, hearing nothing for their lease, drop it (docs/deployment.md, "Partitions").
+//! With `Drop`, a full queue towards that one destination costs one wait of
+//! [`WAIT_BEFORE_DROP_US`](crate::session::WAIT_BEFORE_DROP_US) (zenoh then marks that
+//! transport congested and drops at once until it drains), and the other destinations go on.
+//! The queues are made deep ([`QUEUE_BATCHES`](crate::session::QUEUE_BATCHES) batches per
+//! destination, then the TCP send buffer), so a live peer that only reads late loses nothing.
 
-use crate::transport::{Arrival, Deliver, Frame, Transport, TransportError};
+use crate::transport::{Arrival, Deliver, Frame, Responder, Transport, TransportError};
 use protocol::RunId;
 use std::collections::HashMap;
 use std::time::Duration;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
-use zenoh::qos::CongestionControl;
+use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::Queryable;
 use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
@@ -55,7 +66,8 @@ impl ZenohTransport {
             let p = self
                 .session
                 .declare_publisher(key.to_string())
-                .congestion_control(CongestionControl::Block)
+                .congestion_control(CongestionControl::Drop)
+                .priority(Priority::Data)
                 .express(true)
                 .wait()
                 .map_err(zerr(format!("declare publisher {key}")))?;
@@ -140,12 +152,18 @@ impl Transport for ZenohTransport {
         Ok(())
     }
 
-    fn serve(&mut self, key: &str, reply: Vec<u8>) -> Result<(), TransportError> {
+    fn serve(&mut self, key: &str, answer: Responder) -> Result<(), TransportError> {
         let q = self
             .session
             .declare_queryable(key.to_string())
             .callback(move |query| {
-                let _ = query.reply(query.key_expr().clone(), reply.clone()).wait();
+                let request = query
+                    .payload()
+                    .map(|p| p.to_bytes().into_owned())
+                    .unwrap_or_default();
+                if let Some(reply) = answer(&request) {
+                    let _ = query.reply(query.key_expr().clone(), reply).wait();
+                }
             })
             .wait()
             .map_err(zerr(format!("declare queryable {key}")))?;
@@ -153,11 +171,17 @@ impl Transport for ZenohTransport {
         Ok(())
     }
 
-    fn query(&mut self, key: &str, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
-        let replies = self
-            .session
-            .get(key.to_string())
-            .timeout(timeout)
+    fn query(
+        &mut self,
+        key: &str,
+        request: &[u8],
+        timeout: Duration,
+    ) -> Result<Option<Vec<u8>>, TransportError> {
+        let mut get = self.session.get(key.to_string()).timeout(timeout);
+        if !request.is_empty() {
+            get = get.payload(request.to_vec());
+        }
+        let replies = get
             .wait()
             .map_err(zerr(format!("query {key}")))?;
         while let Ok(reply) = replies.recv() {

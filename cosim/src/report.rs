@@ -19,6 +19,12 @@ pub struct TopicReport {
     pub reordered: u64,
     /// Messages the sender published (its `Done` tally), if known.
     pub due: Option<u64>,
+    /// Of `received`: fetched from the sender's publication cache after they were missed
+    /// live (a partition, a full queue).
+    pub recovered: u64,
+    /// Of `missing`: no longer in the sender's cache (older than its depth, or a process
+    /// that restarted since): lost for good.
+    pub unrecoverable: u64,
 }
 
 impl TopicReport {
@@ -30,6 +36,8 @@ impl TopicReport {
             duplicates: s.duplicates,
             reordered: s.reordered,
             due: s.due,
+            recovered: s.recovered,
+            unrecoverable: s.unrecoverable,
         }
     }
 }
@@ -227,16 +235,22 @@ pub fn print(r: &Report) {
         "  saturated steps: {} commanded, {} applied by the plant; deadline misses {}",
         s.saturated_steps, r.plant_saturated_steps, s.deadline_misses
     );
-    println!("  messages per key expression (received / due / missing / duplicates / reordered):");
+    println!("  messages per key expression (received / due / missing / duplicates / reordered / recovered):");
     for t in &r.topics {
         println!(
-            "    {:<48} {:>7} / {} / {} / {} / {}",
+            "    {:<48} {:>7} / {} / {}{} / {} / {} / {}",
             t.key,
             t.received,
             t.due.map_or_else(|| "?".to_string(), |d| d.to_string()),
             t.missing,
+            if t.unrecoverable > 0 {
+                format!(" ({} no longer cached)", t.unrecoverable)
+            } else {
+                String::new()
+            },
             t.duplicates,
-            t.reordered
+            t.reordered,
+            t.recovered
         );
     }
     if r.events.is_empty() {

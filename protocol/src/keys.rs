@@ -15,6 +15,7 @@
 //! | `cosim/<run>/launcher/stop` | [`StopRequest`](crate::StopRequest) | launcher |
 //! | `cosim/<run>/scenario` | queryable → [`ScenarioText`](crate::ScenarioText) | launcher or plant |
 //! | `cosim/<run>/alive/<node>` | liveliness token | every node |
+//! | `cosim/<run>/cache/<node>` | queryable: [`CacheRequest`](crate::CacheRequest) → [`CacheReply`](crate::CacheReply) | every node |
 //!
 //! All payloads are `Envelope<Body>` in postcard (see [`crate::wire`]). The data keys are
 //! built from [`Topic`](crate::Topic) only ([`crate::topics`]); this module holds the rest.
@@ -106,6 +107,12 @@ impl RunId {
     /// `cosim/<run>/scenario` (queryable).
     pub fn scenario(&self) -> String {
         format!("{ROOT}/{}/scenario", self.0)
+    }
+
+    /// `cosim/<run>/cache/<node>` (queryable: [`CacheRequest`](crate::CacheRequest) →
+    /// [`CacheReply`](crate::CacheReply), the node's recent publications).
+    pub fn cache(&self, node: Node) -> String {
+        format!("{ROOT}/{}/cache/{node}", self.0)
     }
 
     /// `cosim/<run>/alive/<node>` (liveliness token).

@@ -241,6 +241,32 @@ pub struct ScenarioText {
 )]
 pub struct StopRequest {}
 
+// ---------------------------------------------------------------- sink → a node's cache (query)
+
+/// A sink's request to a node's publication cache (`cosim/<run>/cache/<node>`): the
+/// envelopes it published on one of its keys with these sequence numbers, exactly as they
+/// went out. How a recorder fills the gaps a partition or a full queue left.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct CacheRequest {
+    /// Key expression suffix after `cosim/<run>/` (e.g. `controller/command`).
+    pub key: String,
+    /// Sequence numbers wanted, ascending.
+    pub seqs: Vec<u64>,
+}
+
+/// A node's answer to a [`CacheRequest`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct CacheReply {
+    /// The process that answers (a restarted node is a new incarnation with a cache of its
+    /// own: what it holds is not its predecessor's).
+    pub incarnation: u64,
+    /// The payloads found (postcard envelopes as published), ascending by sequence number.
+    pub frames: Vec<Vec<u8>>,
+    /// The oldest sequence number the cache still holds on that key (`None`: it holds
+    /// nothing there): a wanted one below it is gone for good.
+    pub oldest: Option<u64>,
+}
+
 // ---------------------------------------------------------------- any node → everyone (last)
 
 /// How many messages a node published on one of its keys.

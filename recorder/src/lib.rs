@@ -16,7 +16,9 @@ pub mod scene;
 pub mod writer;
 
 pub use read::RecordedRun;
-pub use writer::{LiveSink, McapRecorder, RecordError, RunInfo, TopicStats, FAULTS_TOPIC};
+pub use writer::{
+    LiveSink, McapRecorder, RecordError, RunInfo, TopicStats, FAULTS_TOPIC, RECOVERED_METADATA,
+};
 
 /// The desired path of a scenario sampled every 5 m in NED, for the scene: the whole path
 /// when it has an end, else from 200 m behind s(0) to 1.2 × the distance the run can cover.

@@ -3,7 +3,8 @@
 
 use crate::mirror::{mirror_topic, topic_of_suffix};
 use crate::writer::{
-    TopicStats, RAW_MESSAGE_ENCODING, RUN_METADATA, SCENARIO_ATTACHMENT, STATS_METADATA,
+    TopicStats, RAW_MESSAGE_ENCODING, RECOVERED_METADATA, RUN_METADATA, SCENARIO_ATTACHMENT,
+    STATS_METADATA,
 };
 use protocol::{
     Command, Data, Done, EndOfRun, Envelope, Estimate, Event, Guidance, Measurement, Topic, Truth,
@@ -35,6 +36,9 @@ pub struct RecordedRun {
     pub counts: BTreeMap<String, u64>,
     /// The recorder's per-key counts (metadata record), if the file was finished.
     pub stats: BTreeMap<String, TopicStats>,
+    /// Per key, the sequence numbers recovered from the publisher's cache after they were
+    /// missed live (`10-19,50`), if any.
+    pub recovered: BTreeMap<String, String>,
     /// The run metadata record.
     pub run: BTreeMap<String, String>,
     /// The scenario attachment (TOML text).
@@ -124,6 +128,16 @@ impl RecordedRun {
                 }
                 other => run.take(&mut channels, other),
             }
+        }
+        if !run.recovered.is_empty() {
+            // Recovered messages were written after the fact (at their own log times, late in
+            // the file): put each sequence back in the order of steps, as it was published.
+            run.measurements.sort_by_key(|e| e.step);
+            run.truths.sort_by_key(|e| e.step);
+            run.estimates.sort_by_key(|e| e.step);
+            run.guidance.sort_by_key(|e| e.step);
+            run.commands.sort_by_key(|e| e.step);
+            run.node_events.sort_by_key(|e| e.step);
         }
         Ok(run)
     }
@@ -215,6 +229,7 @@ impl RecordedRun {
                 }
             }
             Record::Metadata(m) if m.name == RUN_METADATA => self.run = m.metadata,
+            Record::Metadata(m) if m.name == RECOVERED_METADATA => self.recovered = m.metadata,
             Record::Attachment { header, data, .. } if header.name == SCENARIO_ATTACHMENT => {
                 self.scenario_toml = Some(String::from_utf8_lossy(&data).into_owned());
             }

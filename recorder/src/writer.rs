@@ -21,6 +21,9 @@ pub const RAW_SCHEMA_ENCODING: &str = "x-rust-postcard";
 pub const RAW_MESSAGE_ENCODING: &str = "postcard";
 /// Name of the metadata record holding the per-topic counts.
 pub const STATS_METADATA: &str = "recorder_stats";
+/// Name of the metadata record listing, per key, the sequence numbers recovered from the
+/// sender's publication cache after the fact (`3-7,12`; keys with none are absent).
+pub const RECOVERED_METADATA: &str = "recovered";
 /// Name of the metadata record describing the run.
 pub const RUN_METADATA: &str = "run";
 /// Name of the scenario attachment.
@@ -46,6 +49,19 @@ pub struct TopicStats {
     /// Messages the sender published on this key, from its `Done` (None: it did not say).
     #[serde(default)]
     pub due: Option<u64>,
+    /// Messages that did not arrive live but were fetched afterwards from the sender's
+    /// publication cache (counted in `received` too, never as reordered).
+    #[serde(default)]
+    pub recovered: u64,
+    /// Missing ones that the sender's cache no longer held (or that its process, restarted,
+    /// never had): lost for good, still counted in `missing`.
+    #[serde(default)]
+    pub unrecoverable: u64,
+    /// The sequence numbers recovered, as ranges.
+    #[serde(skip)]
+    recovered_seqs: Vec<(u64, u64)>,
+    #[serde(skip)]
+    given_up: BTreeSet<u64>,
     /// Every sequence number below it has arrived.
     #[serde(skip)]
     contiguous: u64,
@@ -79,6 +95,67 @@ impl TopicStats {
         self.recount();
     }
 
+    /// Count a message with sequence number `seq` fetched from the sender's cache; `false`
+    /// (and nothing counted) if it is not missing.
+    pub fn see_recovered(&mut self, seq: u64) -> bool {
+        if seq < self.contiguous || self.ahead.contains(&seq) {
+            return false;
+        }
+        self.received += 1;
+        self.recovered += 1;
+        match self.recovered_seqs.last_mut() {
+            Some((_, end)) if *end == seq => *end += 1,
+            _ => self.recovered_seqs.push((seq, seq + 1)),
+        }
+        if self.given_up.remove(&seq) {
+            self.unrecoverable -= 1;
+        }
+        self.max_seen = Some(self.max_seen.map_or(seq, |m| m.max(seq)));
+        if seq == self.contiguous {
+            self.contiguous += 1;
+            while self.ahead.remove(&self.contiguous) {
+                self.contiguous += 1;
+            }
+        } else {
+            self.ahead.insert(seq);
+        }
+        self.recount();
+        true
+    }
+
+    /// The missing sequence numbers not given up on, ascending, at most `limit`.
+    pub fn gaps(&self, limit: usize) -> Vec<u64> {
+        (self.contiguous..self.expected())
+            .filter(|s| !self.ahead.contains(s) && !self.given_up.contains(s))
+            .take(limit)
+            .collect()
+    }
+
+    /// These missing ones cannot be fetched any more.
+    pub fn give_up(&mut self, seqs: &[u64]) {
+        for &s in seqs {
+            if s >= self.contiguous && !self.ahead.contains(&s) && self.given_up.insert(s) {
+                self.unrecoverable += 1;
+            }
+        }
+    }
+
+    /// The recovered sequence numbers as `a-b` ranges (inclusive), comma separated.
+    pub fn recovered_ranges(&self) -> String {
+        let r: Vec<String> = self
+            .recovered_seqs
+            .iter()
+            .map(|&(a, b)| {
+                if b == a + 1 {
+                    a.to_string()
+                } else {
+                    format!("{a}-{}", b - 1)
+                }
+            })
+            .collect();
+        r.join(",")
+    }
+
     /// The sender published `messages` on this key.
     pub fn set_due(&mut self, messages: u64) {
         self.due = Some(messages);
@@ -90,10 +167,14 @@ impl TopicStats {
         self.contiguous + self.ahead.len() as u64
     }
 
-    fn recount(&mut self) {
+    /// Messages due: the sender's tally, or as far as the sequence numbers seen reach.
+    fn expected(&self) -> u64 {
         let seen_span = self.max_seen.map_or(0, |m| m.saturating_add(1));
-        let expected = self.due.unwrap_or(0).max(seen_span);
-        self.missing = expected.saturating_sub(self.unique());
+        self.due.unwrap_or(0).max(seen_span)
+    }
+
+    fn recount(&mut self) {
+        self.missing = self.expected().saturating_sub(self.unique());
     }
 }
 
@@ -448,6 +529,43 @@ impl McapRecorder {
         payload: &[u8],
         received_wall_ns: u64,
     ) -> Result<(), RecordError> {
+        self.record_as(key, payload, received_wall_ns, false)
+            .map(|_| ())
+    }
+
+    /// Record a message of `key` fetched from its sender's publication cache after it was
+    /// missed live: written like a live one, with its original log and publish times (so it
+    /// sorts where it belongs), counted as recovered, listed in the `recovered` metadata, and
+    /// not drawn into the scene or the live view (they are past). `false`: it was not missing
+    /// (or not a protocol message) and nothing was written.
+    pub fn record_recovered(&mut self, key: &str, payload: &[u8]) -> Result<bool, RecordError> {
+        self.record_as(key, payload, protocol::wall_ns(), true)
+    }
+
+    /// The missing sequence numbers of every key, at most `limit` per key, with the key.
+    pub fn gaps(&self, limit: usize) -> Vec<(String, Vec<u64>)> {
+        self.stats
+            .iter()
+            .filter(|(_, st)| st.missing > 0)
+            .map(|(k, st)| (k.clone(), st.gaps(limit)))
+            .filter(|(_, g)| !g.is_empty())
+            .collect()
+    }
+
+    /// The missing `seqs` of `key` cannot be fetched any more.
+    pub fn give_up(&mut self, key: &str, seqs: &[u64]) {
+        if let Some(st) = self.stats.get_mut(key) {
+            st.give_up(seqs);
+        }
+    }
+
+    fn record_as(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        received_wall_ns: u64,
+        recovered: bool,
+    ) -> Result<bool, RecordError> {
         self.bytes_in += payload.len() as u64;
         let suffix = key.splitn(3, '/').nth(2).unwrap_or("");
         let Some(kind) = topic_of_suffix(suffix) else {
@@ -463,13 +581,24 @@ impl McapRecorder {
                     id
                 }
             };
+            if recovered {
+                return Ok(false);
+            }
             self.stats.entry(key.to_string()).or_default().received += 1;
-            return self.write_channel(id, ns(self.last_t), received_wall_ns, payload);
+            self.write_channel(id, ns(self.last_t), received_wall_ns, payload)?;
+            return Ok(true);
         };
         let raw_id = self.raw_channel(key, kind)?;
         match mirror::mirror(kind, payload) {
             Ok((data, d)) => {
-                self.stats.entry(key.to_string()).or_default().see(d.seq);
+                let st = self.stats.entry(key.to_string()).or_default();
+                if recovered {
+                    if !st.see_recovered(d.seq) {
+                        return Ok(false);
+                    }
+                } else {
+                    st.see(d.seq);
+                }
                 self.last_t = self.last_t.max(d.t);
                 self.last_step = self.last_step.max(d.step);
                 let (log_time, publish_time) = (ns(d.t), d.wall_ns);
@@ -485,6 +614,9 @@ impl McapRecorder {
                     .map_err(self.err())?;
                 let mirror_id = self.mirror_channel(kind)?;
                 self.write_channel(mirror_id, log_time, publish_time, &d.json)?;
+                if recovered {
+                    return Ok(true);
+                }
                 self.live_log(mirror_topic(kind), &d.json, log_time);
                 match &data {
                     Data::Truth(env) => self.scene(d.step, d.t, env)?,
@@ -492,6 +624,7 @@ impl McapRecorder {
                     _ => {}
                 }
             }
+            Err(_) if recovered => return Ok(false),
             Err(e) => {
                 let st = self.stats.entry(key.to_string()).or_default();
                 st.received += 1;
@@ -501,7 +634,7 @@ impl McapRecorder {
                 self.note_event(EventKind::DecodeError, "recorder", &format!("{key}: {e}"))?;
             }
         }
-        Ok(())
+        Ok(true)
     }
 
     fn scene(
@@ -612,6 +745,18 @@ impl McapRecorder {
             .write_metadata(&mcap::records::Metadata {
                 name: STATS_METADATA.to_string(),
                 metadata: meta,
+            })
+            .map_err(self.err())?;
+        let recovered: BTreeMap<String, String> = self
+            .stats
+            .iter()
+            .filter(|(_, st)| st.recovered > 0)
+            .map(|(k, st)| (k.clone(), st.recovered_ranges()))
+            .collect();
+        self.writer
+            .write_metadata(&mcap::records::Metadata {
+                name: RECOVERED_METADATA.to_string(),
+                metadata: recovered,
             })
             .map_err(self.err())?;
         self.writer.finish().map_err(self.err())?;

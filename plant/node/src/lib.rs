@@ -606,7 +606,7 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
 #[cfg(test)]
 mod tests {
     use super::*;
-    use bus::{Arrival, Deliver, Frame, MemoryNetwork, Transport, TransportError};
+    use bus::{Arrival, Deliver, Frame, Intercept, MemoryNetwork, Transport, TransportError};
     use protocol::{Current, Event, InitialState, PlantConfig, RunId, VesselParams};
     use std::sync::{mpsc, Arc};
     use std::thread::JoinHandle;
@@ -729,50 +729,20 @@ mod tests {
         run(bus, plant(), &options(required, 100))
     }
 
-    /// A transport whose publications on one key fail (an end of run that cannot go out).
-    struct FailOn {
-        inner: Box<dyn Transport>,
-        suffix: &'static str,
-    }
-
-    impl Transport for FailOn {
-        fn put(&mut self, frame: Frame) -> Result<(), TransportError> {
-            if frame.key.ends_with(self.suffix) {
-                return Err(TransportError {
-                    transport: "test",
-                    what: format!("publish on {}", frame.key),
-                    reason: "link down".into(),
-                });
-            }
-            self.inner.put(frame)
-        }
-        fn advertise(&mut self, key: &str) -> Result<(), TransportError> {
-            self.inner.advertise(key)
-        }
-        fn subscribe(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError> {
-            self.inner.subscribe(keyexpr, deliver)
-        }
-        fn declare_token(&mut self, key: &str) -> Result<(), TransportError> {
-            self.inner.declare_token(key)
-        }
-        fn undeclare_token(&mut self, key: &str) -> Result<(), TransportError> {
-            self.inner.undeclare_token(key)
-        }
-        fn watch_tokens(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError> {
-            self.inner.watch_tokens(keyexpr, deliver)
-        }
-        fn serve(&mut self, key: &str, reply: Vec<u8>) -> Result<(), TransportError> {
-            self.inner.serve(key, reply)
-        }
-        fn query(
-            &mut self,
-            key: &str,
-            timeout: Duration,
-        ) -> Result<Option<Vec<u8>>, TransportError> {
-            self.inner.query(key, timeout)
-        }
-        fn close(&mut self) {
-            self.inner.close()
+    /// A transport whose publications on `suffix` fail (an end of run that cannot go out).
+    fn fail_on(inner: Box<dyn Transport>, suffix: &'static str) -> Intercept {
+        Intercept {
+            inner,
+            on_put: Box::new(move |frame: Frame| {
+                if frame.key.ends_with(suffix) {
+                    return Err(TransportError {
+                        transport: "test",
+                        what: format!("publish on {}", frame.key),
+                        reason: "link down".into(),
+                    });
+                }
+                Ok(Some(frame))
+            }),
         }
     }
 
@@ -781,10 +751,7 @@ mod tests {
         let net = MemoryNetwork::new();
         let run = RunId::new("noend").unwrap();
         let ctrl = fake_controller(&net, &run, 1, false);
-        let transport = FailOn {
-            inner: Box::new(net.transport()),
-            suffix: "plant/end",
-        };
+        let transport = fail_on(Box::new(net.transport()), "plant/end");
         let mut bus = Bus::new(Box::new(transport), run.clone(), Node::Plant);
         subscribe(&mut bus).unwrap();
         let err = run_plant(bus, &[Node::Plant, Node::Controller]).unwrap_err();

@@ -7,11 +7,21 @@
 //! (a node that left without one is waited for [`PlantWatch::GRACE`]), at most
 //! [`DRAIN_TIMEOUT`]. Only then does it leave, so the nodes, which wait for it, never close
 //! before their last messages are in, and the counts know what each node published.
+//!
+//! # Repair
+//!
+//! Publishers drop a copy towards a destination whose queue stayed full, and a transport
+//! closed by its lease drops what it held (a partition). Every [`REPAIR_EVERY`] while
+//! recording, and once more when every `Done` is in, the recorder asks each live publisher's
+//! cache ([`bus::cache`], [`bus::cache::CACHE_DEPTH`] messages per key) for the sequence
+//! numbers it is missing and writes what comes back as recovered
+//! ([`McapRecorder::record_recovered`]). What the cache no longer holds, or what a publisher
+//! that restarted since never had, is given up on and stays counted as missing.
 
 pub mod live;
 
 use bus::{Bus, BusError, Incoming, PlantWatch};
-use protocol::{EventKind, Node, Topic};
+use protocol::{CacheRequest, EventKind, Node, Topic};
 use recorder::{LiveSink, McapRecorder, RecordError, RunInfo, TopicStats};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
@@ -25,6 +35,13 @@ pub const DRAIN_TIMEOUT: Duration = Duration::from_secs(10);
 /// How long the recorder's own thread waits for liveliness news before it looks at the
 /// recording (flush, end of run, silence) again.
 pub const POLL: Duration = Duration::from_millis(20);
+
+/// How often the recorder looks for gaps to fill from the publishers' caches while recording.
+pub const REPAIR_EVERY: Duration = Duration::from_secs(1);
+/// One cache query asks for at most this many sequence numbers.
+pub const REPAIR_BATCH: usize = 1000;
+/// How long one cache query waits for its answer.
+pub const REPAIR_TIMEOUT: Duration = Duration::from_millis(500);
 
 /// What the recorder needs.
 pub struct Options {
@@ -87,6 +104,8 @@ pub enum RecorderError {
 #[derive(Debug)]
 pub struct Recorded {
     pub stats: BTreeMap<String, TopicStats>,
+    /// Messages fetched from the publishers' caches after they were missed live.
+    pub recovered: u64,
     /// Nodes that did not send their `Done` before the recorder left.
     pub without_done: Vec<Node>,
     /// It stopped on a signal.
@@ -112,6 +131,74 @@ pub enum Phase {
     Recording,
     /// After it: waiting for every node's `Done`.
     Draining { since: Instant },
+}
+
+/// The recorder's side of the repair: which process of each node it first heard.
+#[derive(Default)]
+struct Repair {
+    /// The incarnation of each node first seen: a cache of another one (a restarted
+    /// process) does not hold the missing messages, whatever its sequence numbers say.
+    first: BTreeMap<Node, u64>,
+    last: Option<Instant>,
+    recovered: u64,
+}
+
+impl Repair {
+    /// Ask every live publisher with gaps for them (at most [`REPAIR_BATCH`] per key); the
+    /// number of messages recovered.
+    fn run(&mut self, bus: &mut Bus, shared: &Mutex<Shared>) -> Result<u64, RecorderError> {
+        self.last = Some(Instant::now());
+        for node in Node::ALL {
+            if let Some(id) = bus.incarnation_of(node).and_then(|i| i.parse().ok()) {
+                self.first.entry(node).or_insert(id);
+            }
+        }
+        let run = bus.run_id().clone();
+        let gaps = match lock(shared).rec.as_ref() {
+            Some(rec) => rec.gaps(REPAIR_BATCH),
+            None => return Ok(0),
+        };
+        let mut got = 0;
+        for (key, seqs) in gaps {
+            let Some((_, node)) = Topic::parse(&run, &key) else {
+                continue;
+            };
+            if node == bus.node() || !bus.is_alive(node) {
+                continue;
+            }
+            let req = CacheRequest {
+                key: key.strip_prefix(&run.prefix()).unwrap_or(&key).to_string(),
+                seqs,
+            };
+            // Not answered (yet), or the query failed: asked again next time.
+            let Some(reply) = bus.query_cache(node, &req, REPAIR_TIMEOUT).ok().flatten() else {
+                continue;
+            };
+            let mut g = lock(shared);
+            let Some(rec) = g.rec.as_mut() else {
+                break;
+            };
+            let mut found = BTreeSet::new();
+            if self.first.get(&node) == Some(&reply.incarnation) {
+                for frame in &reply.frames {
+                    if rec.record_recovered(&key, frame)? {
+                        got += 1;
+                    }
+                    if let Ok(h) = protocol::decode_header(frame) {
+                        found.insert(h.seq);
+                    }
+                }
+            }
+            let gone: Vec<u64> = req.seqs.into_iter().filter(|s| !found.contains(s)).collect();
+            rec.give_up(&key, &gone);
+        }
+        self.recovered += got;
+        Ok(got)
+    }
+
+    fn due(&self) -> bool {
+        self.last.is_none_or(|t| t.elapsed() >= REPAIR_EVERY)
+    }
 }
 
 /// Subscribe to liveliness (the data subscription is made by [`run`], with the file open).
@@ -154,6 +241,7 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
     bus.declare_alive()?;
 
     let mut phase = Phase::Recording;
+    let mut repair = Repair::default();
     let mut outcome: Result<(), RecorderError> = Ok(());
     let mut stopped = false;
     let without_done = loop {
@@ -200,11 +288,24 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
                 }
                 Phase::Draining { since } => {
                     if bus.dones_due(&g.done_from).is_empty() || since.elapsed() > DRAIN_TIMEOUT {
-                        break bus.without_done(&g.done_from);
+                        // Last, while the nodes still wait for this one: fill what is missing.
+                        drop(g);
+                        while let Ok(n) = repair.run(&mut bus, &shared) {
+                            if n == 0 {
+                                break;
+                            }
+                        }
+                        break bus.without_done(&lock(&shared).done_from);
                     }
                     phase
                 }
             };
+        }
+        if repair.due() {
+            if let Err(e) = repair.run(&mut bus, &shared) {
+                outcome = Err(e);
+                break Vec::new();
+            }
         }
         // Everything queued, before the next decision: the nodes seen must be up to date
         // when the end of run is.
@@ -258,6 +359,7 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
     };
     outcome.map(|()| Recorded {
         stats,
+        recovered: repair.recovered,
         without_done,
         stopped,
     })
@@ -266,7 +368,7 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
 #[cfg(test)]
 mod tests {
     use super::*;
-    use bus::MemoryNetwork;
+    use bus::{Frame, Intercept, MemoryNetwork};
     use protocol::{Command, EndOfRun, EndReason, Measurement, RunId};
 
     fn scenario() -> scenario::Scenario {
@@ -275,6 +377,84 @@ mod tests {
             "/../../scenarios/paper-line.toml"
         );
         scenario::Scenario::from_file(std::path::Path::new(path)).unwrap()
+    }
+
+    fn options(run_id: &RunId, s: &scenario::Scenario, out: &std::path::Path) -> Options {
+        Options {
+            out: out.to_path_buf(),
+            info: RunInfo {
+                run_id: run_id.to_string(),
+                scenario: s.clone(),
+                scenario_text: String::new(),
+                scenario_origin: "paper-line.toml".into(),
+            },
+            polyline: recorder::path_polyline(s).unwrap(),
+            live: None,
+            quiet_limit: Duration::from_secs(10),
+            plant_grace: PlantWatch::GRACE,
+        }
+    }
+
+    /// Messages lost on the wire towards the recorder (a full queue, a link closed by its
+    /// lease) are fetched from the publisher's cache: the file holds every one, at its
+    /// original times, the counts say 0 missing and how many were recovered, and the
+    /// `recovered` metadata names them.
+    #[test]
+    fn messages_lost_on_the_wire_are_recovered_from_the_publishers_cache() {
+        let net = MemoryNetwork::new();
+        let run_id = RunId::new("rec-repair").unwrap();
+        let out = std::env::temp_dir().join(format!("rec-repair-{}.mcap", std::process::id()));
+        let s = scenario();
+        let mut bus = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Recorder);
+        subscribe(&mut bus).unwrap();
+        let opts = options(&run_id, &s, &out);
+        let node = std::thread::spawn(move || run(bus, opts, Arc::new(AtomicBool::new(false))));
+        // The plant's measurements 10..20 and 50, and its last one (99), never arrive.
+        let lost = |seq: u64| (10..20).contains(&seq) || seq == 50 || seq == 99;
+        let wire = Intercept {
+            inner: Box::new(net.transport()),
+            on_put: Box::new(move |f: Frame| {
+                let seq = f.header().map(|h| h.seq).unwrap_or(0);
+                Ok((!(f.key.ends_with("plant/measurement") && lost(seq))).then_some(f))
+            }),
+        };
+        let mut plant = Bus::new(Box::new(wire), run_id.clone(), Node::Plant);
+        // It watches the run, as every node does: its end waits for the recorder to leave.
+        plant.watch_liveliness().unwrap();
+        plant.declare_alive().unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        for k in 0..100u64 {
+            let m = Measurement {
+                x: k as f64,
+                ..Measurement::default()
+            };
+            plant.publish(k, k as f64 * s.h, &m).unwrap();
+        }
+        let end = EndOfRun {
+            steps: 100,
+            deadline_misses: 0,
+            reason: EndReason::Completed,
+        };
+        plant.publish(100, 100.0 * s.h, &end).unwrap();
+        let finished = std::thread::spawn(move || plant.finish(100, 100.0 * s.h, Bus::SINK_LINGER));
+        let recorded = node.join().unwrap().unwrap();
+        assert!(finished.join().unwrap().unwrap().is_empty(), "the recorder left");
+        assert_eq!(recorded.recovered, 12);
+        let file = recorder::RecordedRun::open(&out).unwrap();
+        let _ = std::fs::remove_file(&out);
+        let st = &file.stats["cosim/rec-repair/plant/measurement"];
+        assert_eq!(
+            (st.received, st.due, st.missing, st.recovered, st.reordered),
+            (100, Some(100), 0, 12, 0)
+        );
+        // Every measurement once, each with its own step and x, in the order of steps.
+        let got: Vec<(u64, f64)> = file.measurements.iter().map(|m| (m.step, m.body.x)).collect();
+        let want: Vec<(u64, f64)> = (0..100).map(|k| (k, k as f64)).collect();
+        assert_eq!(got, want);
+        assert_eq!(
+            file.recovered.get("cosim/rec-repair/plant/measurement").map(String::as_str),
+            Some("10-19,50,99")
+        );
     }
 
     /// A node's last messages that come long after the end of run are still recorded: the

@@ -74,10 +74,11 @@ fn run(args: Args) -> Result<ExitCode> {
         });
     let without: Vec<&str> = recorded.without_done.iter().map(|n| n.name()).collect();
     eprintln!(
-        "recorder: {} messages on {} key expressions into {} ({missing} missing, {dups} duplicates){}{}",
+        "recorder: {} messages on {} key expressions into {} ({missing} missing, {dups} duplicates, {} recovered from the publishers' caches){}{}",
         received,
         stats.len(),
         args.out.display(),
+        recorded.recovered,
         if without.is_empty() { String::new() } else { format!("; no final tally from {}", without.join(", ")) },
         peak_rss_kib.map(|k| format!("; peak RSS {:.1} MiB", k as f64 / 1024.0)).unwrap_or_default()
     );

@@ -1,0 +1,115 @@
+//! A node's publication cache: the last [`CACHE_DEPTH`] envelopes it published on each key,
+//! exactly as they went out, served on `cosim/<run>/cache/<node>` ([`protocol::CacheRequest`]
+//! → [`protocol::CacheReply`]).
+//!
+//! Publishers use `CongestionControl::Drop` (see the `zenoh_transport` module): a copy towards
+//! a destination whose queue stayed full is dropped, and a transport closed by its lease drops
+//! what it still held. What the loop lost it rides out (the plant holds, the observer
+//! predicts); what a recorder lost it asks for here, by sequence number, once the link is up
+//! again, so that a recording is complete after a partition heals.
+
+use protocol::{CacheReply, CacheRequest, Topic};
+use std::collections::{BTreeMap, VecDeque};
+
+/// Envelopes kept per key: 6 000, i.e. 300 s of run at the paper's h = 0.05 s (one message
+/// per key per step). Older ones are gone: a gap older than that stays missing, and the
+/// recorder's counts say so.
+pub const CACHE_DEPTH: usize = 6000;
+
+/// The last `depth` envelopes published per topic.
+#[derive(Debug)]
+pub struct PublicationCache {
+    depth: usize,
+    keys: BTreeMap<Topic, VecDeque<(u64, Vec<u8>)>>,
+}
+
+impl PublicationCache {
+    pub fn new(depth: usize) -> PublicationCache {
+        PublicationCache {
+            depth: depth.max(1),
+            keys: BTreeMap::new(),
+        }
+    }
+
+    /// Keep the envelope `payload` published with sequence number `seq` on `topic`
+    /// (sequence numbers of a topic ascend by one).
+    pub fn keep(&mut self, topic: Topic, seq: u64, payload: &[u8]) {
+        let q = self.keys.entry(topic).or_default();
+        if q.len() == self.depth {
+            // Reuse the evicted buffer: no allocation once the cache is full.
+            if let Some((_, mut buf)) = q.pop_front() {
+                buf.clear();
+                buf.extend_from_slice(payload);
+                q.push_back((seq, buf));
+                return;
+            }
+        }
+        q.push_back((seq, payload.to_vec()));
+    }
+
+    /// The answer to `req` from the process `incarnation`.
+    pub fn answer(&self, req: &CacheRequest, incarnation: u64) -> CacheReply {
+        let q = Topic::parse_suffix(&req.key).and_then(|(t, _)| self.keys.get(&t));
+        let Some(q) = q else {
+            return CacheReply {
+                incarnation,
+                frames: Vec::new(),
+                oldest: None,
+            };
+        };
+        let oldest = q.front().map(|(s, _)| *s);
+        let frames = req
+            .seqs
+            .iter()
+            .filter_map(|&seq| {
+                let first = oldest?;
+                // Consecutive sequence numbers: the entry's index is its distance to the oldest.
+                let (s, p) = q.get(usize::try_from(seq.checked_sub(first)?).ok()?)?;
+                (*s == seq).then(|| p.clone())
+            })
+            .collect();
+        CacheReply {
+            incarnation,
+            frames,
+            oldest,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn req(seqs: &[u64]) -> CacheRequest {
+        CacheRequest {
+            key: "controller/command".into(),
+            seqs: seqs.to_vec(),
+        }
+    }
+
+    #[test]
+    fn answers_what_it_holds_and_says_what_is_gone() {
+        let mut c = PublicationCache::new(3);
+        for seq in 0..5u64 {
+            c.keep(Topic::Command, seq, &[seq as u8; 4]);
+        }
+        let r = c.answer(&req(&[0, 1, 2, 4, 9]), 7);
+        assert_eq!(r.incarnation, 7);
+        assert_eq!(r.oldest, Some(2), "depth 3 keeps 2, 3, 4");
+        assert_eq!(r.frames, vec![vec![2u8; 4], vec![4u8; 4]]);
+        let other = CacheRequest {
+            key: "plant/measurement".into(),
+            seqs: vec![0],
+        };
+        let r = c.answer(&other, 7);
+        assert_eq!((r.frames.len(), r.oldest), (0, None));
+        let r = c.answer(
+            &CacheRequest {
+                key: "no/such/key".into(),
+                seqs: vec![0],
+            },
+            7,
+        );
+        assert_eq!((r.frames.len(), r.oldest), (0, None));
+    }
+}
