@@ -37,7 +37,9 @@ mod zenoh_transport;
 pub use faults::{FaultHandle, FaultLayer};
 pub use memory::{keyexpr_matches, MemoryNetwork, MemoryTransport};
 pub use node::{NodeArgs, StartError};
-pub use session::{ZenohArgs, QUEUE_BATCHES, WAIT_BEFORE_CLOSE_US, WAIT_BEFORE_DROP_US};
+pub use session::{
+    ZenohArgs, QUEUE_BATCHES, SECURE_LINK, WAIT_BEFORE_CLOSE_US, WAIT_BEFORE_DROP_US,
+};
 pub use signals::stop_flag;
 pub use transport::{
     Arrival, Deliver, Frame, Intercept, OnPut, Responder, Transport, TransportError,
@@ -270,6 +272,15 @@ pub fn free_loopback_port() -> std::io::Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?
         .local_addr()?
         .port())
+}
+
+/// A free port on 127.0.0.1 for the link protocol `proto`: UDP for `quic`, else TCP.
+pub fn free_loopback_port_for(proto: &str) -> std::io::Result<u16> {
+    if proto == "quic" {
+        Ok(std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
+    } else {
+        free_loopback_port()
+    }
 }
 
 /// A node's connection to a run.

@@ -28,7 +28,8 @@ pub struct ZenohArgs {
     #[arg(long, value_name = "peer|client")]
     pub mode: Option<String>,
     /// Mutual TLS on every link: a folder with `ca.pem` and this node's `<name>.pem` and
-    /// `<name>.key` (make them with `cosim certs DIR`). Endpoints must then be `tls/…`.
+    /// `<name>.key` (make them with `cosim certs DIR`). Endpoints must then be `quic/…`
+    /// (TLS 1.3 inside QUIC; zenoh's `tls/` link is refused, see [`SECURE_LINK`]).
     #[arg(long, value_name = "DIR")]
     pub tls_certs: Option<PathBuf>,
     /// Whose certificate in --tls-certs this process presents (default: its node name).
@@ -46,6 +47,17 @@ pub struct ZenohArgs {
     #[arg(long)]
     pub low_latency: bool,
 }
+
+/// The link protocol of mutual TLS: QUIC (TLS 1.3 inside QUIC, over UDP), with the same
+/// certificates and the same access control by certificate common name.
+///
+/// Not zenoh's `tls/` link: in zenoh 1.10.2 `zenoh-link-tls` shares one `TlsStream` between
+/// concurrent reads and writes through an `UnsafeCell` (`unsafe impl Sync`), which rustls
+/// does not support (zenoh issue 2557, open). It crashed a node of ours at start-up
+/// (`memory allocation of 140058413800528 bytes failed` in `rustls::error::Error::clone`
+/// from `LinkUnicastTls::write_all`). The QUIC link gives quinn its own send and receive
+/// streams; zenoh's TLS link is not even built into our binaries.
+pub const SECURE_LINK: &str = "quic";
 
 /// Batches of the `Data` priority's queue towards each destination (zenoh's default is 2, its
 /// maximum 16): with `express` every message is a batch, so this is how many messages may wait
@@ -183,7 +195,7 @@ impl ZenohArgs {
     /// certificates).
     fn default_listen(&self) -> String {
         let proto = if self.tls_certs.is_some() {
-            "tls"
+            SECURE_LINK
         } else {
             self.connect
                 .first()
@@ -324,8 +336,8 @@ impl ZenohArgs {
             .is_some_and(|j| is_set("listen/endpoints", &j))
     }
 
-    /// Mutual TLS with the certificates in `dir`: every endpoint must be `tls/…`, and only
-    /// TLS links are accepted.
+    /// Mutual TLS with the certificates in `dir`: every endpoint must be `quic/…`, and only
+    /// QUIC links are accepted ([`SECURE_LINK`]).
     fn set_certificates(
         &self,
         config: &mut zenoh::Config,
@@ -333,9 +345,14 @@ impl ZenohArgs {
         id: &str,
     ) -> Result<(), BusError> {
         for e in self.connect.iter().chain(&self.listen) {
-            if !e.starts_with("tls/") {
+            if e.starts_with("tls/") {
                 return Err(config_error(format!(
-                    "endpoint {e}: with --tls-certs every endpoint is tls/<host>:<port>"
+                    "endpoint {e}: zenoh's tls/ link is unsound (zenoh issue 2557: one rustls stream shared by concurrent reads and writes; it can crash a node): with --tls-certs use {SECURE_LINK}/<host>:<port>, the same certificates over QUIC (UDP)"
+                )));
+            }
+            if !e.starts_with(&format!("{SECURE_LINK}/")) {
+                return Err(config_error(format!(
+                    "endpoint {e}: with --tls-certs every endpoint is {SECURE_LINK}/<host>:<port>"
                 )));
             }
         }
@@ -354,7 +371,7 @@ impl ZenohArgs {
         }
         for (key, value) in [
             ("transport/link/tls/enable_mtls", "true"),
-            ("transport/link/protocols", "[\"tls\"]"),
+            ("transport/link/protocols", "[\"quic\"]"),
         ] {
             config
                 .insert_json5(key, value)
@@ -512,7 +529,19 @@ mod tests {
             ..ZenohArgs::default()
         };
         assert!(err(tcp_with_tls)
-            .contains("endpoint tcp/127.0.0.1:7447: with --tls-certs every endpoint is tls/"));
+            .contains("endpoint tcp/127.0.0.1:7447: with --tls-certs every endpoint is quic/"));
+        // zenoh's TLS link is refused, naming why and the fix.
+        let unsound = ZenohArgs {
+            tls_certs: Some(dir.clone()),
+            connect: vec!["tls/127.0.0.1:7447".into()],
+            ..ZenohArgs::default()
+        };
+        let e = err(unsound);
+        assert!(
+            e.contains("endpoint tls/127.0.0.1:7447: zenoh's tls/ link is unsound (zenoh issue 2557")
+                && e.contains("use quic/<host>:<port>"),
+            "{e}"
+        );
         let missing = ZenohArgs {
             tls_certs: Some(dir.clone()),
             ..ZenohArgs::default()
@@ -527,7 +556,7 @@ mod tests {
     }
 
     #[test]
-    fn certificates_set_mutual_tls_and_tls_only() {
+    fn certificates_set_mutual_tls_over_quic_only() {
         let dir = std::env::temp_dir().join(format!("cosim-tls-ok-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         for f in ["ca.pem", "observer.pem", "observer.key"] {
@@ -535,7 +564,7 @@ mod tests {
         }
         let args = ZenohArgs {
             tls_certs: Some(dir.clone()),
-            connect: vec!["tls/10.77.0.1:7447".into()],
+            connect: vec!["quic/10.77.0.1:7447".into()],
             ..ZenohArgs::default()
         };
         let c = args.config("observer").unwrap();
@@ -549,7 +578,7 @@ mod tests {
             .ends_with("observer.pem\""));
         assert_eq!(
             c.get_json("listen/endpoints").unwrap(),
-            r#"["tls/0.0.0.0:0"]"#
+            r#"["quic/0.0.0.0:0"]"#
         );
         let _ = std::fs::remove_dir_all(&dir);
     }

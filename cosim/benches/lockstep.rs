@@ -185,7 +185,7 @@ fn main() -> Result<()> {
         "| slow-down by the recorder | {:+.1} % (target ≤ 10 %) |",
         100.0 * (steps_per_s / rsteps_per_s - 1.0)
     );
-    // Every link over mutual TLS (certificates made here) against plain TCP, alternating.
+    // Every link over mutual TLS in QUIC (certificates made here) against plain TCP, alternating.
     let pki = std::env::temp_dir().join(format!("cosim-bench-pki-{}", std::process::id()));
     let names: Vec<String> = ["plant", "observer", "controller", "trace"]
         .iter()
@@ -206,8 +206,8 @@ fn main() -> Result<()> {
     let (ssteps, sstepping, _) = median(&mut tls_runs);
     let (tcp_rate, tls_rate) = (tsteps as f64 / tstepping, ssteps as f64 / sstepping);
     println!("| lockstep paper circle over plain TCP (median of 3, alternating with TLS) | {tcp_rate:.0} steps/s |");
-    println!("| lockstep paper circle over mutual TLS (median of 3) | {tls_rate:.0} steps/s |");
-    println!("| ratio TLS / TCP | {:.3} |", tls_rate / tcp_rate);
+    println!("| lockstep paper circle over mutual TLS in QUIC (median of 3) | {tls_rate:.0} steps/s |");
+    println!("| ratio TLS (QUIC) / TCP | {:.3} |", tls_rate / tcp_rate);
     let (msteps, mwall) = in_memory()?;
     println!(
         "| lockstep paper circle, node loops on threads over the in-memory transport | {:.0} steps/s ({msteps} steps in {mwall:.2} s) |",

@@ -447,7 +447,14 @@ pub fn collect(
     run.bus.close();
     let statuses = run.children.statuses();
     if let Some(f) = failure {
-        return Err(RunFailed(format!("{f} ({})", status_report(&statuses))).into());
+        // What the failed nodes said last (a recorder's full disk, …).
+        let words: String = run
+            .sink
+            .last_words
+            .values()
+            .map(|w| format!("; {w}"))
+            .collect();
+        return Err(RunFailed(format!("{f} ({}){words}", status_report(&statuses))).into());
     }
     let sink = run.sink;
     let interrupted = run.stop_sent

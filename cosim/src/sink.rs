@@ -20,6 +20,9 @@ pub struct TraceSink {
     /// The true current of the newest truth seen (a varying current's end value).
     pub final_current: Option<(f64, f64)>,
     pub events: BTreeMap<EventKind, u64>,
+    /// A failing node's last words: a `degraded` event whose detail starts with its own name
+    /// (`recorder: disk full writing …`), published just before it exits.
+    pub last_words: BTreeMap<Node, String>,
     /// The newest measurement's step.
     pub last_measurement: Option<u64>,
     pub end: Option<EndOfRun>,
@@ -59,6 +62,7 @@ impl TraceSink {
             plant_saturated_steps: 0,
             final_current: None,
             events: BTreeMap::new(),
+            last_words: BTreeMap::new(),
             last_measurement: None,
             end: None,
             done_from: BTreeSet::new(),
@@ -98,7 +102,14 @@ impl TraceSink {
                 self.end = Some(e.body);
                 self.end_received_at = Some(Instant::now());
             }
-            Data::Event(e) => *self.events.entry(e.body.kind).or_insert(0) += 1,
+            Data::Event(e) => {
+                *self.events.entry(e.body.kind).or_insert(0) += 1;
+                if e.body.kind == EventKind::Degraded
+                    && e.body.detail.starts_with(&format!("{from}: "))
+                {
+                    self.last_words.insert(from, e.body.detail);
+                }
+            }
             Data::Done(e) => {
                 self.done_from.insert(from);
                 for kc in e.body.published {

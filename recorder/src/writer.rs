@@ -209,6 +209,31 @@ pub enum RecordError {
         path: PathBuf,
         source: mcap::McapError,
     },
+    #[error("disk full writing {path} (ENOSPC) at t = {t:.2} s: the file is readable up to its last complete chunk (chunks are flushed every 2 s); free space, or record elsewhere with --out")]
+    DiskFull { path: PathBuf, t: f64 },
+}
+
+impl RecordError {
+    /// The disk (or the file system's quota) is full.
+    pub fn is_disk_full(&self) -> bool {
+        matches!(self, RecordError::DiskFull { .. })
+    }
+}
+
+/// An MCAP error while writing `path` at simulation time `t`: a full disk named as such.
+fn mcap_error(path: &Path, t: f64, source: mcap::McapError) -> RecordError {
+    if let mcap::McapError::Io(e) = &source {
+        if e.raw_os_error() == Some(28) || e.kind() == std::io::ErrorKind::StorageFull {
+            return RecordError::DiskFull {
+                path: path.to_path_buf(),
+                t,
+            };
+        }
+    }
+    RecordError::Mcap {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// What the run was, for the metadata record.
@@ -274,10 +299,7 @@ impl McapRecorder {
             path: path.to_path_buf(),
             source,
         })?;
-        let mcap_err = |source| RecordError::Mcap {
-            path: path.to_path_buf(),
-            source,
-        };
+        let mcap_err = |source| mcap_error(path, 0.0, source);
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(1 << 20))
@@ -427,10 +449,7 @@ impl McapRecorder {
     }
 
     fn err(&self) -> impl Fn(mcap::McapError) -> RecordError + '_ {
-        move |source| RecordError::Mcap {
-            path: self.path.clone(),
-            source,
-        }
+        move |source| mcap_error(&self.path, self.last_t, source)
     }
 
     fn live_log(&self, topic: &str, bytes: &[u8], log_time: u64) {
@@ -455,10 +474,15 @@ impl McapRecorder {
         };
         *seq = seq.wrapping_add(1);
         self.messages += 1;
-        let path = self.path.clone();
+        let (path, t) = (self.path.clone(), self.last_t);
         self.writer
             .write_to_known_channel(&header, data)
-            .map_err(|source| RecordError::Mcap { path, source })
+            .map_err(|source| mcap_error(&path, t, source))
+    }
+
+    /// The newest step and time recorded.
+    pub fn position(&self) -> (u64, f64) {
+        (self.last_step, self.last_t)
     }
 
     fn raw_channel(&mut self, key: &str, kind: Topic) -> Result<u16, RecordError> {

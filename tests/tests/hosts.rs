@@ -239,7 +239,7 @@ fn tls_run(dir: &Scratch, scenario: &Path, run: &str, port: u16, certs: &Path, c
     c.arg("run")
         .arg(scenario)
         .args(["--run-id", run, "--quiet", "--no-record", "--listen"])
-        .arg(format!("tls/127.0.0.1:{port}"))
+        .arg(format!("quic/127.0.0.1:{port}"))
         .arg("--tls-certs")
         .arg(certs)
         .args(["--zenoh-config", &config(cfg), "--trace"])
@@ -250,7 +250,7 @@ fn tls_run(dir: &Scratch, scenario: &Path, run: &str, port: u16, certs: &Path, c
 fn intruder(run: &str, port: u16, certs: &Path, extra: &[&str]) -> Command {
     let mut c = Command::new(bin("intruder"));
     c.args(["--run-id", run, "--connect"])
-        .arg(format!("tls/127.0.0.1:{port}"))
+        .arg(format!("quic/127.0.0.1:{port}"))
         .arg("--tls-certs")
         .arg(certs)
         .args(extra);
@@ -280,13 +280,24 @@ fn forge_commands(run: &str, port: u16, pki: &Path) -> std::process::Output {
     )
 }
 
-/// A launcher's TLS endpoint accepts connections.
+/// A launcher's QUIC endpoint is bound: its UDP port is in /proc/net/udp (QUIC has no
+/// listening TCP socket to connect to).
 fn wait_for_launcher(port: u16) {
-    drop(wait_for_port(
-        port,
-        Duration::from_secs(20),
-        "the launcher's TLS endpoint",
-    ));
+    let bound = format!("0100007F:{port:04X}");
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    while std::time::Instant::now() < deadline {
+        let table = std::fs::read_to_string("/proc/net/udp").unwrap_or_default();
+        if table.lines().any(|l| l.split_whitespace().nth(1) == Some(bound.as_str())) {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    panic!("the launcher's QUIC endpoint 127.0.0.1:{port}/udp was not bound within 20 s");
+}
+
+/// A free UDP port on loopback (QUIC's).
+fn free_udp_port() -> u16 {
+    bus::free_loopback_port_for("quic").expect("a free UDP port on loopback")
 }
 
 fn certs(dir: &Path, nodes: &str) {
@@ -319,7 +330,7 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
 
     // With access control.
     let run = run_id("mtls");
-    let port = free_port();
+    let port = free_udp_port();
     let mut launcher = tls_run(&dir, &short, &run, port, &pki, "mtls-acl.json5");
     wait_for_launcher(port);
     // Our CA, client mode: gets in (opens, puts nothing, leaves).
@@ -351,7 +362,7 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
     assert_eq!(refused.status.code(), Some(2), "foreign CA");
     let why = String::from_utf8_lossy(&refused.stderr);
     assert!(
-        why.contains(&format!("nothing answered at tls/127.0.0.1:{port}"))
+        why.contains(&format!("nothing answered at quic/127.0.0.1:{port}"))
             && why.contains("same CA"),
         "{why}"
     );
@@ -370,7 +381,7 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
 
     // The same attack without access rules (mutual TLS only) changes the run.
     let run = run_id("mtls-open");
-    let port = free_port();
+    let port = free_udp_port();
     let mut launcher = tls_run(&dir, &short, &run, port, &pki, "peer.json5");
     wait_for_launcher(port);
     let attack = forge_commands(&run, port, &pki);

@@ -665,3 +665,60 @@ fn sigterm_finishes_the_recording() {
     );
     assert_eq!(run.measurements.len() as u64, measurements.received);
 }
+
+/// The recorder's disk fills up (ENOSPC) in the middle of a lockstep run: a 1 MiB tmpfs holds
+/// about a tenth of the paper circle's recording. The recorder says so in one line and leaves
+/// its last words as an event, the launcher's error names the full disk, the run ends as
+/// failed (exit 1), nothing panics, and the file reads back up to its last complete chunk.
+/// Needs root (mount); elsewhere it says it skipped.
+#[test]
+fn a_full_disk_ends_the_run_with_one_clear_line_and_a_readable_file() {
+    let _g = serial();
+    let dir = Scratch::new("enospc");
+    let disk = dir.path("disk");
+    std::fs::create_dir_all(&disk).unwrap();
+    let mounted = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=1m", "tmpfs"])
+        .arg(&disk)
+        .output();
+    if !mounted.as_ref().is_ok_and(|o| o.status.success()) {
+        eprintln!("SKIPPED a_full_disk_ends_the_run…: cannot mount a tmpfs (needs root): {mounted:?}");
+        return;
+    }
+    let _unmount = scopeguard(|| {
+        let _ = std::process::Command::new("umount").arg(&disk).status();
+    });
+    let mcap = disk.join("full.mcap");
+    let out = output(
+        cosim()
+            .args(["run", scenario("paper-circle").to_str().unwrap(), "--quiet", "--out"])
+            .arg(&mcap),
+        RUN_TIMEOUT,
+    );
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    // One line from the recorder, and the launcher's error names the same cause.
+    let full: Vec<&str> = err.lines().filter(|l| l.contains("disk full writing")).collect();
+    assert!(
+        full.iter().any(|l| l.starts_with("recorder: error: disk full writing")
+            && l.contains("(ENOSPC)")
+            && l.contains("record elsewhere with --out")),
+        "{err}"
+    );
+    assert!(
+        full.iter().any(|l| l.contains("error: recorder exited with")
+            && l.contains("; recorder: disk full writing")),
+        "{err}"
+    );
+    // The file reads back: contiguous measurements from step 0, far fewer than the run's.
+    let run = recorder::RecordedRun::open(&mcap).unwrap();
+    assert!(!run.finished);
+    let n = run.measurements.len();
+    assert!(n > 100 && n < 16_001, "{n} measurements read back");
+    for (i, m) in run.measurements.iter().enumerate() {
+        assert_eq!(m.step, i as u64, "measurements are contiguous from step 0");
+    }
+    let report = output(cosim().arg("report").arg(&mcap), Duration::from_secs(30));
+    assert_ok(&report, "report of a recording cut by a full disk");
+}

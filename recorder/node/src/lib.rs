@@ -345,6 +345,11 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
     };
     // Stop recording first, then leave: nodes waiting for the recorder may close now.
     let rec = lock(&shared).rec.take();
+    if let Err(e) = &outcome {
+        // Last words, for the launcher's error and the other nodes' logs (a full disk, …).
+        let (step, t) = rec.as_ref().map_or((0, 0.0), McapRecorder::position);
+        let _ = bus.event(EventKind::Degraded, step, t, format!("recorder: {e}"));
+    }
     bus.close();
     // The first error is the one reported; finishing the file is tried in any case.
     let stats = match rec.map(McapRecorder::finish) {
