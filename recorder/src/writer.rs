@@ -83,6 +83,11 @@ impl TopicStats {
         if self.max_seen.is_some_and(|m| seq < m) {
             self.reordered += 1;
         }
+        self.take(seq);
+    }
+
+    /// Note the first copy of `seq` as arrived.
+    fn take(&mut self, seq: u64) {
         self.max_seen = Some(self.max_seen.map_or(seq, |m| m.max(seq)));
         if seq == self.contiguous {
             self.contiguous += 1;
@@ -110,16 +115,7 @@ impl TopicStats {
         if self.given_up.remove(&seq) {
             self.unrecoverable -= 1;
         }
-        self.max_seen = Some(self.max_seen.map_or(seq, |m| m.max(seq)));
-        if seq == self.contiguous {
-            self.contiguous += 1;
-            while self.ahead.remove(&self.contiguous) {
-                self.contiguous += 1;
-            }
-        } else {
-            self.ahead.insert(seq);
-        }
-        self.recount();
+        self.take(seq);
         true
     }
 

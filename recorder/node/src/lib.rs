@@ -472,19 +472,7 @@ mod tests {
         let s = scenario();
         let mut bus = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Recorder);
         subscribe(&mut bus).unwrap();
-        let opts = Options {
-            out: out.clone(),
-            info: RunInfo {
-                run_id: run_id.to_string(),
-                scenario: s.clone(),
-                scenario_text: String::new(),
-                scenario_origin: "paper-line.toml".into(),
-            },
-            polyline: recorder::path_polyline(&s).unwrap(),
-            live: None,
-            quiet_limit: Duration::from_secs(10),
-            plant_grace: PlantWatch::GRACE,
-        };
+        let opts = options(&run_id, &s, &out);
         let node = std::thread::spawn(move || run(bus, opts, Arc::new(AtomicBool::new(false))));
         let mut plant = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Plant);
         let mut ctrl = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Controller);
