@@ -32,9 +32,15 @@ impl PublicationCache {
     }
 
     /// Keep the envelope `payload` published with sequence number `seq` on `topic`
-    /// (sequence numbers of a topic ascend by one).
+    /// (sequence numbers of a topic ascend by one). The newest `seq` kept again replaces its
+    /// envelope: a put that failed leaves its number to the next message.
     pub fn keep(&mut self, topic: Topic, seq: u64, payload: &[u8]) {
         let q = self.keys.entry(topic).or_default();
+        if let Some((_, buf)) = q.back_mut().filter(|(s, _)| *s == seq) {
+            buf.clear();
+            buf.extend_from_slice(payload);
+            return;
+        }
         if q.len() == self.depth {
             // Reuse the evicted buffer: no allocation once the cache is full.
             if let Some((_, mut buf)) = q.pop_front() {
@@ -111,5 +117,20 @@ mod tests {
             7,
         );
         assert_eq!((r.frames.len(), r.oldest), (0, None));
+    }
+
+    /// A put that failed leaves its sequence number to the next message: that one replaces
+    /// it, and the numbers stay consecutive (the index of an entry is its distance to the
+    /// oldest).
+    #[test]
+    fn a_number_kept_again_replaces_the_failed_one() {
+        let mut c = PublicationCache::new(4);
+        c.keep(Topic::Command, 0, b"a");
+        c.keep(Topic::Command, 1, b"failed");
+        c.keep(Topic::Command, 1, b"b");
+        c.keep(Topic::Command, 2, b"c");
+        let r = c.answer(&req(&[0, 1, 2]), 1);
+        assert_eq!(r.frames, vec![b"a".to_vec(), b"b".to_vec(), b"c".to_vec()]);
+        assert_eq!(r.oldest, Some(0));
     }
 }

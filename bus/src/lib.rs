@@ -277,7 +277,9 @@ pub fn free_loopback_port() -> std::io::Result<u16> {
 /// A free port on 127.0.0.1 for the link protocol `proto`: UDP for `quic`, else TCP.
 pub fn free_loopback_port_for(proto: &str) -> std::io::Result<u16> {
     if proto == "quic" {
-        Ok(std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
+        Ok(std::net::UdpSocket::bind("127.0.0.1:0")?
+            .local_addr()?
+            .port())
     } else {
         free_loopback_port()
     }

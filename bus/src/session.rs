@@ -190,6 +190,16 @@ impl ZenohArgs {
         out
     }
 
+    /// The link protocol of an endpoint this process makes up itself (a launcher's or a
+    /// router's listen endpoint): [`SECURE_LINK`] with certificates, else `tcp`.
+    pub fn link_protocol(&self) -> &'static str {
+        if self.tls_certs.is_some() {
+            SECURE_LINK
+        } else {
+            "tcp"
+        }
+    }
+
     /// The listen endpoints to use when none is given: loopback when every connect endpoint
     /// is on this machine, every interface otherwise; the protocol of the links (tls with
     /// certificates).
@@ -301,8 +311,8 @@ impl ZenohArgs {
                 .map_err(err("set multicast scouting"))?;
         }
         for (key, value) in QUEUE_KEYS {
-            let own = self.zenoh_config.is_some()
-                && config.get_json(key).is_ok_and(|j| is_set(key, &j));
+            let own =
+                self.zenoh_config.is_some() && config.get_json(key).is_ok_and(|j| is_set(key, &j));
             if !own {
                 config
                     .insert_json5(key, &value.to_string())
@@ -369,9 +379,10 @@ impl ZenohArgs {
                 .insert_json5(&format!("transport/link/tls/{key}"), &json_str(&value))
                 .map_err(|e| config_error(format!("transport/link/tls/{key}: {e}")))?;
         }
+        let protocols = format!("[\"{SECURE_LINK}\"]");
         for (key, value) in [
             ("transport/link/tls/enable_mtls", "true"),
-            ("transport/link/protocols", "[\"quic\"]"),
+            ("transport/link/protocols", protocols.as_str()),
         ] {
             config
                 .insert_json5(key, value)
@@ -538,8 +549,9 @@ mod tests {
         };
         let e = err(unsound);
         assert!(
-            e.contains("endpoint tls/127.0.0.1:7447: zenoh's tls/ link is unsound (zenoh issue 2557")
-                && e.contains("use quic/<host>:<port>"),
+            e.contains(
+                "endpoint tls/127.0.0.1:7447: zenoh's tls/ link is unsound (zenoh issue 2557"
+            ) && e.contains("use quic/<host>:<port>"),
             "{e}"
         );
         let missing = ZenohArgs {

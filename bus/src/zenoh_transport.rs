@@ -181,9 +181,7 @@ impl Transport for ZenohTransport {
         if !request.is_empty() {
             get = get.payload(request.to_vec());
         }
-        let replies = get
-            .wait()
-            .map_err(zerr(format!("query {key}")))?;
+        let replies = get.wait().map_err(zerr(format!("query {key}")))?;
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result() {
                 return Ok(Some(sample.payload().to_bytes().into_owned()));

@@ -206,7 +206,9 @@ fn main() -> Result<()> {
     let (ssteps, sstepping, _) = median(&mut tls_runs);
     let (tcp_rate, tls_rate) = (tsteps as f64 / tstepping, ssteps as f64 / sstepping);
     println!("| lockstep paper circle over plain TCP (median of 3, alternating with TLS) | {tcp_rate:.0} steps/s |");
-    println!("| lockstep paper circle over mutual TLS in QUIC (median of 3) | {tls_rate:.0} steps/s |");
+    println!(
+        "| lockstep paper circle over mutual TLS in QUIC (median of 3) | {tls_rate:.0} steps/s |"
+    );
     println!("| ratio TLS (QUIC) / TCP | {:.3} |", tls_rate / tcp_rate);
     let (msteps, mwall) = in_memory()?;
     println!(

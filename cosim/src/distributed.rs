@@ -104,11 +104,7 @@ pub fn open_sink(run_id: &RunId, zenoh: &ZenohArgs, full: bool) -> Result<(Bus, 
     let mut zenoh = zenoh.clone();
     let mut connect_to = zenoh.connect.clone();
     if zenoh.listen.is_empty() && zenoh.mode.as_deref() != Some("client") {
-        let proto = if zenoh.tls_certs.is_some() {
-            bus::SECURE_LINK
-        } else {
-            "tcp"
-        };
+        let proto = zenoh.link_protocol();
         let port = bus::free_loopback_port_for(proto).context("no free loopback port")?;
         zenoh.listen = vec![format!("{proto}/127.0.0.1:{port}")];
     }

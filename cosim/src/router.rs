@@ -22,12 +22,7 @@ pub fn options(zenoh: &ZenohArgs) -> ZenohArgs {
     let mut z = zenoh.clone();
     z.mode = Some("router".into());
     if z.listen.is_empty() && !z.file_sets_listen() {
-        let proto = if z.tls_certs.is_some() {
-            bus::SECURE_LINK
-        } else {
-            "tcp"
-        };
-        z.listen = vec![format!("{proto}/0.0.0.0:{DEFAULT_PORT}")];
+        z.listen = vec![format!("{}/0.0.0.0:{DEFAULT_PORT}", z.link_protocol())];
     }
     z
 }

@@ -287,7 +287,10 @@ fn wait_for_launcher(port: u16) {
     let deadline = std::time::Instant::now() + Duration::from_secs(20);
     while std::time::Instant::now() < deadline {
         let table = std::fs::read_to_string("/proc/net/udp").unwrap_or_default();
-        if table.lines().any(|l| l.split_whitespace().nth(1) == Some(bound.as_str())) {
+        if table
+            .lines()
+            .any(|l| l.split_whitespace().nth(1) == Some(bound.as_str()))
+        {
             return;
         }
         std::thread::sleep(Duration::from_millis(50));
@@ -642,7 +645,10 @@ fn partition(cut: &str) {
     );
     if cut == "controller" {
         let safe = when("degraded", "safe command");
-        eprintln!("partition: safe command {:.2} s after the cut", secs(safe, down_ns));
+        eprintln!(
+            "partition: safe command {:.2} s after the cut",
+            secs(safe, down_ns)
+        );
     }
     // No healthy node was dropped by anyone: the only node that left is the one cut off (a
     // publisher blocked on the cut-off host used to stall its healthy peers past their lease).
@@ -674,14 +680,25 @@ fn partition(cut: &str) {
         .as_array()
         .unwrap()
         .iter()
-        .find(|t| t["key"].as_str().unwrap_or("").ends_with("plant/measurement"))
+        .find(|t| {
+            t["key"]
+                .as_str()
+                .unwrap_or("")
+                .ends_with("plant/measurement")
+        })
         .cloned()
         .unwrap_or_else(|| panic!("no measurements in {json}"));
     assert_eq!(measurements["received"], 8001, "{measurements}");
-    eprintln!("partition of the {cut}: {recovered} message(s) recovered from the publishers' caches");
+    eprintln!(
+        "partition of the {cut}: {recovered} message(s) recovered from the publishers' caches"
+    );
     let recorded = recorder::RecordedRun::open(&mcap).unwrap();
     let seqs: Vec<u64> = recorded.measurements.iter().map(|m| m.seq).collect();
-    assert_eq!(seqs, (0..8001).collect::<Vec<u64>>(), "measurements in order, once");
+    assert_eq!(
+        seqs,
+        (0..8001).collect::<Vec<u64>>(),
+        "measurements in order, once"
+    );
     // The vessel on the path again: true cross-track error of the line (ψ_f = 40°, through
     // the origin) within 1 m over the last 60 s.
     let text = std::fs::read_to_string(&trace).unwrap();

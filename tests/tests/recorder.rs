@@ -682,7 +682,9 @@ fn a_full_disk_ends_the_run_with_one_clear_line_and_a_readable_file() {
         .arg(&disk)
         .output();
     if !mounted.as_ref().is_ok_and(|o| o.status.success()) {
-        eprintln!("SKIPPED a_full_disk_ends_the_run…: cannot mount a tmpfs (needs root): {mounted:?}");
+        eprintln!(
+            "SKIPPED a_full_disk_ends_the_run…: cannot mount a tmpfs (needs root): {mounted:?}"
+        );
         return;
     }
     let _unmount = scopeguard(|| {
@@ -691,7 +693,12 @@ fn a_full_disk_ends_the_run_with_one_clear_line_and_a_readable_file() {
     let mcap = disk.join("full.mcap");
     let out = output(
         cosim()
-            .args(["run", scenario("paper-circle").to_str().unwrap(), "--quiet", "--out"])
+            .args([
+                "run",
+                scenario("paper-circle").to_str().unwrap(),
+                "--quiet",
+                "--out",
+            ])
             .arg(&mcap),
         RUN_TIMEOUT,
     );
@@ -699,16 +706,21 @@ fn a_full_disk_ends_the_run_with_one_clear_line_and_a_readable_file() {
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     // One line from the recorder, and the launcher's error names the same cause.
-    let full: Vec<&str> = err.lines().filter(|l| l.contains("disk full writing")).collect();
+    let full: Vec<&str> = err
+        .lines()
+        .filter(|l| l.contains("disk full writing"))
+        .collect();
     assert!(
-        full.iter().any(|l| l.starts_with("recorder: error: disk full writing")
-            && l.contains("(ENOSPC)")
-            && l.contains("record elsewhere with --out")),
+        full.iter()
+            .any(|l| l.starts_with("recorder: error: disk full writing")
+                && l.contains("(ENOSPC)")
+                && l.contains("record elsewhere with --out")),
         "{err}"
     );
     assert!(
-        full.iter().any(|l| l.contains("error: recorder exited with")
-            && l.contains("; recorder: disk full writing")),
+        full.iter()
+            .any(|l| l.contains("error: recorder exited with")
+                && l.contains("; recorder: disk full writing")),
         "{err}"
     );
     // The file reads back: contiguous measurements from step 0, far fewer than the run's.

@@ -178,19 +178,15 @@ impl Repair {
             let Some(rec) = g.rec.as_mut() else {
                 break;
             };
-            let mut found = BTreeSet::new();
             if self.first.get(&node) == Some(&reply.incarnation) {
                 for frame in &reply.frames {
                     if rec.record_recovered(&key, frame)? {
                         got += 1;
                     }
-                    if let Ok(h) = protocol::decode_header(frame) {
-                        found.insert(h.seq);
-                    }
                 }
             }
-            let gone: Vec<u64> = req.seqs.into_iter().filter(|s| !found.contains(s)).collect();
-            rec.give_up(&key, &gone);
+            // What did not come back now is not coming (give_up passes over what arrived).
+            rec.give_up(&key, &req.seqs);
         }
         self.recovered += got;
         Ok(got)
@@ -290,9 +286,14 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
                     if bus.dones_due(&g.done_from).is_empty() || since.elapsed() > DRAIN_TIMEOUT {
                         // Last, while the nodes still wait for this one: fill what is missing.
                         drop(g);
-                        while let Ok(n) = repair.run(&mut bus, &shared) {
-                            if n == 0 {
-                                break;
+                        loop {
+                            match repair.run(&mut bus, &shared) {
+                                Ok(0) => break,
+                                Ok(_) => {}
+                                Err(e) => {
+                                    outcome = Err(e);
+                                    break;
+                                }
                             }
                         }
                         break bus.without_done(&lock(&shared).done_from);
@@ -443,7 +444,10 @@ mod tests {
         plant.publish(100, 100.0 * s.h, &end).unwrap();
         let finished = std::thread::spawn(move || plant.finish(100, 100.0 * s.h, Bus::SINK_LINGER));
         let recorded = node.join().unwrap().unwrap();
-        assert!(finished.join().unwrap().unwrap().is_empty(), "the recorder left");
+        assert!(
+            finished.join().unwrap().unwrap().is_empty(),
+            "the recorder left"
+        );
         assert_eq!(recorded.recovered, 12);
         let file = recorder::RecordedRun::open(&out).unwrap();
         let _ = std::fs::remove_file(&out);
@@ -453,11 +457,17 @@ mod tests {
             (100, Some(100), 0, 12, 0)
         );
         // Every measurement once, each with its own step and x, in the order of steps.
-        let got: Vec<(u64, f64)> = file.measurements.iter().map(|m| (m.step, m.body.x)).collect();
+        let got: Vec<(u64, f64)> = file
+            .measurements
+            .iter()
+            .map(|m| (m.step, m.body.x))
+            .collect();
         let want: Vec<(u64, f64)> = (0..100).map(|k| (k, k as f64)).collect();
         assert_eq!(got, want);
         assert_eq!(
-            file.recovered.get("cosim/rec-repair/plant/measurement").map(String::as_str),
+            file.recovered
+                .get("cosim/rec-repair/plant/measurement")
+                .map(String::as_str),
             Some("10-19,50,99")
         );
     }
