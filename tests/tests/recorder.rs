@@ -717,10 +717,14 @@ fn a_full_disk_ends_the_run_with_one_clear_line_and_a_readable_file() {
                 && l.contains("record elsewhere with --out")),
         "{err}"
     );
+    // The launcher names the first child it saw exit (the recorder, or a node that ended
+    // on the plant's failed end while the recorder was still finishing its file) and then
+    // the recorder's last words.
     assert!(
-        full.iter()
-            .any(|l| l.contains("error: recorder exited with")
-                && l.contains("; recorder: disk full writing")),
+        full.iter().any(|l| l.starts_with("error: ")
+            && l.contains(" exited with exit status: 1 before the run ended")
+            && l.contains("recorder: exit status: 1")
+            && l.contains("; recorder: disk full writing")),
         "{err}"
     );
     // The file reads back: contiguous measurements from step 0, far fewer than the run's.
