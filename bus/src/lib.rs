@@ -200,6 +200,10 @@ pub struct Follow {
     pub start_step: u64,
     /// A node restarted after a failure: it joins at the first step it sees.
     pub rejoin: bool,
+    /// Lockstep (not real time): at the step a restarted node rejoins at, the plant waits
+    /// until every peer has seen the new process, so everything published from that step on
+    /// is routed to it.
+    pub lockstep: bool,
     /// Debug: fail at this step (not in a rejoined process).
     pub crash_at: Option<u64>,
     /// `[supervisor]`: the run goes on when the observer dies (the controller degrades).
@@ -214,6 +218,7 @@ impl Follow {
         Follow {
             start_step: args.rejoin_step.unwrap_or(0),
             rejoin: args.rejoin,
+            lockstep: args.realtime.is_none(),
             crash_at: args
                 .debug_crash_at_step
                 .filter(|_| !args.rejoin && args.rejoin_step.is_none()),
@@ -237,6 +242,7 @@ impl Follow {
             linger: Bus::SINK_LINGER,
             start_step: 0,
             rejoin: false,
+            lockstep: true,
             crash_at: None,
             tolerate_observer_loss: s.faults.supervision.tolerates(Node::Observer),
             reconnect,

@@ -27,6 +27,11 @@ pub struct NodeArgs {
     /// running simulation at the first step it sees.
     #[arg(long)]
     pub rejoin: bool,
+    /// The run is paced to wall time × RTF (default 1.0) instead of lockstep. The plant
+    /// keeps that pace; a restarted node needs to know it, because only in lockstep does the
+    /// plant hold the run until every peer routes to the new process.
+    #[arg(long, value_name = "RTF", num_args = 0..=1, default_missing_value = "1.0")]
+    pub realtime: Option<f64>,
     /// Debug: fail at step K (to exercise the restart policy and `on_node_loss`).
     #[arg(long, value_name = "K", hide = true)]
     pub debug_crash_at_step: Option<u64>,

@@ -57,10 +57,14 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
         tls_identity: None,
         ..opts.zenoh.clone()
     };
-    let common: Vec<String> = ["--run-id".to_string(), opts.run_id.to_string()]
+    let mut common: Vec<String> = ["--run-id".to_string(), opts.run_id.to_string()]
         .into_iter()
         .chain(child_zenoh.to_args())
         .collect();
+    // Every node knows the pace (a restarted one rejoins differently in real time).
+    if let Some(rtf) = opts.realtime {
+        common.extend(["--realtime".into(), rtf.to_string()]);
+    }
     let mut children = Processes::default();
     for (node, binary) in &binaries {
         let mut args = common.clone();
@@ -71,9 +75,6 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
                     require.push("recorder".into());
                 }
                 args.extend(["--require".into(), require.join(",")]);
-                if let Some(rtf) = opts.realtime {
-                    args.extend(["--realtime".into(), rtf.to_string()]);
-                }
             }
             Node::Controller => args.extend(opts.controller_args.iter().cloned()),
             Node::Observer => args.extend(opts.observer_args.iter().cloned()),

@@ -226,10 +226,14 @@ pub fn run(
     // The step it rejoins at: the scenario's, or (after a failure) the first it sees.
     let mut rejoin_at = (opts.follow.start_step > 0).then_some(opts.follow.start_step);
     // The observer died and the scenario lets the run go on: estimates are lost until it is
-    // back (its first estimate). A restarted controller starts the same way: the observer
-    // may publish a few estimates before it knows the new process's subscription, and a
-    // step must never wait for an estimate that was routed nowhere.
-    let mut observer_gone = rejoined;
+    // back (its first estimate). A controller restarted in real time starts the same way:
+    // the observer may publish a few estimates before it knows the new process's
+    // subscription, and a step must never wait for an estimate that was routed nowhere. In
+    // lockstep the plant publishes the rejoin step's measurement only once the observer has
+    // seen the new process (and so its subscriptions, declared before its liveliness), so
+    // every later estimate is routed to it: waiting for it is deterministic, while taking
+    // "measurement first" as "estimate lost" would depend on which of the two came first.
+    let mut observer_gone = rejoined && !opts.follow.lockstep;
     let mut inputs = Inputs {
         next: opts.follow.start_step,
         ..Inputs::default()
@@ -484,6 +488,7 @@ mod tests {
                 linger: Duration::from_secs(1),
                 start_step: 0,
                 rejoin: false,
+                lockstep: true,
                 crash_at: None,
                 tolerate_observer_loss: false,
                 reconnect: Duration::ZERO,

@@ -257,6 +257,7 @@ mod tests {
             linger: Duration::from_secs(1),
             start_step: 0,
             rejoin: false,
+            lockstep: true,
             crash_at: None,
             tolerate_observer_loss: false,
             reconnect: Duration::ZERO,

@@ -22,9 +22,6 @@ struct Args {
     /// (e.g. `trace`, `recorder`). Repeatable or comma-separated.
     #[arg(long, value_delimiter = ',', value_name = "NODE")]
     require: Vec<String>,
-    /// Pace the run to wall time × RTF (default 1.0) instead of lockstep.
-    #[arg(long, value_name = "RTF", num_args = 0..=1, default_missing_value = "1.0")]
-    realtime: Option<f64>,
     /// Override the scenario's peer timeout, s.
     #[arg(long, value_name = "SECONDS")]
     peer_timeout: Option<f64>,
@@ -44,7 +41,7 @@ fn run(args: Args) -> Result<ExitCode> {
             required.push(node);
         }
     }
-    if let Some(rtf) = args.realtime {
+    if let Some(rtf) = args.node.realtime {
         if !(rtf.is_finite() && rtf > 0.0) {
             bail!("--realtime {rtf}: the real-time factor must be > 0");
         }
@@ -57,7 +54,7 @@ fn run(args: Args) -> Result<ExitCode> {
     if args.node.scenario.is_some() {
         bus.serve_scenario(&text)?;
     }
-    let mut opts = plant_node::Options::of(&scenario, required, args.realtime);
+    let mut opts = plant_node::Options::of(&scenario, required, args.node.realtime);
     if let Some(secs) = args.peer_timeout {
         opts.peer_timeout = Duration::from_secs_f64(secs);
     }
