@@ -20,7 +20,8 @@ pub const CACHE_DEPTH: usize = 6000;
 #[derive(Debug)]
 pub struct PublicationCache {
     depth: usize,
-    keys: BTreeMap<Topic, VecDeque<(u64, Vec<u8>)>>,
+    /// Per topic: (sequence number, step, envelope).
+    keys: BTreeMap<Topic, VecDeque<(u64, u64, Vec<u8>)>>,
 }
 
 impl PublicationCache {
@@ -31,26 +32,27 @@ impl PublicationCache {
         }
     }
 
-    /// Keep the envelope `payload` published with sequence number `seq` on `topic`
-    /// (sequence numbers of a topic ascend by one). The newest `seq` kept again replaces its
-    /// envelope: a put that failed leaves its number to the next message.
-    pub fn keep(&mut self, topic: Topic, seq: u64, payload: &[u8]) {
+    /// Keep the envelope `payload` of step `step` published with sequence number `seq` on
+    /// `topic` (sequence numbers of a topic ascend by one). The newest `seq` kept again
+    /// replaces its envelope: a put that failed leaves its number to the next message.
+    pub fn keep(&mut self, topic: Topic, seq: u64, step: u64, payload: &[u8]) {
         let q = self.keys.entry(topic).or_default();
-        if let Some((_, buf)) = q.back_mut().filter(|(s, _)| *s == seq) {
+        if let Some((_, k, buf)) = q.back_mut().filter(|(s, _, _)| *s == seq) {
+            *k = step;
             buf.clear();
             buf.extend_from_slice(payload);
             return;
         }
         if q.len() == self.depth {
             // Reuse the evicted buffer: no allocation once the cache is full.
-            if let Some((_, mut buf)) = q.pop_front() {
+            if let Some((_, _, mut buf)) = q.pop_front() {
                 buf.clear();
                 buf.extend_from_slice(payload);
-                q.push_back((seq, buf));
+                q.push_back((seq, step, buf));
                 return;
             }
         }
-        q.push_back((seq, payload.to_vec()));
+        q.push_back((seq, step, payload.to_vec()));
     }
 
     /// The answer to `req` from the process `incarnation`.
@@ -63,17 +65,24 @@ impl PublicationCache {
                 oldest: None,
             };
         };
-        let oldest = q.front().map(|(s, _)| *s);
-        let frames = req
+        let oldest = q.front().map(|(s, _, _)| *s);
+        let mut frames: Vec<Vec<u8>> = req
             .seqs
             .iter()
             .filter_map(|&seq| {
                 let first = oldest?;
                 // Consecutive sequence numbers: the entry's index is its distance to the oldest.
-                let (s, p) = q.get(usize::try_from(seq.checked_sub(first)?).ok()?)?;
+                let (s, _, p) = q.get(usize::try_from(seq.checked_sub(first)?).ok()?)?;
                 (*s == seq).then(|| p.clone())
             })
             .collect();
+        if let Some(from) = req.from_step {
+            frames.extend(
+                q.iter()
+                    .filter(|(s, k, _)| *k >= from && !req.seqs.contains(s))
+                    .map(|(_, _, p)| p.clone()),
+            );
+        }
         CacheReply {
             incarnation,
             frames,
@@ -90,6 +99,7 @@ mod tests {
         CacheRequest {
             key: "controller/command".into(),
             seqs: seqs.to_vec(),
+            from_step: None,
         }
     }
 
@@ -97,7 +107,7 @@ mod tests {
     fn answers_what_it_holds_and_says_what_is_gone() {
         let mut c = PublicationCache::new(3);
         for seq in 0..5u64 {
-            c.keep(Topic::Command, seq, &[seq as u8; 4]);
+            c.keep(Topic::Command, seq, seq, &[seq as u8; 4]);
         }
         let r = c.answer(&req(&[0, 1, 2, 4, 9]), 7);
         assert_eq!(r.incarnation, 7);
@@ -106,6 +116,7 @@ mod tests {
         let other = CacheRequest {
             key: "plant/measurement".into(),
             seqs: vec![0],
+            from_step: None,
         };
         let r = c.answer(&other, 7);
         assert_eq!((r.frames.len(), r.oldest), (0, None));
@@ -113,10 +124,39 @@ mod tests {
             &CacheRequest {
                 key: "no/such/key".into(),
                 seqs: vec![0],
+                from_step: None,
             },
             7,
         );
         assert_eq!((r.frames.len(), r.oldest), (0, None));
+    }
+
+    /// `from_step` adds every envelope of that step or later, oldest first, once (a number
+    /// also asked for is not repeated).
+    #[test]
+    fn from_step_answers_the_steps_from_there_in_order() {
+        let mut c = PublicationCache::new(10);
+        // Steps 0, 2, 4, …: one envelope every other step.
+        for seq in 0..6u64 {
+            c.keep(Topic::Command, seq, 2 * seq, &[seq as u8]);
+        }
+        let r = c.answer(
+            &CacheRequest {
+                key: "controller/command".into(),
+                seqs: vec![1, 4],
+                from_step: Some(5),
+            },
+            1,
+        );
+        assert_eq!(r.frames, vec![vec![1u8], vec![4], vec![3], vec![5]]);
+        let r = c.answer(
+            &CacheRequest {
+                from_step: Some(11),
+                ..req(&[])
+            },
+            1,
+        );
+        assert!(r.frames.is_empty());
     }
 
     /// A put that failed leaves its sequence number to the next message: that one replaces
@@ -125,10 +165,10 @@ mod tests {
     #[test]
     fn a_number_kept_again_replaces_the_failed_one() {
         let mut c = PublicationCache::new(4);
-        c.keep(Topic::Command, 0, b"a");
-        c.keep(Topic::Command, 1, b"failed");
-        c.keep(Topic::Command, 1, b"b");
-        c.keep(Topic::Command, 2, b"c");
+        c.keep(Topic::Command, 0, 0, b"a");
+        c.keep(Topic::Command, 1, 1, b"failed");
+        c.keep(Topic::Command, 1, 1, b"b");
+        c.keep(Topic::Command, 2, 2, b"c");
         let r = c.answer(&req(&[0, 1, 2]), 1);
         assert_eq!(r.frames, vec![b"a".to_vec(), b"b".to_vec(), b"c".to_vec()]);
         assert_eq!(r.oldest, Some(0));

@@ -88,6 +88,12 @@ pub enum BusError {
         /// What the transport sees of the network (`; …`), empty if nothing to add.
         hint: String,
     },
+    #[error("no plant checkpoint served on `{key}` within {secs:.1} s: a plant restarts from the newest checkpoint the launcher holds (`[runtime] checkpoint_every`); is the launcher running this run?{hint}")]
+    NoCheckpoint {
+        key: String,
+        secs: f64,
+        hint: String,
+    },
     #[error("node {node} may not publish {topic:?}: only {publisher} does")]
     NotPublisher {
         node: Node,
@@ -231,7 +237,7 @@ impl Follow {
     /// From a scenario: its steps, h and timeouts; the first input may take the peer
     /// timeout on top of a step's.
     pub fn of(s: &scenario::Scenario) -> Follow {
-        let reconnect = Duration::from_secs_f64(s.reconnect_timeout);
+        let reconnect = Duration::from_secs_f64(s.plant_grace());
         // No input during a partition is not a dead plant while it may still come back.
         let step_timeout = Duration::from_secs_f64(s.step_timeout).max(reconnect);
         Follow {
@@ -319,6 +325,9 @@ pub struct Bus {
     /// Control sample time, s, for the time of fault events (set with the faults).
     h: f64,
     closed: bool,
+    /// The newest plant checkpoint received (step, envelope), served to a plant that
+    /// restarts ([`Bus::serve_checkpoints`]).
+    checkpoint: Option<Arc<Mutex<Option<(u64, Vec<u8>)>>>>,
 }
 
 impl Bus {
@@ -349,6 +358,7 @@ impl Bus {
             transport,
             faults,
             cache: Arc::new(Mutex::new(cache::PublicationCache::new(cache::CACHE_DEPTH))),
+            checkpoint: None,
             h: 0.0,
             run,
             node,
@@ -718,7 +728,13 @@ impl Bus {
             None => format!("{}: not a data key of run {}", f.key, self.run),
             Some((topic, from)) => match Data::decode(topic, &f.payload) {
                 Ok(data) if data.header().0 == self.run.as_str() => {
-                    return Ok(Some(Incoming::Data { from, data }))
+                    if let (Data::Checkpoint(e), Some(slot)) = (&data, &self.checkpoint) {
+                        let mut newest = lock(slot);
+                        if newest.as_ref().is_none_or(|(k, _)| e.step >= *k) {
+                            *newest = Some((e.step, f.payload.clone()));
+                        }
+                    }
+                    return Ok(Some(Incoming::Data { from, data }));
                 }
                 Ok(data) => format!("message for run {} on {}", data.header().0, f.key),
                 Err(e) => format!("{}: {e}", f.key),
@@ -767,7 +783,7 @@ impl Bus {
         };
         let payload = env.to_bytes()?;
         if M::TOPIC != Topic::Done {
-            lock(&self.cache).keep(M::TOPIC, seq, &payload);
+            lock(&self.cache).keep(M::TOPIC, seq, step, &payload);
         }
         self.transport.put(Frame { key, payload })?;
         // Numbered only once it went out: the `Done` tally counts what was published.
@@ -809,6 +825,19 @@ impl Bus {
         }
     }
 
+    /// Go on numbering each key from `sent` messages (a [`Done`] tally of the process this
+    /// one takes over from): its sequence numbers and its tally continue that process's.
+    pub fn continue_numbering(&mut self, sent: &[KeyCount]) {
+        for c in sent {
+            if let Some((topic, from)) = Topic::parse_suffix(&c.key) {
+                if from == self.node {
+                    let key = topic.key(&self.run, self.node);
+                    self.keys.insert(topic, (key, c.messages));
+                }
+            }
+        }
+    }
+
     /// End this node's part of the run: publish its [`Done`] tally (step `step`, t `t`), wait
     /// until every sink seen in the run has left or `linger` passed, then close. Returns the
     /// sinks still there when it closed.
@@ -840,6 +869,51 @@ impl Bus {
         Ok(self
             .transport
             .serve(&key, Arc::new(move |_| Some(bytes.clone())))?)
+    }
+
+    /// Keep the newest plant checkpoint that arrives and serve it on
+    /// `cosim/<run>/checkpoint` (the launcher does, for the plant it starts again).
+    pub fn serve_checkpoints(&mut self) -> Result<(), BusError> {
+        self.subscribe(Topic::Checkpoint)?;
+        let slot = Arc::new(Mutex::new(None::<(u64, Vec<u8>)>));
+        self.checkpoint = Some(slot.clone());
+        let key = self.run.checkpoint();
+        Ok(self.transport.serve(
+            &key,
+            Arc::new(move |_| lock(&slot).as_ref().map(|(_, b)| b.clone())),
+        )?)
+    }
+
+    /// The step of the newest checkpoint this node keeps ([`Bus::serve_checkpoints`]).
+    pub fn newest_checkpoint(&self) -> Option<u64> {
+        self.checkpoint
+            .as_ref()
+            .and_then(|slot| lock(slot).as_ref().map(|(k, _)| *k))
+    }
+
+    /// Fetch the newest plant checkpoint from the run's queryable, retrying until `timeout`
+    /// (or until one of step `at_least` or later is served).
+    pub fn fetch_checkpoint(
+        &mut self,
+        at_least: u64,
+        timeout: Duration,
+    ) -> Result<Envelope<protocol::Checkpoint>, BusError> {
+        let key = self.run.checkpoint();
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Some(bytes) = self.transport.query(&key, &[], Self::QUERY_TIMEOUT)? {
+                let env: Envelope<protocol::Checkpoint> = protocol::decode_envelope(&bytes)?;
+                if env.step >= at_least {
+                    return Ok(env);
+                }
+            }
+            std::thread::sleep(Self::QUERY_RETRY);
+        }
+        Err(BusError::NoCheckpoint {
+            key,
+            secs: timeout.as_secs_f64(),
+            hint: self.network_hint(),
+        })
     }
 
     /// Ask `node`'s publication cache for `req` ([`cache`]); `None` if it did not answer
@@ -875,6 +949,11 @@ impl Bus {
             secs: timeout.as_secs_f64(),
             hint: self.network_hint(),
         })
+    }
+
+    /// The transport is closed ([`Bus::close`]).
+    pub fn is_closed(&self) -> bool {
+        self.closed
     }
 
     /// Close the transport (flushes what was published; withdraws this node's tokens).

@@ -23,6 +23,8 @@ pub struct Options {
     /// Extra arguments per node (debug options).
     pub controller_args: Vec<String>,
     pub observer_args: Vec<String>,
+    /// Extra arguments of the plant (debug crash).
+    pub plant_args: Vec<String>,
     /// Record the run into this MCAP file (starts the `recorder` node).
     pub record: Option<PathBuf>,
     /// Serve the Foxglove channels live on this port (needs `record`).
@@ -75,6 +77,7 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
                     require.push("recorder".into());
                 }
                 args.extend(["--require".into(), require.join(",")]);
+                args.extend(opts.plant_args.iter().cloned());
             }
             Node::Controller => args.extend(opts.controller_args.iter().cloned()),
             Node::Observer => args.extend(opts.observer_args.iter().cloned()),
@@ -123,6 +126,8 @@ pub fn subscribe_sink(bus: &mut Bus, full: bool) -> Result<()> {
     }
     bus.watch_liveliness()?;
     bus.advertise(Topic::Stop)?;
+    // The launcher keeps the newest plant checkpoint for a plant it starts again.
+    bus.serve_checkpoints()?;
     Ok(())
 }
 

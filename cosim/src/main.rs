@@ -607,6 +607,7 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         controller_args.extend(["--debug-delay-every".to_string(), n.to_string()]);
     }
     let mut observer_args = Vec::new();
+    let mut plant_args = Vec::new();
     for spec in &args.debug_crash {
         let (node, step) = spec
             .split_once('@')
@@ -618,7 +619,10 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         match node {
             "controller" => controller_args.extend(crash),
             "observer" => observer_args.extend(crash),
-            other => anyhow::bail!("--debug-crash {spec}: {other:?} is not observer or controller"),
+            "plant" => plant_args.extend(crash),
+            other => anyhow::bail!(
+                "--debug-crash {spec}: {other:?} is not plant, observer or controller"
+            ),
         }
     }
     let record = if args.no_record {
@@ -649,6 +653,7 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         zenoh: args.zenoh.clone(),
         controller_args,
         observer_args,
+        plant_args,
         record: record.clone(),
         live: args.live,
         quiet: args.quiet,

@@ -46,6 +46,8 @@ impl TopicReport {
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
     pub file: String,
+    /// The files read as this one run: the first, then a restarted recorder's segments.
+    pub segments: Vec<String>,
     /// The recorder finished the file (summary and index written).
     pub finished: bool,
     /// Why reading stopped, for an unfinished file.
@@ -156,6 +158,11 @@ pub fn build(
     };
     let report = Report {
         file,
+        segments: run
+            .segments
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect(),
         finished: run.finished,
         truncated: run.truncated_at.clone(),
         run_id: run.run.get("run_id").cloned().unwrap_or_default(),
@@ -213,6 +220,13 @@ pub fn print(r: &Report) {
     }
     let s = &r.summary;
     println!("run {} — scenario {} ({})", r.run_id, s.scenario, r.file);
+    if r.segments.len() > 1 {
+        println!(
+            "  {} segments (the recorder restarted), read as one run: {}",
+            r.segments.len(),
+            r.segments.join(", ")
+        );
+    }
     println!(
         "  steps {}, simulated {:.2} s, wall {:.2} s",
         s.steps, s.sim_time_s, r.wall_time_s

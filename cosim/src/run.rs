@@ -29,6 +29,8 @@ pub const STOP_GRACE: Duration = Duration::from_secs(5);
 /// `PlantWatch::GRACE` of 2 s one after the other: the plant, then the nodes that follow it)
 /// and the finishing of its file, so a failed run's recording is finished, not killed.
 pub const FAIL_GRACE: Duration = Duration::from_secs(8);
+/// After a failure, how long the launcher still listens for the nodes' last words.
+pub const LAST_WORDS: Duration = Duration::from_millis(500);
 /// After the end of run, how long the sink waits at most for every node's `Done` and for the
 /// rows still due (the recorder waits as long: `recorder_node::DRAIN_TIMEOUT`).
 pub const DRAIN_TIMEOUT: Duration = Duration::from_secs(10);
@@ -184,7 +186,16 @@ impl Run<'_> {
     fn process_faults(&mut self) -> Result<(), String> {
         let t = self.sink.last_measurement.map(|k| k as f64 * self.h);
         while let Some(f) = self.process_faults.first() {
-            if t.is_none_or(|t| t + 1e-9 < f.start) {
+            // A planned plant restart is due once the plant published its checkpoint of that
+            // step (it waits there to be replaced); the others at their simulated time.
+            let due = if f.node == Some(Node::Plant) {
+                self.bus
+                    .newest_checkpoint()
+                    .is_some_and(|k| k >= f.first_step)
+            } else {
+                t.is_some_and(|t| t + 1e-9 >= f.start)
+            };
+            if !due {
                 break;
             }
             let f = self.process_faults.remove(0);
@@ -194,6 +205,16 @@ impl Run<'_> {
                     self.paused.push((node, Instant::now() + Duration::from_secs_f64(seconds)));
                     (ProcessSignal::Stop, format!("{node} paused (SIGSTOP) for {seconds} s"))
                 }
+                scenario::FaultKind::Restart { .. } if node == Node::Plant => (
+                    ProcessSignal::Restart {
+                        rejoin_step: Some(f.first_step),
+                    },
+                    format!("plant killed (SIGKILL) at its checkpoint of step {} and started again from it", f.first_step),
+                ),
+                scenario::FaultKind::Restart { .. } if node == Node::Recorder => (
+                    ProcessSignal::Restart { rejoin_step: None },
+                    "recorder killed (SIGKILL) and started again: it writes the next segment".to_string(),
+                ),
                 scenario::FaultKind::Restart { seconds } => (
                     ProcessSignal::Restart {
                         rejoin_step: Some(f.end_step),
@@ -389,6 +410,12 @@ impl Run<'_> {
             Phase::Failing { reason, since } => {
                 // Ask the others to stop, then leave: nodes that end wait for the sinks.
                 self.request_stop();
+                if since.elapsed() < LAST_WORDS && !self.bus.is_closed() {
+                    // The failed node's last words (an event: a recorder's full disk) may be
+                    // behind the exit that got here first.
+                    let _ = self.receive(Duration::from_millis(20));
+                    return Ok(Phase::Failing { reason, since });
+                }
                 self.bus.close();
                 self.children.poll();
                 if self.children.all_exited() || since.elapsed() > FAIL_GRACE {

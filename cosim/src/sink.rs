@@ -116,7 +116,7 @@ impl TraceSink {
                     self.due.insert(kc.key, kc.messages);
                 }
             }
-            Data::Stop(_) => {}
+            Data::Stop(_) | Data::Checkpoint(_) => {}
         }
     }
 

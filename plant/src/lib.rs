@@ -11,7 +11,7 @@ pub mod rk4;
 pub use vessel::VesselModel;
 
 use nalgebra::{Vector3, Vector6};
-use protocol::{Command, Measurement, PlantConfig, Truth};
+use protocol::{Command, Measurement, PlantConfig, ShipState, Truth};
 use vessel::random::gaussian;
 
 /// State [x, y, ψ, u_r, v_r, r] in SI units and radians.
@@ -208,6 +208,41 @@ impl Plant {
         )
     }
 
+    /// The ship's state now, to go on from in another process ([`Plant::restore`]).
+    pub fn snapshot(&self) -> ShipState {
+        let x = &self.state;
+        ShipState {
+            eta_nu: [x[0], x[1], x[2], x[3], x[4], x[5]],
+            current: [self.current_x, self.current_y],
+            markov: [self.markov.0, self.markov.1],
+            tau_env: [self.tau_env[0], self.tau_env[1], self.tau_env[2]],
+            applied: [self.applied.0, self.applied.1],
+            thrust_saturated: self.saturated.0,
+            rudder_saturated: self.saturated.1,
+            command_held: self.held,
+        }
+    }
+
+    /// Go on from step `step` in the state `s` (a [`Plant::snapshot`] taken at that step of
+    /// a plant of the same config): from here the plant goes on bit for bit as that one.
+    pub fn restore(&mut self, step: u64, s: &ShipState) {
+        let e = &s.eta_nu;
+        self.state = State::new(e[0], e[1], e[2], e[3], e[4], e[5]);
+        self.current_x = s.current[0];
+        self.current_y = s.current[1];
+        self.markov = (s.markov[0], s.markov[1]);
+        self.tau_env = Vector3::new(s.tau_env[0], s.tau_env[1], s.tau_env[2]);
+        self.applied = (s.applied[0], s.applied[1]);
+        self.saturated = (s.thrust_saturated, s.rudder_saturated);
+        self.held = s.command_held;
+        self.step = step;
+    }
+
+    /// The step of the current state (k of t_k).
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+
     /// Apply a command over one control interval [t_k, t_k + h] (zero-order hold), after
     /// clipping it to the plant's actuator limits. `held` marks a command repeated from an
     /// earlier step because the new one missed its deadline.
@@ -277,6 +312,46 @@ mod tests {
         let want = [-h, -2.0 * h, -2.0 * h + 2.0 * h, -2.0 * h + 4.0 * h];
         for (got, want) in xs.iter().zip(want) {
             assert!((got - want).abs() < 1e-12, "{xs:?}");
+        }
+    }
+
+    /// A plant restored from a snapshot at step 40 goes on bit for bit as the original, in a
+    /// varying current with noisy sensors and intermittent position fixes (every piece of
+    /// state is in the snapshot).
+    #[test]
+    fn a_restored_plant_goes_on_bit_for_bit() {
+        let mut config = scenario();
+        config.current.variation = protocol::CurrentVariation::Step {
+            at: 1.0,
+            v_x: 0.5,
+            v_y: -0.3,
+        };
+        config.sensors = protocol::Sensors {
+            sigma_pos: 0.5,
+            position_every: 3,
+            ..protocol::Sensors::default()
+        };
+        let cmd = |k: u64| Command {
+            thrust: 20.0 + (k % 7) as f64,
+            rudder: 0.01 * ((k % 5) as f64 - 2.0),
+            ..Command::default()
+        };
+        let mut a = Plant::new(&config);
+        for k in 0..40 {
+            a.advance(&cmd(k), k % 9 == 0);
+        }
+        let mut b = Plant::new(&config);
+        b.restore(a.step(), &a.snapshot());
+        assert_eq!(b.step(), 40);
+        for k in 40..80 {
+            assert_eq!(a.truth(), b.truth(), "step {k}");
+            assert_eq!(
+                format!("{:?}", a.measurement()),
+                format!("{:?}", b.measurement()),
+                "step {k}"
+            );
+            a.advance(&cmd(k), false);
+            b.advance(&cmd(k), false);
         }
     }
 

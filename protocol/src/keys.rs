@@ -115,6 +115,12 @@ impl RunId {
         format!("{ROOT}/{}/cache/{node}", self.0)
     }
 
+    /// `cosim/<run>/checkpoint` (queryable, served by the launcher: the newest
+    /// [`Checkpoint`](crate::Checkpoint) envelope it holds, for a plant that restarts).
+    pub fn checkpoint(&self) -> String {
+        format!("{ROOT}/{}/checkpoint", self.0)
+    }
+
     /// `cosim/<run>/alive/<node>` (liveliness token).
     pub fn alive(&self, node: Node) -> String {
         format!("{ROOT}/{}/alive/{node}", self.0)

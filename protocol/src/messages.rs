@@ -252,6 +252,11 @@ pub struct CacheRequest {
     pub key: String,
     /// Sequence numbers wanted, ascending.
     pub seqs: Vec<u64>,
+    /// Also every envelope of step `from_step` or later, in the order published (how a
+    /// restarted plant gets the commands it had not applied: it knows their steps, not the
+    /// controller's sequence numbers).
+    #[serde(default)]
+    pub from_step: Option<u64>,
 }
 
 /// A node's answer to a [`CacheRequest`].
@@ -265,6 +270,49 @@ pub struct CacheReply {
     /// The oldest sequence number the cache still holds on that key (`None`: it holds
     /// nothing there): a wanted one below it is gone for good.
     pub oldest: Option<u64>,
+}
+
+/// The plant's whole state before measurement k (the envelope's step): what a new plant
+/// process needs to go on from step k exactly as the one before it would have
+/// (`[runtime] checkpoint_every`; a restarted plant fetches the newest from the launcher).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct Checkpoint {
+    /// The ship and its environment at t_k.
+    pub ship: ShipState,
+    /// The newest command received (zero-order hold) and its step (`None`: none yet).
+    pub last_command: Command,
+    pub last_command_step: Option<u64>,
+    /// Steps in a row without a fresh command.
+    pub holding: u64,
+    /// The safe command is applied (the newest command is older than `hold_steps`).
+    pub safe: bool,
+    /// Deadline misses so far.
+    pub deadline_misses: u64,
+    /// Measurements published so far (k).
+    pub published: u64,
+    /// Messages the plant process published per key so far (its next sequence numbers, this
+    /// checkpoint not included): a new process goes on numbering from there, so the
+    /// recorder sees one sender without gaps or repeats.
+    pub sent: Vec<KeyCount>,
+}
+
+/// The simulated ship's state at t_k (the plant library's, field by field).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct ShipState {
+    /// [x, y, ψ, u_r, v_r, r] in m, m, rad, m/s, m/s, rad/s.
+    pub eta_nu: [f64; 6],
+    /// True current (V_x, V_y) over [t_k, t_k+1], m/s.
+    pub current: [f64; 2],
+    /// Gauss–Markov current state: speed, m/s, and direction, rad.
+    pub markov: [f64; 2],
+    /// Disturbance τ_env = (X, Y, N) over [t_k, t_k+1]: N, N, N·m.
+    pub tau_env: [f64; 3],
+    /// Thrust T, N, and rudder δ, rad, applied over [t_k-1, t_k].
+    pub applied: [f64; 2],
+    /// The plant clipped T, δ; the command was held.
+    pub thrust_saturated: bool,
+    pub rudder_saturated: bool,
+    pub command_held: bool,
 }
 
 // ---------------------------------------------------------------- any node → everyone (last)

@@ -117,6 +117,8 @@ topics! {
     Event: Event => "events", None;
     /// `done/<node>`: [`Done`], a node's last message: what it published.
     Done: Done => "done", None;
+    /// `plant/checkpoint`: [`Checkpoint`], plant → the launcher and the recorder.
+    Checkpoint: Checkpoint => "plant/checkpoint", Some(Node::Plant);
 }
 
 impl Topic {

@@ -15,7 +15,7 @@ pub mod read;
 pub mod scene;
 pub mod writer;
 
-pub use read::RecordedRun;
+pub use read::{segment_path, segments, RecordedRun};
 pub use writer::{
     LiveSink, McapRecorder, RecordError, RunInfo, TopicStats, FAULTS_TOPIC, RECOVERED_METADATA,
 };

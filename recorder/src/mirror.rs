@@ -29,6 +29,7 @@ pub fn mirror_topic(topic: Topic) -> &'static str {
         Topic::Stop => "/launcher/stop",
         Topic::Event => "/events",
         Topic::Done => "/nodes/done",
+        Topic::Checkpoint => "/plant/checkpoint",
     }
 }
 

@@ -7,7 +7,8 @@ use crate::writer::{
     STATS_METADATA,
 };
 use protocol::{
-    Command, Data, Done, EndOfRun, Envelope, Estimate, Event, Guidance, Measurement, Topic, Truth,
+    Checkpoint, Command, Data, Done, EndOfRun, Envelope, Estimate, Event, Guidance, Measurement,
+    Topic, Truth,
 };
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -24,6 +25,8 @@ pub struct RecordedRun {
     pub estimates: Vec<Envelope<Estimate>>,
     pub guidance: Vec<Envelope<Guidance>>,
     pub commands: Vec<Envelope<Command>>,
+    /// The plant's checkpoints (`[runtime] checkpoint_every`).
+    pub checkpoints: Vec<Envelope<Checkpoint>>,
     pub end: Option<EndOfRun>,
     /// Events from the `/events` mirror (nodes' own events and the recorder's).
     pub events: Vec<Event>,
@@ -49,6 +52,31 @@ pub struct RecordedRun {
     pub foreign: u64,
     /// MCAP summary statistics per channel topic (finished files only).
     pub summary_counts: BTreeMap<String, u64>,
+    /// The sequence numbers recorded per raw key (what a restarted recorder starts from).
+    pub seqs: BTreeMap<String, Vec<u64>>,
+    /// The files read: the first segment, then `<stem>.seg2.mcap`, … ([`segment_path`]).
+    pub segments: Vec<std::path::PathBuf>,
+}
+
+/// Segment `n` of a recording whose first file is `first`: `first` itself for n = 1, else
+/// `<stem>.seg<n>.mcap` beside it (what a restarted recorder writes).
+pub fn segment_path(first: &Path, n: u32) -> std::path::PathBuf {
+    if n <= 1 {
+        return first.to_path_buf();
+    }
+    let stem = first
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    first.with_file_name(format!("{stem}.seg{n}.mcap"))
+}
+
+/// The segments of the recording that starts with `first` that exist, in order.
+pub fn segments(first: &Path) -> Vec<std::path::PathBuf> {
+    (1..)
+        .map(|n| segment_path(first, n))
+        .take_while(|p| p.is_file())
+        .collect()
 }
 
 /// A log that cannot be read at all.
@@ -64,7 +92,79 @@ pub enum ReadError {
 }
 
 impl RecordedRun {
+    /// Read a recording: `path` and the segments after it (a restarted recorder's
+    /// `<stem>.seg2.mcap`, …) as one run.
     pub fn open(path: &Path) -> Result<RecordedRun, ReadError> {
+        let mut run = Self::open_one(path)?;
+        run.segments = vec![path.to_path_buf()];
+        for n in 2.. {
+            let next = segment_path(path, n);
+            if !next.is_file() {
+                break;
+            }
+            let later = Self::open_one(&next)?;
+            run.append(later);
+            run.segments.push(next);
+        }
+        Ok(run)
+    }
+
+    /// Append the next segment: its messages join this run's (a message in both counts
+    /// once), its counts, metadata and end are the run's from there on (a later segment's
+    /// stats cover the segments before it).
+    fn append(&mut self, later: RecordedRun) {
+        fn merge<T>(a: &mut Vec<Envelope<T>>, b: Vec<Envelope<T>>) {
+            a.extend(b);
+            a.sort_by_key(|e| (e.step, e.seq));
+            a.dedup_by_key(|e| (e.step, e.seq));
+        }
+        merge(&mut self.measurements, later.measurements);
+        merge(&mut self.truths, later.truths);
+        merge(&mut self.estimates, later.estimates);
+        merge(&mut self.guidance, later.guidance);
+        merge(&mut self.commands, later.commands);
+        merge(&mut self.checkpoints, later.checkpoints);
+        self.node_events.extend(later.node_events);
+        self.node_events.sort_by_key(|e| e.step);
+        self.events.extend(later.events);
+        self.end = later.end.or(self.end.take());
+        self.dones.extend(later.dones);
+        for (k, n) in later.counts {
+            *self.counts.entry(k).or_insert(0) += n;
+        }
+        for (k, v) in later.summary_counts {
+            *self.summary_counts.entry(k).or_insert(0) += v;
+        }
+        if !later.stats.is_empty() {
+            self.stats = later.stats;
+        }
+        for (k, v) in later.recovered {
+            self.recovered
+                .entry(k)
+                .and_modify(|r| {
+                    r.push(',');
+                    r.push_str(&v);
+                })
+                .or_insert(v);
+        }
+        for (k, v) in later.seqs {
+            let seqs = self.seqs.entry(k).or_default();
+            seqs.extend(v);
+            seqs.sort_unstable();
+            seqs.dedup();
+        }
+        if !later.run.is_empty() {
+            self.run = later.run;
+        }
+        self.scenario_toml = later.scenario_toml.or(self.scenario_toml.take());
+        self.decode_errors += later.decode_errors;
+        self.foreign += later.foreign;
+        self.finished = later.finished;
+        self.truncated_at = later.truncated_at;
+    }
+
+    /// Read one file.
+    pub fn open_one(path: &Path) -> Result<RecordedRun, ReadError> {
         let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
             path: path.display().to_string(),
             source,
@@ -180,6 +280,12 @@ impl RecordedRun {
                         return;
                     }
                 }
+                if let Ok(d) = &decoded {
+                    self.seqs
+                        .entry(topic.clone())
+                        .or_default()
+                        .push(d.header().1);
+                }
                 let ok = match decoded {
                     Ok(Data::Measurement(e)) => {
                         self.measurements.push(e);
@@ -212,6 +318,10 @@ impl RecordedRun {
                     Ok(Data::Done(e)) => {
                         let node = suffix.rsplit('/').next().unwrap_or("").to_string();
                         self.dones.insert(node, e.body);
+                        true
+                    }
+                    Ok(Data::Checkpoint(e)) => {
+                        self.checkpoints.push(e);
                         true
                     }
                     Ok(Data::Stop(_)) => true,

@@ -100,6 +100,16 @@ impl TopicStats {
         self.recount();
     }
 
+    /// Count a message with sequence number `seq` that an earlier segment of this recording
+    /// holds (a restarted recorder goes on from there): received, never a duplicate.
+    pub fn see_earlier(&mut self, seq: u64) {
+        if seq < self.contiguous || self.ahead.contains(&seq) {
+            return;
+        }
+        self.received += 1;
+        self.take(seq);
+    }
+
     /// Count a message with sequence number `seq` fetched from the sender's cache; `false`
     /// (and nothing counted) if it is not missing.
     pub fn see_recovered(&mut self, seq: u64) -> bool {
@@ -573,6 +583,18 @@ impl McapRecorder {
     }
 
     /// The missing `seqs` of `key` cannot be fetched any more.
+    /// Start from the earlier segments of this recording: the sequence numbers they hold
+    /// per key count as received, so that this segment's counts (and the gaps it asks the
+    /// publishers' caches for) are the whole recording's.
+    pub fn continue_from(&mut self, earlier: &BTreeMap<String, Vec<u64>>) {
+        for (key, seqs) in earlier {
+            let st = self.stats.entry(key.clone()).or_default();
+            for &seq in seqs {
+                st.see_earlier(seq);
+            }
+        }
+    }
+
     pub fn give_up(&mut self, key: &str, seqs: &[u64]) {
         if let Some(st) = self.stats.get_mut(key) {
             st.give_up(seqs);

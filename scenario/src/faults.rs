@@ -349,6 +349,13 @@ impl FaultPlan {
             .filter_map(|f| {
                 let until = match f.kind {
                     FaultKind::Kill => None,
+                    // The run stands still while the plant restarts, and the recorder is off
+                    // the loop: nothing is lost either way.
+                    FaultKind::Restart { .. }
+                        if matches!(f.node, Some(Node::Plant | Node::Recorder)) =>
+                    {
+                        return None
+                    }
                     FaultKind::Restart { .. } => Some(f.end_step),
                     _ => return None,
                 };
@@ -359,6 +366,33 @@ impl FaultPlan {
                 })
             })
             .collect()
+    }
+
+    /// The steps of the planned plant restarts (`kind = "restart"`, `node = "plant"`): the
+    /// plant checkpoints before measurement k and waits there for the launcher to replace it.
+    pub fn plant_restarts(&self) -> Vec<u64> {
+        self.faults
+            .iter()
+            .filter(|f| matches!(f.kind, FaultKind::Restart { .. }) && f.node == Some(Node::Plant))
+            .map(|f| f.first_step)
+            .collect()
+    }
+
+    /// A new plant process may take over (planned, or `restart = { plant = "on-failure" }`).
+    pub fn plant_may_restart(&self) -> bool {
+        !self.plant_restarts().is_empty()
+            || self.supervision.restart_on_failure.contains(&Node::Plant)
+    }
+
+    /// A new recorder process may take over, writing the next segment (a planned `restart`
+    /// of the recorder, or `restart = { recorder = "on-failure" }`).
+    pub fn recorder_may_restart(&self) -> bool {
+        self.supervision
+            .restart_on_failure
+            .contains(&Node::Recorder)
+            || self.faults.iter().any(|f| {
+                matches!(f.kind, FaultKind::Restart { .. }) && f.node == Some(Node::Recorder)
+            })
     }
 
     /// The process faults, in the order of their start.
@@ -410,10 +444,8 @@ impl SupervisorSection {
         for (name, policy) in self.restart.unwrap_or_default() {
             let key = format!("supervisor.restart.{name}");
             let node = match Node::from_name(&name) {
-                Some(n @ (Node::Observer | Node::Controller)) => n,
-                Some(Node::Plant) => return Err(bad(key, "the plant is the run's clock: it cannot rejoin a run (restart the observer or the controller)")),
-                Some(Node::Recorder) => return Err(bad(key, "a restarted recorder would start a new file: record again instead")),
-                _ => return Err(bad(key, format!("{name:?} is not a node the launcher restarts: use \"observer\" or \"controller\""))),
+                Some(n @ (Node::Plant | Node::Observer | Node::Controller | Node::Recorder)) => n,
+                _ => return Err(bad(key, format!("{name:?} is not a node the launcher restarts: use \"plant\", \"observer\", \"controller\" or \"recorder\""))),
             };
             match policy.as_str() {
                 "never" => {}
@@ -673,6 +705,20 @@ impl FaultEntry {
                 FaultKind::Corrupt { p: prob("probability", self.probability, Some(1.0))?, mode }
             }
             "kill" => FaultKind::Kill,
+            // The plant is the run's clock: no simulated time passes while it is down.
+            "restart" if self.node.as_deref() == Some("plant") => FaultKind::Restart {
+                seconds: match self.seconds {
+                    None | Some(0.0) => 0.0,
+                    Some(v) => return Err(bad(key("seconds"), format!("{v}: the plant is the run's clock, so no simulated time passes while it restarts (the run stands still until the new plant is back): leave `seconds` out"))),
+                },
+            },
+            // The recorder is off the loop: it restarts at once into a new segment.
+            "restart" if self.node.as_deref() == Some("recorder") => FaultKind::Restart {
+                seconds: match self.seconds {
+                    None | Some(0.0) => 0.0,
+                    Some(v) => return Err(bad(key("seconds"), format!("{v}: a restarted recorder starts again at once and writes a new segment (it fills the gap from the publishers' caches): leave `seconds` out"))),
+                },
+            },
             "restart" => FaultKind::Restart {
                 seconds: match self.seconds {
                     Some(v) if v.is_finite() && v >= h && v <= duration => v,
@@ -723,6 +769,12 @@ impl FaultEntry {
         }
         let end = match (&kind, self.end) {
             (FaultKind::Kill, _) => duration,
+            // A plant or recorder restart takes no simulated time: its window is one step.
+            (FaultKind::Restart { .. }, _)
+                if matches!(self.node.as_deref(), Some("plant" | "recorder")) =>
+            {
+                self.start + h
+            }
             (FaultKind::Pause { seconds } | FaultKind::Restart { seconds }, _) => {
                 self.start + seconds
             }
@@ -787,9 +839,10 @@ impl FaultEntry {
             (true, None) => return Err(bad(key("node"), format!("missing: a {} fault needs `node`", self.kind))),
             (true, Some(name)) => match (Node::from_name(name), &kind) {
                 (Some(n @ (Node::Observer | Node::Controller)), FaultKind::Kill | FaultKind::Restart { .. }) => Some(n),
-                (Some(Node::Plant), FaultKind::Kill | FaultKind::Restart { .. }) => return Err(bad(key("node"), "the plant is the run's clock: killing it ends the run (kill the observer or the controller)")),
+                (Some(n @ (Node::Plant | Node::Recorder)), FaultKind::Restart { .. }) => Some(n),
+                (Some(Node::Plant), FaultKind::Kill) => return Err(bad(key("node"), "the plant is the run's clock: killing it for good ends the run (restart it: kind = \"restart\", or kill the observer or the controller)")),
                 (Some(n @ (Node::Plant | Node::Observer | Node::Controller | Node::Recorder)), FaultKind::Pause { .. }) => Some(n),
-                _ => return Err(bad(key("node"), format!("{name:?}: a kill or a restart takes \"observer\" or \"controller\", a pause also \"plant\" or \"recorder\""))),
+                _ => return Err(bad(key("node"), format!("{name:?}: a kill takes \"observer\" or \"controller\", a restart also \"plant\" or \"recorder\", a pause also \"plant\" or \"recorder\""))),
             },
         };
         let fault = Fault {
@@ -834,7 +887,7 @@ impl FaultEntry {
 
 #[cfg(test)]
 mod tests {
-    use crate::Scenario;
+    use crate::{Scenario, DEFAULT_CHECKPOINT_EVERY};
 
     const BASE: &str = include_str!("../../scenarios/paper-circle.toml");
 
@@ -873,9 +926,44 @@ mod tests {
             ("[[faults]]\nkind = \"kill\"\nstart = 1.0\nnode = \"plant\"\n", "the plant is the run's clock"),
             ("[[faults]]\nkind = \"restart\"\nstart = 1.0\nnode = \"controller\"\n", "a restart fault needs `seconds`"),
             ("[[faults]]\nkind = \"kill\"\nstart = 1.0\nend = 3.0\nnode = \"observer\"\n", "a kill fault acts on a process: it takes `node` and `start`, no `end`"),
-            ("[supervisor]\nrestart = { plant = \"on-failure\" }\n", "key `supervisor.restart.plant`: the plant is the run's clock"),
+            ("[[faults]]\nkind = \"restart\"\nstart = 1.0\nnode = \"plant\"\nseconds = 5.0\n", "key `faults.0.seconds`: 5: the plant is the run's clock, so no simulated time passes while it restarts"),
+            ("[supervisor]\nrestart = { trace = \"on-failure\" }\n", "key `supervisor.restart.trace`: \"trace\" is not a node the launcher restarts"),
+            ("[[faults]]\nkind = \"restart\"\nstart = 1.0\nnode = \"recorder\"\nseconds = 2.0\n", "a restarted recorder starts again at once and writes a new segment"),
             ("[supervisor]\non_node_loss = \"panic\"\n", "key `supervisor.on_node_loss`: \"panic\""),
         ];
+        // A plant restart is planned at its start step and loses nothing (no outage).
+        let p = parse("[[faults]]\nkind = \"restart\"\nstart = 300.0\nnode = \"plant\"\n").unwrap();
+        assert_eq!(p.faults.plant_restarts(), vec![6000]);
+        assert!(p.faults.outages().is_empty());
+        assert!(p.faults.plant_may_restart());
+        assert_eq!(p.checkpoint_every, DEFAULT_CHECKPOINT_EVERY);
+        let p = parse("[supervisor]\nrestart = { plant = \"on-failure\" }\n").unwrap();
+        assert!(p.faults.plant_restarts().is_empty() && p.faults.plant_may_restart());
+        assert_eq!(p.checkpoint_every, DEFAULT_CHECKPOINT_EVERY);
+        assert_eq!(
+            parse("").unwrap().checkpoint_every,
+            0,
+            "no checkpoints by default"
+        );
+        let runtime = |keys: &str, extra: &str| {
+            let base = BASE.replacen("[runtime]", &format!("[runtime]\n{keys}"), 1);
+            Scenario::from_toml(&format!("{base}\n{extra}"), "t.toml")
+                .map_err(|e| e.to_string())
+                .unwrap_err()
+        };
+        let err = runtime("checkpoint_every = 7000", "");
+        assert!(
+            err.contains("key `runtime.checkpoint_every`: 7000 steps is more than the 6000"),
+            "{err}"
+        );
+        let err = runtime(
+            "checkpoint_every = 0",
+            "[supervisor]\nrestart = { plant = \"on-failure\" }\n",
+        );
+        assert!(
+            err.contains("key `runtime.checkpoint_every`: 0 with a plant that may restart"),
+            "{err}"
+        );
         for (extra, want) in cases {
             let err = parse(extra).unwrap_err();
             assert!(err.contains(want), "{extra}\n→ {err}\nwant {want}");

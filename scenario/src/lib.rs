@@ -84,16 +84,40 @@ pub struct Scenario {
     /// run, s of wall time (0: at once). Meanwhile the plant holds, then applies the safe
     /// command; the others wait for the plant at least this long.
     pub reconnect_timeout: f64,
+    /// The plant publishes its whole state every this many steps (`plant/checkpoint`), so
+    /// that a new plant process can take over (0: never). Default: every
+    /// [`DEFAULT_CHECKPOINT_EVERY`] steps when the plant may restart, else never.
+    pub checkpoint_every: u64,
     /// The `[[faults]]` entries and the `[fault_layer]` settings.
     #[serde(skip)]
     pub faults: FaultPlan,
 }
+
+/// Default `[runtime] checkpoint_every` when the plant may restart: 100 steps (5 s at the
+/// paper's h). An unplanned restart replays the commands since the newest checkpoint.
+pub const DEFAULT_CHECKPOINT_EVERY: u64 = 100;
+
+/// The most steps between checkpoints: the commands since the newest one must still be in
+/// the controller's publication cache (`bus::cache::CACHE_DEPTH` envelopes per key).
+pub const MAX_CHECKPOINT_EVERY: u64 = 6000;
 
 impl Scenario {
     /// Number of control steps k = 0..steps (the plant publishes steps + 1 measurements,
     /// t_0 … t_steps; commands are computed for k = 0..steps-1 plus one at the last sample).
     pub fn steps(&self) -> u64 {
         (self.duration / self.h).round() as u64
+    }
+
+    /// How long the nodes that follow the plant wait for a vanished plant, s of wall time:
+    /// `reconnect_timeout`, or the peer timeout when a new plant process may take over
+    /// (it fetches its checkpoint and waits for its peers like a plant at start-up).
+    pub fn plant_grace(&self) -> f64 {
+        if self.faults.plant_may_restart() {
+            self.reconnect_timeout
+                .max(self.peer_timeout + self.step_timeout)
+        } else {
+            self.reconnect_timeout
+        }
     }
 
     /// What the plant may know: the true ship, the true current, the initial state.
@@ -672,6 +696,8 @@ struct RuntimeSection {
     step_timeout: f64,
     #[serde(default)]
     reconnect_timeout: f64,
+    #[serde(default)]
+    checkpoint_every: Option<u64>,
 }
 
 fn default_peer_timeout() -> f64 {
@@ -687,6 +713,7 @@ impl Default for RuntimeSection {
             peer_timeout: default_peer_timeout(),
             step_timeout: default_step_timeout(),
             reconnect_timeout: 0.0,
+            checkpoint_every: None,
         }
     }
 }
@@ -921,6 +948,14 @@ impl ScenarioFile {
             }
         };
         let runtime = self.runtime;
+        let faults = faults::resolve(self.fault_layer, self.supervisor, self.faults, h, duration)?;
+        let checkpoint_every = match runtime.checkpoint_every {
+            None if faults.plant_may_restart() => DEFAULT_CHECKPOINT_EVERY,
+            None => 0,
+            Some(0) if faults.plant_may_restart() => return Err(bad("runtime.checkpoint_every", "0 with a plant that may restart (a `restart` fault or `[supervisor] restart = { plant = \"on-failure\" }`): a new plant needs a checkpoint to go on from; give the steps between checkpoints or leave the key out")),
+            Some(n) if n > MAX_CHECKPOINT_EVERY => return Err(bad("runtime.checkpoint_every", format!("{n} steps is more than the {MAX_CHECKPOINT_EVERY} commands the controller's publication cache holds: a plant restarted from the newest checkpoint could not replay the commands since"))),
+            Some(n) => n,
+        };
         Ok(Scenario {
             name: self.name,
             duration,
@@ -977,7 +1012,8 @@ impl ScenarioFile {
             } else {
                 timeout("runtime.reconnect_timeout", runtime.reconnect_timeout)?
             },
-            faults: faults::resolve(self.fault_layer, self.supervisor, self.faults, h, duration)?,
+            checkpoint_every,
+            faults,
         })
     }
 }

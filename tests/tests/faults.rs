@@ -195,6 +195,196 @@ fn killed_and_restarted_nodes_rejoin_and_the_run_is_repeatable() {
     }
 }
 
+/// The plant killed at t = 300 s on the paper circle and started again from its checkpoint
+/// of that step (`restart-plant`): in lockstep the trace equals the undisturbed run byte for
+/// byte, every node exits 0, the recording says who took over where, and the new plant did
+/// not publish measurement 6000 twice.
+#[test]
+fn a_planned_plant_restart_gives_the_undisturbed_trace_byte_for_byte() {
+    let _g = serial();
+    let dir = Scratch::new("faults-restart-plant");
+    let s = fault_scenario(
+        &dir,
+        "restart-plant",
+        &[("duration = 800.0", "duration = 450.0")],
+    );
+    let plain = dir.path("plain.toml");
+    let text = std::fs::read_to_string(&s).unwrap();
+    let cut = text.find("[[faults]]").unwrap();
+    std::fs::write(&plain, &text[..cut]).unwrap();
+    let (a, b, mcap) = (dir.path("r.csv"), dir.path("u.csv"), dir.path("r.mcap"));
+    let out = run(&[
+        "run",
+        s.to_str().unwrap(),
+        "--out",
+        mcap.to_str().unwrap(),
+        "--trace",
+        a.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    for node in ["plant", "observer", "controller", "recorder"] {
+        assert!(err.contains(&format!("{node}: exit status: 0")), "{err}");
+    }
+    run(&[
+        "run",
+        plain.to_str().unwrap(),
+        "--no-record",
+        "--trace",
+        b.to_str().unwrap(),
+    ]);
+    let (ra, rb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert_eq!(rows(&a).len(), 9001);
+    assert!(
+        ra == rb,
+        "the restarted run's trace differs from the undisturbed one"
+    );
+    assert!(err.contains("events: node_joined 1, fault 1"), "{err}");
+    // The new plant numbers its messages on from the checkpoint: the recording holds one
+    // sender per key, complete, without repeats — one measurement per step 0 … 9000.
+    let r = report(&mcap);
+    assert_recording_complete(&r);
+    let m = topic(&r, "plant/measurement");
+    assert_eq!(m["received"].as_u64(), Some(9001), "{m}");
+    let c = topic(&r, "plant/checkpoint");
+    assert_eq!(
+        c["received"].as_u64(),
+        Some(91),
+        "checkpoints 0, 100, …, 9000: {c}"
+    );
+}
+
+/// The recorder killed at t = 300 s and started again (`restart-recorder`): the new one writes
+/// a second segment, and across the two nothing is missing — what the killed one had not
+/// flushed and what went out while no recorder ran came back from the publishers' caches.
+/// `cosim report` reads the two files as one run; the trace is the undisturbed one.
+#[test]
+fn a_restarted_recorder_writes_a_second_segment_and_nothing_is_missing() {
+    let _g = serial();
+    let dir = Scratch::new("faults-restart-recorder");
+    let s = fault_scenario(
+        &dir,
+        "restart-recorder",
+        &[("duration = 800.0", "duration = 450.0")],
+    );
+    let (csv, mcap) = (dir.path("r.csv"), dir.path("r.mcap"));
+    let out = run(&[
+        "run",
+        s.to_str().unwrap(),
+        "--out",
+        mcap.to_str().unwrap(),
+        "--trace",
+        csv.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("recorder: exit status: 0"), "{err}");
+    assert!(
+        err.contains("writing ") && err.contains("r.seg2.mcap"),
+        "{err}"
+    );
+    assert!(dir.path("r.seg2.mcap").is_file());
+    assert!(!dir.path("r.seg3.mcap").exists());
+    assert_eq!(rows(&csv).len(), 9001);
+    let r = report(&mcap);
+    assert_eq!(
+        r["segments"].as_array().map(Vec::len),
+        Some(2),
+        "{}",
+        r["segments"]
+    );
+    assert_recording_complete(&r);
+    let m = topic(&r, "plant/measurement");
+    assert_eq!(m["received"].as_u64(), Some(9001), "{m}");
+    // The first segment alone stops near 300 s: the second holds the rest.
+    let first = recorder::RecordedRun::open_one(&mcap).unwrap();
+    let last = first.measurements.last().map(|e| e.step).unwrap_or(0);
+    assert!(
+        (5000..=6100).contains(&last),
+        "first segment ends at step {last}"
+    );
+}
+
+/// The entry of a key suffix in a report's `topics`.
+fn topic<'a>(r: &'a serde_json::Value, suffix: &str) -> &'a serde_json::Value {
+    r["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["key"].as_str().unwrap().ends_with(&format!("/{suffix}")))
+        .unwrap_or_else(|| panic!("no {suffix} in {}", r["topics"]))
+}
+
+/// Every key a node's `Done` accounts for arrived whole: 0 missing, 0 duplicates.
+fn assert_recording_complete(r: &serde_json::Value) {
+    for t in r["topics"].as_array().unwrap() {
+        if t["due"].is_null() {
+            continue;
+        }
+        assert_eq!(t["missing"].as_u64(), Some(0), "{t}");
+        assert_eq!(t["duplicates"].as_u64(), Some(0), "{t}");
+        assert_eq!(t["received"], t["due"], "{t}");
+    }
+}
+
+/// `[supervisor] restart = { plant = "on-failure" }`: a plant that crashes at step 6050
+/// (between two checkpoints, 100 steps apart) is started again; it goes on from the
+/// checkpoint of step 6000, replays the 50 commands the controller published since from
+/// the controller's publication cache, and the run completes on the path.
+#[test]
+fn a_crashed_plant_is_restarted_from_its_checkpoint_and_the_run_completes() {
+    let _g = serial();
+    let dir = Scratch::new("faults-crash-plant");
+    let base = std::fs::read_to_string(scenario("paper-circle"))
+        .unwrap()
+        .replacen("duration = 800.0", "duration = 450.0", 1);
+    let s = dir.path("crash.toml");
+    std::fs::write(
+        &s,
+        format!("{base}\n[supervisor]\nrestart = {{ plant = \"on-failure\" }}\nmax_restarts = 1\n"),
+    )
+    .unwrap();
+    let (csv, mcap) = (dir.path("c.csv"), dir.path("c.mcap"));
+    let out = run(&[
+        "run",
+        s.to_str().unwrap(),
+        "--debug-crash",
+        "plant@6050",
+        "--out",
+        mcap.to_str().unwrap(),
+        "--trace",
+        csv.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("plant exited with exit status: 1 at about step 60"),
+        "{err}"
+    );
+    assert!(err.contains("plant: exit status: 0"), "{err}");
+    assert!(
+        err.contains("commands replayed") || err.contains("recovered 1"),
+        "{err}"
+    );
+    assert_eq!(rows(&csv).len(), 9001);
+    // The replay is exact (the commands were the controller's own, and the crash came before
+    // measurement 6050 went out): in lockstep the crash costs nothing, the trace is the
+    // undisturbed run's.
+    let plain = dir.path("plain.toml");
+    std::fs::write(&plain, &base).unwrap();
+    let undisturbed = dir.path("u.csv");
+    run(&[
+        "run",
+        plain.to_str().unwrap(),
+        "--no-record",
+        "--trace",
+        undisturbed.to_str().unwrap(),
+    ]);
+    assert!(
+        std::fs::read(&csv).unwrap() == std::fs::read(&undisturbed).unwrap(),
+        "the trace after the plant's crash differs from the undisturbed run"
+    );
+    let r = report(&mcap);
+    assert_recording_complete(&r);
+}
+
 /// The controller stopped (SIGSTOP) for 5 s of wall time in real time (RTF 20, so 100 s of
 /// simulated time): the plant counts a deadline miss per step it had no command for, holds,
 /// applies the safe command, and the loop comes back to the path within 120 s of the pause.

@@ -10,7 +10,7 @@
 
 use bus::{Bus, BusError, Incoming};
 use plant::Plant;
-use protocol::{Command, Data, EndOfRun, EndReason, EventKind, Node, Topic};
+use protocol::{Checkpoint, Command, Data, EndOfRun, EndReason, EventKind, Node, Topic};
 use std::time::{Duration, Instant};
 
 /// How the plant runs.
@@ -46,6 +46,29 @@ pub struct Options {
     /// How long a node whose liveliness vanished (a network partition, a lost link) may take
     /// to come back before its loss ends the run (`[runtime] reconnect_timeout`); zero: at once.
     pub reconnect: Duration,
+    /// Publish a checkpoint every this many steps (`[runtime] checkpoint_every`; 0: never).
+    pub checkpoint_every: u64,
+    /// Steps of the planned plant restarts: the plant checkpoints there and waits to be
+    /// replaced.
+    pub restart_at: Vec<u64>,
+    /// A fresh plant, or one that takes over from a plant process before it.
+    pub resume: Resume,
+    /// Debug: die at this step as a crash would (no end of run), to exercise the restart
+    /// policy (`--debug-crash-at-step`).
+    pub crash_at: Option<u64>,
+}
+
+/// How a plant process starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Resume {
+    /// At step 0.
+    Fresh,
+    /// A planned restart (`--rejoin-step K`): from the checkpoint of step K, which the plant
+    /// before it published and then waited at; the run goes on exactly as without the restart.
+    At(u64),
+    /// After a failure (`--rejoin`): from the newest checkpoint, replaying the commands the
+    /// controller published since (from its publication cache).
+    AfterFailure,
 }
 
 impl Options {
@@ -62,12 +85,27 @@ impl Options {
             linger: Bus::SINK_LINGER,
             hold_steps: s.faults.hold_steps,
             outages: s.faults.outages(),
-            tolerated: [Node::Observer, Node::Controller]
+            // A recorder that restarts (planned or on failure) is waited for like a restarted
+            // node: it writes a new segment and fills its gap from the caches.
+            tolerated: [Node::Observer, Node::Controller, Node::Recorder]
                 .into_iter()
-                .filter(|&n| s.faults.supervision.tolerates(n))
+                .filter(|&n| {
+                    s.faults.supervision.tolerates(n)
+                        || (n == Node::Recorder && s.faults.recorder_may_restart())
+                })
                 .collect(),
-            restarting: s.faults.supervision.restart_on_failure.clone(),
+            restarting: {
+                let mut r = s.faults.supervision.restart_on_failure.clone();
+                if s.faults.recorder_may_restart() && !r.contains(&Node::Recorder) {
+                    r.push(Node::Recorder);
+                }
+                r
+            },
             reconnect: Duration::from_secs_f64(s.reconnect_timeout),
+            checkpoint_every: s.checkpoint_every,
+            restart_at: s.faults.plant_restarts(),
+            resume: Resume::Fresh,
+            crash_at: None,
         }
     }
 
@@ -101,6 +139,12 @@ pub enum PlantError {
     },
     #[error("{node} left the run at step {step} (its liveliness token {key} disappeared)")]
     NodeLeft { node: Node, step: u64, key: String },
+    #[error("the scenario restarts the plant at step {step}, but no new plant took over within {secs:.1} s of its checkpoint: is the launcher running this run (it replaces the plant)?")]
+    NotReplaced { step: u64, secs: f64 },
+    #[error("the checkpoint served is of step {got}, but this plant was started to go on from step {want} (--rejoin-step): another run on the same run id?")]
+    WrongCheckpoint { got: u64, want: u64 },
+    #[error("debug crash at step {0} (--debug-crash-at-step)")]
+    DebugCrash(u64),
     #[error("{run_error}; the end of run could not be published either: {end_error}")]
     AndNoEnd {
         run_error: Box<PlantError>,
@@ -114,7 +158,12 @@ pub fn subscribe(bus: &mut Bus) -> Result<(), BusError> {
     bus.subscribe(Topic::Command)?;
     bus.subscribe(Topic::Stop)?;
     bus.watch_liveliness()?;
-    for t in [Topic::Measurement, Topic::Truth, Topic::End] {
+    for t in [
+        Topic::Measurement,
+        Topic::Truth,
+        Topic::End,
+        Topic::Checkpoint,
+    ] {
         bus.advertise(t)?;
     }
     Ok(())
@@ -133,6 +182,8 @@ enum Wait {
 enum Phase {
     /// Waiting for the required nodes to see each other.
     Joining,
+    /// A new plant process: waiting until every required node sees it, then on at step k.
+    Rejoining { k: u64 },
     /// Publishing measurement k and waiting for command k.
     Stepping { k: u64 },
     /// The run is over; the end of run goes out.
@@ -164,6 +215,9 @@ struct Stepper<'a> {
     misses: u64,
     published: u64,
     start: Instant,
+    /// The step of the checkpoint this process went on from (it does not publish that one
+    /// again).
+    resumed_at: Option<u64>,
 }
 
 impl Stepper<'_> {
@@ -426,6 +480,17 @@ impl Stepper<'_> {
                 error: None,
             });
         }
+        if self.opts.crash_at == Some(k) {
+            return Err(PlantError::DebugCrash(k));
+        }
+        let restart_here = self.opts.restart_at.contains(&k) && self.opts.resume != Resume::At(k);
+        let every = self.opts.checkpoint_every;
+        if restart_here || (every > 0 && k % every == 0 && self.resumed_at != Some(k)) {
+            self.bus.publish(k, t, &self.checkpoint())?;
+        }
+        if restart_here {
+            return self.await_replacement(k);
+        }
         // Measurement first: it is on the critical path of the step.
         self.bus.publish(k, t, &self.plant.measurement())?;
         self.bus.publish(k, t, &self.plant.truth())?;
@@ -490,6 +555,200 @@ impl Stepper<'_> {
 }
 
 impl Stepper<'_> {
+    /// The plant's whole state before measurement k (to be published next).
+    fn checkpoint(&self) -> Checkpoint {
+        let mut sent = self.bus.tally().published;
+        // This checkpoint takes the next number of its key.
+        let key = Topic::Checkpoint.suffix();
+        match sent.iter_mut().find(|c| c.key == key) {
+            Some(c) => c.messages += 1,
+            None => sent.push(protocol::KeyCount {
+                key: key.to_string(),
+                messages: 1,
+            }),
+        }
+        Checkpoint {
+            ship: self.plant.snapshot(),
+            last_command: self.last,
+            last_command_step: self.last_step,
+            holding: self.holding,
+            safe: self.safe,
+            deadline_misses: self.misses,
+            published: self.published,
+            sent,
+        }
+    }
+
+    /// Go on from checkpoint `c` of step k.
+    fn restore(&mut self, k: u64, c: &Checkpoint) {
+        self.plant.restore(k, &c.ship);
+        self.last = c.last_command;
+        self.last_step = c.last_command_step;
+        self.holding = c.holding;
+        self.safe = c.safe;
+        self.misses = c.deadline_misses;
+        self.published = c.published;
+        self.bus.continue_numbering(&c.sent);
+    }
+
+    /// A planned restart at step k: the checkpoint of step k is out; wait for the launcher to
+    /// replace this process (SIGKILL). Deterministic: the new plant goes on from exactly
+    /// here, whenever the kill comes.
+    fn await_replacement(&mut self, k: u64) -> Result<Phase, PlantError> {
+        let wait = self.opts.peer_timeout;
+        let deadline = Instant::now() + wait;
+        while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+            if let Some(item) = self.bus.recv_timeout(left)? {
+                if let Some(Wait::Stop) = self.note(item, k)? {
+                    return Ok(Phase::Ending {
+                        reason: EndReason::Stopped,
+                        error: None,
+                    });
+                }
+            }
+        }
+        Err(PlantError::NotReplaced {
+            step: k,
+            secs: wait.as_secs_f64(),
+        })
+    }
+
+    /// A new plant process: fetch the checkpoint to go on from (and, after a failure, replay
+    /// the commands the controller published since). Returns the step to go on at.
+    fn resume(&mut self, resume: Resume) -> Result<u64, PlantError> {
+        let at_least = match resume {
+            Resume::Fresh => return Ok(0),
+            Resume::At(k) => k,
+            Resume::AfterFailure => 0,
+        };
+        let env = self
+            .bus
+            .fetch_checkpoint(at_least, self.opts.peer_timeout)?;
+        if let Resume::At(want) = resume {
+            if env.step != want {
+                return Err(PlantError::WrongCheckpoint {
+                    got: env.step,
+                    want,
+                });
+            }
+        }
+        self.restore(env.step, &env.body);
+        self.resumed_at = Some(env.step);
+        Ok(env.step)
+    }
+
+    /// A new plant process at step `c` of its checkpoint: wait until the mesh is whole and
+    /// every required node has seen this process (so it holds their subscriptions and they
+    /// hold its), replay the commands since the checkpoint after a failure, and go on.
+    fn rejoin(&mut self, c: u64) -> Result<Phase, PlantError> {
+        let wait = self.opts.peer_timeout;
+        let deadline = Instant::now() + wait;
+        loop {
+            let mut missing: Vec<String> = self
+                .opts
+                .required
+                .iter()
+                .filter(|&&x| x != Node::Plant && !self.bus.sees_incarnation(x, Node::Plant))
+                .map(|x| format!("{x} has not seen the new plant"))
+                .collect();
+            missing.extend(
+                self.bus
+                    .missing_links(&self.opts.required)
+                    .iter()
+                    .map(|(a, b)| format!("link {a} → {b} missing")),
+            );
+            if missing.is_empty() {
+                break;
+            }
+            let Some(left) = deadline.checked_duration_since(Instant::now()) else {
+                return Err(PlantError::NoRejoin {
+                    nodes: "plant".into(),
+                    step: c,
+                    secs: wait.as_secs_f64(),
+                    missing: missing.join("; "),
+                    hint: "a new plant process took over; are the other nodes still running and reachable?",
+                });
+            };
+            if let Some(item) = self.bus.recv_timeout(left)? {
+                if let Some(Wait::Stop) = self.note(item, c)? {
+                    return Ok(Phase::Ending {
+                        reason: EndReason::Stopped,
+                        error: None,
+                    });
+                }
+            }
+        }
+        let k = if self.opts.resume == Resume::AfterFailure {
+            self.replay_commands(c)?
+        } else {
+            c
+        };
+        if let Some(rtf) = self.opts.realtime {
+            // The clock goes on from step k now.
+            let behind = Duration::from_secs_f64(k as f64 * self.opts.h / rtf);
+            self.start = Instant::now()
+                .checked_sub(behind)
+                .unwrap_or_else(Instant::now);
+        }
+        self.bus.event(
+            EventKind::NodeJoined,
+            k,
+            k as f64 * self.opts.h,
+            format!("a new plant process took over at step {k}, from the checkpoint of step {c}"),
+        )?;
+        Ok(Phase::Stepping { k })
+    }
+
+    /// After a failure, once the controller is reachable: apply the commands it published
+    /// for steps `c` and later (the old plant had published their measurements), in step
+    /// order while they are consecutive. Returns the step to go on at.
+    fn replay_commands(&mut self, c: u64) -> Result<u64, PlantError> {
+        let req = protocol::CacheRequest {
+            key: Topic::Command.key_suffix(Node::Controller),
+            seqs: Vec::new(),
+            from_step: Some(c),
+        };
+        let reply = self
+            .bus
+            .query_cache(Node::Controller, &req, self.opts.peer_timeout)?;
+        let mut commands = std::collections::BTreeMap::new();
+        for frame in reply.map(|r| r.frames).unwrap_or_default() {
+            if let Ok(env) = protocol::decode_envelope::<Command>(&frame) {
+                commands.insert(env.step, env.body);
+            }
+        }
+        let mut k = c;
+        let mut sent = self.bus.tally().published;
+        while let Some(command) = commands.get(&k) {
+            self.holding = 0;
+            self.safe = false;
+            self.last = *command;
+            self.last_step = Some(k);
+            self.plant.advance(command, false);
+            self.published = k + 1;
+            k += 1;
+        }
+        // The old plant published measurement and truth of the replayed steps: their numbers
+        // are taken (what else it published since the checkpoint is not known here).
+        for count in &mut sent {
+            if count.key == Topic::Measurement.suffix() || count.key == Topic::Truth.suffix() {
+                count.messages += k - c;
+            }
+        }
+        self.bus.continue_numbering(&sent);
+        let t = k as f64 * self.opts.h;
+        self.bus.event(
+            EventKind::Recovered,
+            k,
+            t,
+            format!(
+                "plant restarted from its checkpoint of step {c}; {} commands replayed from the controller's cache; going on at step {k}",
+                k - c
+            ),
+        )?;
+        Ok(k)
+    }
+
     /// Command k was lost or missed its deadline: the newest command received (zero-order
     /// hold) while it is at most `hold_steps` old, then the safe command: zero thrust and the
     /// rudder amidships (the ship slows down and drifts with the current instead of turning
@@ -543,8 +802,12 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
         misses: 0,
         published: 0,
         start: Instant::now(),
+        resumed_at: None,
     };
-    let mut phase = Phase::Joining;
+    let mut phase = match stepper.resume(opts.resume)? {
+        0 if opts.resume == Resume::Fresh => Phase::Joining,
+        k => Phase::Rejoining { k },
+    };
     let (reason, error) = loop {
         phase = match phase {
             Phase::Joining => {
@@ -572,10 +835,19 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
                     }
                 }
             }
+            Phase::Rejoining { k } => stepper.rejoin(k).unwrap_or_else(|e| Phase::Ending {
+                reason: EndReason::Failed,
+                error: Some(e),
+            }),
             Phase::Stepping { k } => stepper.step(k).unwrap_or_else(|e| Phase::Ending {
                 reason: EndReason::Failed,
                 error: Some(e),
             }),
+            // A crash publishes nothing more.
+            Phase::Ending {
+                error: Some(e @ PlantError::DebugCrash(_)),
+                ..
+            } => return Err(e),
             Phase::Ending { reason, error } => break (reason, error),
         };
     };
@@ -643,6 +915,10 @@ mod tests {
             tolerated: Vec::new(),
             restarting: Vec::new(),
             reconnect: Duration::ZERO,
+            checkpoint_every: 0,
+            restart_at: Vec::new(),
+            resume: Resume::Fresh,
+            crash_at: None,
         }
     }
 

@@ -55,6 +55,18 @@ fn run(args: Args) -> Result<ExitCode> {
         bus.serve_scenario(&text)?;
     }
     let mut opts = plant_node::Options::of(&scenario, required, args.node.realtime);
+    opts.resume = match (args.node.rejoin_step, args.node.rejoin) {
+        (Some(k), _) => plant_node::Resume::At(k),
+        (None, true) => plant_node::Resume::AfterFailure,
+        (None, false) => plant_node::Resume::Fresh,
+    };
+    opts.crash_at = args
+        .node
+        .debug_crash_at_step
+        .filter(|_| opts.resume == plant_node::Resume::Fresh);
+    if opts.resume != plant_node::Resume::Fresh && opts.checkpoint_every == 0 {
+        bail!("--rejoin: this scenario publishes no plant checkpoints to go on from; set `[runtime] checkpoint_every` (or plan the restart: `[[faults]] kind = \"restart\", node = \"plant\"`)");
+    }
     if let Some(secs) = args.peer_timeout {
         opts.peer_timeout = Duration::from_secs_f64(secs);
     }

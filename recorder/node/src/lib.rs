@@ -55,6 +55,9 @@ pub struct Options {
     /// How long a vanished plant may take to come back before the recording drains
     /// (at least `PlantWatch::GRACE`; `[runtime] reconnect_timeout`).
     pub plant_grace: Duration,
+    /// The sequence numbers the earlier segments of this recording hold per key (a
+    /// restarted recorder writes the next segment and goes on from them).
+    pub earlier: BTreeMap<String, Vec<u64>>,
 }
 
 impl Options {
@@ -80,7 +83,8 @@ impl Options {
             quiet_limit: Duration::from_secs_f64(
                 s.peer_timeout + s.step_timeout + s.reconnect_timeout,
             ),
-            plant_grace: Duration::from_secs_f64(s.reconnect_timeout).max(PlantWatch::GRACE),
+            plant_grace: Duration::from_secs_f64(s.plant_grace()).max(PlantWatch::GRACE),
+            earlier: BTreeMap::new(),
         })
     }
 }
@@ -169,6 +173,7 @@ impl Repair {
             let req = CacheRequest {
                 key: key.strip_prefix(&run.prefix()).unwrap_or(&key).to_string(),
                 seqs,
+                from_step: None,
             };
             // Not answered (yet), or the query failed: asked again next time.
             let Some(reply) = bus.query_cache(node, &req, REPAIR_TIMEOUT).ok().flatten() else {
@@ -206,7 +211,8 @@ pub fn subscribe(bus: &mut Bus) -> Result<(), BusError> {
 /// silence.
 pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorded, RecorderError> {
     let run_id = bus.run_id().clone();
-    let rec = McapRecorder::create(&opts.out, &opts.info, &opts.polyline, opts.live)?;
+    let mut rec = McapRecorder::create(&opts.out, &opts.info, &opts.polyline, opts.live)?;
+    rec.continue_from(&opts.earlier);
     let shared = Arc::new(Mutex::new(Shared {
         rec: Some(rec),
         error: None,
@@ -398,6 +404,7 @@ mod tests {
             live: None,
             quiet_limit: Duration::from_secs(10),
             plant_grace: PlantWatch::GRACE,
+            earlier: BTreeMap::new(),
         }
     }
 

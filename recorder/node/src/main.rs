@@ -51,13 +51,33 @@ fn run(args: Args) -> Result<ExitCode> {
         }
         None => None,
     };
-    let opts = recorder_node::Options::of(&scenario, &text, bus.run_id(), args.out.clone(), live)?;
+    // A restarted recorder writes the next segment and goes on from what the earlier ones
+    // hold (the gap is filled from the publishers' caches).
+    let rejoined = args.node.rejoin || args.node.rejoin_step.is_some();
+    let (out, earlier) = match recorder::segments(&args.out).len() {
+        n if rejoined && n > 0 => {
+            let earlier = recorder::RecordedRun::open(&args.out)?;
+            let out = recorder::segment_path(&args.out, n as u32 + 1);
+            eprintln!(
+                "recorder: restarted: {} segment(s) so far; writing {}",
+                n,
+                out.display()
+            );
+            (out, earlier.seqs)
+        }
+        _ => {
+            // A new recording at this path replaces the old one, segments included.
+            for old in recorder::segments(&args.out).iter().skip(1) {
+                std::fs::remove_file(old)?;
+            }
+            (args.out.clone(), Default::default())
+        }
+    };
+    let mut opts = recorder_node::Options::of(&scenario, &text, bus.run_id(), out.clone(), live)?;
+    opts.earlier = earlier;
     let recorded = recorder_node::run(bus, opts, stop)?;
     if recorded.stopped {
-        eprintln!(
-            "recorder: stopped by signal; finished {}",
-            args.out.display()
-        );
+        eprintln!("recorder: stopped by signal; finished {}", out.display());
     }
     let stats = &recorded.stats;
     let missing: u64 = stats.values().map(|s| s.missing).sum();
@@ -77,7 +97,7 @@ fn run(args: Args) -> Result<ExitCode> {
         "recorder: {} messages on {} key expressions into {} ({missing} missing, {dups} duplicates, {} recovered from the publishers' caches){}{}",
         received,
         stats.len(),
-        args.out.display(),
+        out.display(),
         recorded.recovered,
         if without.is_empty() { String::new() } else { format!("; no final tally from {}", without.join(", ")) },
         peak_rss_kib.map(|k| format!("; peak RSS {:.1} MiB", k as f64 / 1024.0)).unwrap_or_default()
