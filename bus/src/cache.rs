@@ -22,6 +22,8 @@ pub struct PublicationCache {
     depth: usize,
     /// Per topic: (sequence number, step, envelope).
     keys: BTreeMap<Topic, VecDeque<(u64, u64, Vec<u8>)>>,
+    /// Earlier processes whose numbering this one goes on ([`CacheReply::continues`]).
+    pub continues: Vec<u64>,
 }
 
 impl PublicationCache {
@@ -29,6 +31,7 @@ impl PublicationCache {
         PublicationCache {
             depth: depth.max(1),
             keys: BTreeMap::new(),
+            continues: Vec::new(),
         }
     }
 
@@ -63,6 +66,7 @@ impl PublicationCache {
                 incarnation,
                 frames: Vec::new(),
                 oldest: None,
+                continues: self.continues.clone(),
             };
         };
         let oldest = q.front().map(|(s, _, _)| *s);
@@ -87,6 +91,7 @@ impl PublicationCache {
             incarnation,
             frames,
             oldest,
+            continues: self.continues.clone(),
         }
     }
 }

@@ -825,6 +825,33 @@ impl Bus {
         }
     }
 
+    /// This process's incarnation id.
+    pub fn incarnation(&self) -> u64 {
+        self.incarnation
+    }
+
+    /// Earlier processes of this node whose numbering this one goes on, this one last.
+    pub fn incarnations(&self) -> Vec<u64> {
+        let mut v = lock(&self.cache).continues.clone();
+        v.push(self.incarnation);
+        v
+    }
+
+    /// Go on from the processes `earlier` (their numbering, and their cache answers for
+    /// them), holding `envelope` (of `topic`, step `step`, number `seq`) as if published.
+    pub fn take_over(
+        &mut self,
+        earlier: &[u64],
+        topic: Topic,
+        seq: u64,
+        step: u64,
+        envelope: &[u8],
+    ) {
+        let mut cache = lock(&self.cache);
+        cache.continues = earlier.to_vec();
+        cache.keep(topic, seq, step, envelope);
+    }
+
     /// Go on numbering each key from `sent` messages (a [`Done`] tally of the process this
     /// one takes over from): its sequence numbers and its tally continue that process's.
     pub fn continue_numbering(&mut self, sent: &[KeyCount]) {
@@ -892,19 +919,19 @@ impl Bus {
     }
 
     /// Fetch the newest plant checkpoint from the run's queryable, retrying until `timeout`
-    /// (or until one of step `at_least` or later is served).
+    /// (or until one of step `at_least` or later is served); with its bytes as published.
     pub fn fetch_checkpoint(
         &mut self,
         at_least: u64,
         timeout: Duration,
-    ) -> Result<Envelope<protocol::Checkpoint>, BusError> {
+    ) -> Result<(Envelope<protocol::Checkpoint>, Vec<u8>), BusError> {
         let key = self.run.checkpoint();
         let deadline = Instant::now() + timeout;
         while Instant::now() < deadline {
             if let Some(bytes) = self.transport.query(&key, &[], Self::QUERY_TIMEOUT)? {
                 let env: Envelope<protocol::Checkpoint> = protocol::decode_envelope(&bytes)?;
                 if env.step >= at_least {
-                    return Ok(env);
+                    return Ok((env, bytes));
                 }
             }
             std::thread::sleep(Self::QUERY_RETRY);

@@ -9,6 +9,7 @@
 //! zenoh router ([`router`]) for runs across hosts.
 //! Must not: contain equations (they live in the node libraries and `vessel`).
 
+pub mod campaign;
 pub mod certs;
 pub mod children;
 pub mod compare;

@@ -52,6 +52,11 @@ enum Cmd {
     /// (runs.csv), percentiles and success rate per grid point (summary.csv), figures.
     /// `--shard I/N` runs one slice; `cosim sweep merge` joins the slices.
     Sweep(SweepArgs),
+    /// A generated fault campaign: N random mixtures of the fault catalogue from one seed,
+    /// each run between real processes and checked against every invariant (ends cleanly,
+    /// trace = in-memory run, recording complete, every fault counted, no process left).
+    /// Mixtures that break one are kept as scenario files in OUT/violations/. Exit 1 if any.
+    Campaign(CampaignArgs),
     /// Make a certificate authority and one certificate per node for mutual TLS
     /// (`--tls-certs DIR` on every node). Keeps an existing CA in DIR.
     Certs(CertsArgs),
@@ -87,6 +92,24 @@ struct ReplayArgs {
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(clap::Args)]
+struct CampaignArgs {
+    /// Mixtures to draw and run.
+    n: u64,
+    /// Seed of the draws: the same seed gives the same mixtures.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Run mixtures FROM … FROM + N − 1 of the seed (to split a long campaign).
+    #[arg(long, default_value_t = 0)]
+    from: u64,
+    /// Output folder (default runs/campaign-<seed>).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Keep the traces and recordings of the mixtures that broke nothing.
+    #[arg(long)]
+    keep: bool,
 }
 
 #[derive(clap::Args)]
@@ -264,6 +287,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Cmd::Compare(args) => compare(&args),
         Cmd::Sweep(args) => sweep(&args),
+        Cmd::Campaign(args) => campaign(&args),
         Cmd::Replay(args) => {
             let (_, mut s, _, log) = cosim::report::build(&args.file)?;
             cosim::replay::apply_overrides(&mut s, &args.set)?;
@@ -572,6 +596,61 @@ fn default_run_id(s: &Scenario) -> String {
         .map(|d| d.as_secs())
         .unwrap_or(0);
     format!("{name}-{secs}-{}", std::process::id())
+}
+
+fn campaign(args: &CampaignArgs) -> Result<ExitCode> {
+    use cosim::campaign::{run_one, Invariant, Options};
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/campaign-{}", args.seed)));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let opts = Options {
+        cosim: std::env::current_exe().context("where is this cosim binary?")?,
+        out: out.clone(),
+        base: include_str!("../../scenarios/paper-circle.toml").to_string(),
+        seed: args.seed,
+        keep: args.keep,
+    };
+    let mut broken: std::collections::BTreeMap<Invariant, u64> = Default::default();
+    let (mut bad, mut process, mut wall) = (0u64, 0u64, 0.0);
+    for index in args.from..args.from + args.n {
+        let o = run_one(&opts, index)?;
+        wall += o.wall_s;
+        process += u64::from(o.process);
+        let what = o.kinds.join(", ");
+        if o.broken.is_empty() {
+            println!("mixture {index}: ok ({what}) {:.1} s", o.wall_s);
+        } else {
+            bad += 1;
+            println!("mixture {index}: BROKEN ({what}) {:.1} s", o.wall_s);
+            for (inv, why) in &o.broken {
+                println!("  {}: {why}", inv.name());
+                *broken.entry(*inv).or_insert(0) += 1;
+            }
+            println!(
+                "  kept: {}",
+                out.join("violations")
+                    .join(format!("mixture-{index}.toml"))
+                    .display()
+            );
+        }
+    }
+    println!(
+        "campaign seed {} mixtures {}..{}: {} run ({process} with a process fault) in {wall:.0} s; {bad} broke an invariant",
+        args.seed,
+        args.from,
+        args.from + args.n,
+        args.n
+    );
+    for (inv, n) in &broken {
+        println!("  {}: {n}", inv.name());
+    }
+    Ok(if bad == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {

@@ -270,6 +270,10 @@ pub struct CacheReply {
     /// The oldest sequence number the cache still holds on that key (`None`: it holds
     /// nothing there): a wanted one below it is gone for good.
     pub oldest: Option<u64>,
+    /// Earlier processes of the node whose sequence numbers this one goes on (a plant that
+    /// took over from a checkpoint): its answers are good for their gaps too.
+    #[serde(default)]
+    pub continues: Vec<u64>,
 }
 
 /// The plant's whole state before measurement k (the envelope's step): what a new plant
@@ -294,6 +298,8 @@ pub struct Checkpoint {
     /// checkpoint not included): a new process goes on numbering from there, so the
     /// recorder sees one sender without gaps or repeats.
     pub sent: Vec<KeyCount>,
+    /// The plant process that published it (its incarnation), and the ones it went on from.
+    pub incarnations: Vec<u64>,
 }
 
 /// The simulated ship's state at t_k (the plant library's, field by field).

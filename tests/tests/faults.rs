@@ -303,6 +303,28 @@ fn a_restarted_recorder_writes_a_second_segment_and_nothing_is_missing() {
     );
 }
 
+/// A short generated campaign (`cosim campaign 10 --seed 1`): ten random mixtures of the
+/// catalogue between real processes, every invariant checked; none may break.
+#[test]
+fn a_short_campaign_breaks_no_invariant() {
+    let _g = serial();
+    let dir = Scratch::new("faults-campaign");
+    let out = output(
+        cosim()
+            .args(["campaign", "10", "--seed", "1", "--out"])
+            .arg(dir.path("c")),
+        Duration::from_secs(900),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_ok(&out, &format!("cosim campaign\n{stdout}"));
+    assert!(
+        stdout.contains("mixtures 0..10: 10 run") && stdout.contains("; 0 broke an invariant"),
+        "{stdout}"
+    );
+    assert_eq!(stdout.matches(": ok (").count(), 10, "{stdout}");
+    assert!(!dir.path("c/violations").exists());
+}
+
 /// The entry of a key suffix in a report's `topics`.
 fn topic<'a>(r: &'a serde_json::Value, suffix: &str) -> &'a serde_json::Value {
     r["topics"]

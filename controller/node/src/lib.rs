@@ -313,7 +313,18 @@ pub fn run(
                     }
                     inputs.take(data, opts.follow.steps)
                 }
-                Incoming::Lost { topic, step, .. } => inputs.lost(topic, step, opts.follow.steps),
+                Incoming::Lost { topic, step, .. } => {
+                    // A lost measurement of a step whose estimate will not come either (the
+                    // observer is dead or killed there): that estimate is settled as lost
+                    // too, as a measurement that came would settle it.
+                    let no_estimate = observer_gone
+                        || scenario::Outage::any(&opts.outages, protocol::Node::Observer, step)
+                        || rejoin_at == Some(step);
+                    if topic == Topic::Measurement && no_estimate {
+                        inputs.lost(Topic::Estimate, step, opts.follow.steps);
+                    }
+                    inputs.lost(topic, step, opts.follow.steps)
+                }
                 Incoming::Token { .. } => {}
             }
         }

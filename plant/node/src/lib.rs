@@ -576,6 +576,7 @@ impl Stepper<'_> {
             deadline_misses: self.misses,
             published: self.published,
             sent,
+            incarnations: self.bus.incarnations(),
         }
     }
 
@@ -621,7 +622,7 @@ impl Stepper<'_> {
             Resume::At(k) => k,
             Resume::AfterFailure => 0,
         };
-        let env = self
+        let (env, bytes) = self
             .bus
             .fetch_checkpoint(at_least, self.opts.peer_timeout)?;
         if let Resume::At(want) = resume {
@@ -633,6 +634,15 @@ impl Stepper<'_> {
             }
         }
         self.restore(env.step, &env.body);
+        // The checkpoint itself is the old plant's last message: held here for a recorder
+        // that missed it, with the numbering of the processes before.
+        self.bus.take_over(
+            &env.body.incarnations,
+            Topic::Checkpoint,
+            env.seq,
+            env.step,
+            &bytes,
+        );
         self.resumed_at = Some(env.step);
         Ok(env.step)
     }

@@ -183,7 +183,8 @@ impl Repair {
             let Some(rec) = g.rec.as_mut() else {
                 break;
             };
-            if self.first.get(&node) == Some(&reply.incarnation) {
+            let first = self.first.get(&node);
+            if first.is_some_and(|f| *f == reply.incarnation || reply.continues.contains(f)) {
                 for frame in &reply.frames {
                     if rec.record_recovered(&key, frame)? {
                         got += 1;

@@ -1,0 +1,555 @@
+//! `cosim campaign N --seed S`: a generated fault campaign (Jepsen's generators are the
+//! model). From one seed it draws N mixtures of the whole fault catalogue — link faults on
+//! random links with random parameters, value faults, at most one process fault, overlapping
+//! windows — runs each between real processes, and checks every invariant the project
+//! promises ([`Invariant`]). A mixture that breaks one is kept as a scenario file, ready to
+//! run again with `cosim run`.
+//!
+//! A draw is a function of (seed, mixture, draw number) ([`vessel::random::unit`]): the same
+//! seed gives the same mixtures on any machine, whatever ran before.
+
+use protocol::Node;
+use std::fmt::Write as _;
+
+/// Simulated duration of one mixture, s (the paper circle, shortened).
+pub const DURATION_S: f64 = 200.0;
+
+/// What every run of a mixture must satisfy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Invariant {
+    /// The run ends cleanly: `cosim run` exits 0.
+    EndsCleanly,
+    /// Without process faults, the lockstep trace between processes equals the in-memory run
+    /// of the same mixture byte for byte.
+    TraceEqualsInMemory,
+    /// The recording is complete against every node's `Done`: on every key a tally covers,
+    /// received = due, 0 missing, 0 duplicates.
+    RecordingComplete,
+    /// Every fault a node's layer applied is an event in the recording (`fault` events =
+    /// the `Done` tally's count, per node).
+    FaultsCounted,
+    /// No node process of the run is left once `cosim run` returned.
+    NoProcessLeft,
+}
+
+impl Invariant {
+    pub fn name(self) -> &'static str {
+        match self {
+            Invariant::EndsCleanly => "ends cleanly",
+            Invariant::TraceEqualsInMemory => "trace equals the in-memory run",
+            Invariant::RecordingComplete => "recording complete against every Done",
+            Invariant::FaultsCounted => "every fault event counted",
+            Invariant::NoProcessLeft => "no process left behind",
+        }
+    }
+}
+
+/// One drawn mixture: the scenario's fault blocks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mixture {
+    pub index: u64,
+    /// `[fault_layer] seed` of the mixture.
+    pub layer_seed: u64,
+    /// The `[[faults]]` blocks, TOML.
+    pub faults: Vec<String>,
+    /// It has a kill, restart or pause.
+    pub process: bool,
+}
+
+/// Draws of one mixture: draw `n` is `unit(seed, index, n)`.
+struct Draws {
+    seed: u64,
+    index: u64,
+    n: u64,
+}
+
+impl Draws {
+    fn unit(&mut self) -> f64 {
+        self.n += 1;
+        vessel::random::unit(&[self.seed, self.index, self.n])
+    }
+    /// Uniform in [lo, hi], rounded to `step`.
+    fn range(&mut self, lo: f64, hi: f64, step: f64) -> f64 {
+        ((lo + (hi - lo) * self.unit()) / step).round() * step
+    }
+    fn pick<'a, T>(&mut self, items: &'a [T]) -> &'a T {
+        let i = ((self.unit() * items.len() as f64) as usize).min(items.len() - 1);
+        &items[i]
+    }
+    fn chance(&mut self, p: f64) -> bool {
+        self.unit() < p
+    }
+}
+
+/// The link faults: kind and its parameters (TOML lines), drawn.
+fn link_fault(d: &mut Draws) -> String {
+    let kind = *d.pick(&[
+        "drop",
+        "burst_drop",
+        "delay",
+        "duplicate",
+        "reorder",
+        "corrupt",
+        "freeze",
+        "partition",
+    ]);
+    let mut s = format!("kind = \"{kind}\"\n");
+    match kind {
+        "drop" => writeln!(s, "probability = {:.2}", d.range(0.01, 0.5, 0.01)),
+        "burst_drop" => writeln!(
+            s,
+            "p = {:.2}\nr = {:.2}\nloss_bad = {:.2}",
+            d.range(0.01, 0.2, 0.01),
+            d.range(0.1, 0.6, 0.01),
+            d.range(0.5, 1.0, 0.01)
+        ),
+        "delay" => writeln!(s, "steps = {}", d.range(1.0, 10.0, 1.0) as u64),
+        "duplicate" => writeln!(
+            s,
+            "probability = {:.2}\ncopies = {}",
+            d.range(0.05, 0.5, 0.01),
+            d.range(1.0, 3.0, 1.0) as u64
+        ),
+        "reorder" => writeln!(s, "probability = {:.2}", d.range(0.05, 0.5, 0.01)),
+        "corrupt" => writeln!(
+            s,
+            "probability = {:.2}\nbits = {}",
+            d.range(0.01, 0.3, 0.01),
+            d.range(1.0, 8.0, 1.0) as u64
+        ),
+        "partition" => writeln!(s, "both_ways = {}", d.chance(0.5)),
+        _ => Ok(()),
+    }
+    .ok();
+    // A random link: a topic of the loop, and all its receivers or one of them.
+    let (topic, receivers): (&str, &[&str]) = *d.pick(&[
+        ("plant/measurement", &["observer", "controller"][..]),
+        ("observer/estimate", &["controller"][..]),
+        ("controller/command", &["plant"][..]),
+    ]);
+    writeln!(s, "topic = \"{topic}\"").ok();
+    if d.chance(0.5) {
+        writeln!(s, "to = \"{}\"", d.pick(receivers)).ok();
+    }
+    s
+}
+
+/// A value fault on a measured quantity, drawn.
+fn value_fault(d: &mut Draws) -> String {
+    let q = *d.pick(&["x", "y", "psi", "u_r", "v_r", "r"]);
+    let scale = match q {
+        "x" | "y" => 5.0,
+        "psi" => 0.1,
+        "r" => 0.01,
+        _ => 0.3,
+    };
+    match *d.pick(&["bias", "stuck", "spikes", "dropout"]) {
+        "bias" => format!(
+            "kind = \"bias\"\nquantity = \"{q}\"\nvalue = {:.4}\n",
+            d.range(-scale, scale, scale / 100.0)
+        ),
+        "spikes" => format!(
+            "kind = \"spikes\"\nquantity = \"{q}\"\nprobability = {:.2}\nmagnitude = {:.4}\n",
+            d.range(0.01, 0.2, 0.01),
+            d.range(scale, 4.0 * scale, scale / 100.0)
+        ),
+        kind => format!("kind = \"{kind}\"\nquantity = \"{q}\"\n"),
+    }
+}
+
+/// A process fault, drawn (simulated-time windows start inside the run).
+fn process_fault(d: &mut Draws, start: f64) -> String {
+    let node = |d: &mut Draws, nodes: &[&'static str]| *d.pick(nodes);
+    match *d.pick(&["kill", "restart", "restart", "pause"]) {
+        "kill" => format!(
+            "kind = \"kill\"\nnode = \"{}\"\nstart = {start:.2}\n",
+            node(d, &["observer", "controller"])
+        ),
+        "restart" => match node(d, &["observer", "controller", "plant", "recorder"]) {
+            n @ ("plant" | "recorder") => {
+                format!("kind = \"restart\"\nnode = \"{n}\"\nstart = {start:.2}\n")
+            }
+            n => format!(
+                "kind = \"restart\"\nnode = \"{n}\"\nstart = {start:.2}\nseconds = {:.2}\n",
+                d.range(0.5, 10.0, 0.05)
+            ),
+        },
+        _ => format!(
+            "kind = \"pause\"\nnode = \"{}\"\nstart = {start:.2}\nseconds = {:.2}\n",
+            node(d, &["plant", "observer", "controller", "recorder"]),
+            d.range(0.1, 1.5, 0.05)
+        ),
+    }
+}
+
+/// Mixture `index` of campaign `seed`: 1 to 4 link or value faults with windows anywhere in
+/// the run (they may overlap), and with probability 0.4 one process fault.
+pub fn draw(seed: u64, index: u64) -> Mixture {
+    let mut d = Draws { seed, index, n: 0 };
+    let layer_seed = (d.unit() * 1e6) as u64 + 1;
+    let mut faults = Vec::new();
+    let n = d.range(1.0, 4.0, 1.0) as usize;
+    for _ in 0..n {
+        let body = if d.chance(0.7) {
+            link_fault(&mut d)
+        } else {
+            value_fault(&mut d)
+        };
+        let start = d.range(5.0, DURATION_S - 60.0, 0.05);
+        let end = start + d.range(1.0, 40.0, 0.05);
+        faults.push(format!("{body}start = {start:.2}\nend = {end:.2}\n"));
+    }
+    let process = d.chance(0.4);
+    if process {
+        let start = d.range(20.0, DURATION_S - 60.0, 0.05);
+        faults.push(process_fault(&mut d, start));
+    }
+    Mixture {
+        index,
+        layer_seed,
+        faults,
+        process,
+    }
+}
+
+impl Mixture {
+    /// The mixture as a scenario: `base` (the paper circle) cut to [`DURATION_S`], its own
+    /// fault-layer seed, and the fault blocks.
+    pub fn scenario(&self, base: &str, campaign_seed: u64) -> String {
+        let mut s = String::new();
+        writeln!(
+            s,
+            "# cosim campaign --seed {campaign_seed}: mixture {} (rerun: cosim run THIS_FILE)",
+            self.index
+        )
+        .ok();
+        let mut body = base.to_string();
+        if let Some(i) = body.find("\nduration = ") {
+            let end = body[i + 1..].find('\n').map_or(body.len(), |e| i + 1 + e);
+            body.replace_range(i + 1..end, &format!("duration = {DURATION_S:.1}"));
+        }
+        if let Some(i) = body.find("\nname = ") {
+            let end = body[i + 1..].find('\n').map_or(body.len(), |e| i + 1 + e);
+            body.replace_range(
+                i + 1..end,
+                &format!("name = \"campaign-{campaign_seed}-{}\"", self.index),
+            );
+        }
+        s.push_str(&body);
+        write!(
+            s,
+            "\n[fault_layer]\nseed = {}\nhold_steps = 20\n",
+            self.layer_seed
+        )
+        .ok();
+        for f in &self.faults {
+            write!(s, "\n[[faults]]\n{f}").ok();
+        }
+        s
+    }
+}
+
+/// The recording's side of the invariants, from its report: what breaks
+/// [`Invariant::RecordingComplete`] and [`Invariant::FaultsCounted`], in words.
+pub fn check_recording(report: &crate::report::Report) -> Vec<(Invariant, String)> {
+    let mut broken = Vec::new();
+    for t in &report.topics {
+        let Some(due) = t.due else { continue };
+        if t.missing > 0 || t.duplicates > 0 || t.received != due {
+            broken.push((
+                Invariant::RecordingComplete,
+                format!(
+                    "{}: received {} of {due} due, {} missing, {} duplicates",
+                    t.key, t.received, t.missing, t.duplicates
+                ),
+            ));
+        }
+    }
+    if let Some(f) = &report.faults {
+        for (node, n) in &f.nodes {
+            if let Some(applied) = n.applied_reported {
+                if applied != n.fault_events {
+                    broken.push((
+                        Invariant::FaultsCounted,
+                        format!(
+                            "{node}: its layer applied {applied} faults, {} fault events recorded",
+                            n.fault_events
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    broken
+}
+
+/// Node processes whose command line names `run_id` (left behind by a run that returned).
+pub fn processes_of(run_id: &str) -> Vec<String> {
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    let nodes: Vec<&str> = Node::ALL.iter().map(|n| n.name()).collect();
+    dir.flatten()
+        .filter_map(|e| {
+            let pid = e.file_name().to_string_lossy().parse::<u32>().ok()?;
+            let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
+            let args: Vec<String> = cmd
+                .split(|&b| b == 0)
+                .map(|a| String::from_utf8_lossy(a).into_owned())
+                .collect();
+            let exe = args.first()?.rsplit('/').next()?.to_string();
+            (nodes.contains(&exe.as_str()) && args.iter().any(|a| a == run_id))
+                .then(|| format!("{exe} (pid {pid})"))
+        })
+        .collect()
+}
+
+/// How long one `cosim run` of a mixture may take before it counts as hung.
+pub const RUN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(180);
+
+/// How a campaign runs.
+pub struct Options {
+    /// The `cosim` binary that runs each mixture (this one).
+    pub cosim: std::path::PathBuf,
+    /// Where the mixtures, traces and recordings go; `violations/` holds the broken ones.
+    pub out: std::path::PathBuf,
+    /// The base scenario's text (the paper circle).
+    pub base: String,
+    pub seed: u64,
+    /// Keep the traces and recordings of mixtures that broke nothing.
+    pub keep: bool,
+}
+
+/// What one mixture did.
+#[derive(Debug)]
+pub struct Outcome {
+    pub index: u64,
+    pub kinds: Vec<String>,
+    pub process: bool,
+    pub broken: Vec<(Invariant, String)>,
+    pub wall_s: f64,
+}
+
+/// `cosim …` with a timeout: (exit code, stderr); `None` for the code when it hung and was
+/// killed.
+fn cosim(opts: &Options, args: &[&str]) -> std::io::Result<(Option<i32>, String)> {
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(&opts.cosim)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    let mut stderr = child.stderr.take();
+    let reader = std::thread::spawn(move || {
+        let mut s = String::new();
+        if let Some(e) = stderr.as_mut() {
+            let _ = std::io::Read::read_to_string(e, &mut s);
+        }
+        s
+    });
+    let deadline = std::time::Instant::now() + RUN_TIMEOUT;
+    let code = loop {
+        if let Some(status) = child.try_wait()? {
+            break status.code();
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    Ok((code, reader.join().unwrap_or_default()))
+}
+
+/// The last line of a run's stderr that says why it failed.
+fn last_error(stderr: &str) -> String {
+    stderr
+        .lines()
+        .rev()
+        .find(|l| l.contains("error"))
+        .or_else(|| stderr.lines().last())
+        .unwrap_or("")
+        .to_string()
+}
+
+/// Run mixture `index` between processes and check every invariant.
+pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
+    let started = std::time::Instant::now();
+    let m = draw(opts.seed, index);
+    let text = m.scenario(&opts.base, opts.seed);
+    let file = opts.out.join(format!("mixture-{index}.toml"));
+    std::fs::write(&file, &text)?;
+    let kinds = scenario::Scenario::from_toml(&text, &file.display().to_string())
+        .map(|s| {
+            s.faults
+                .faults
+                .iter()
+                .map(|f| match f.node {
+                    Some(n) => format!("{} {n}", f.kind.name()),
+                    None => f.kind.name().to_string(),
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let path = |ext: &str| opts.out.join(format!("mixture-{index}{ext}"));
+    let (csv, mcap, mem) = (path(".csv"), path(".mcap"), path("-memory.csv"));
+    let run_id = format!("campaign-{}-{index}-{}", opts.seed, std::process::id());
+    let f = file.display().to_string();
+    let (code, stderr) = cosim(
+        opts,
+        &[
+            "run",
+            &f,
+            "--quiet",
+            "--run-id",
+            &run_id,
+            "--out",
+            &mcap.display().to_string(),
+            "--trace",
+            &csv.display().to_string(),
+        ],
+    )?;
+    let mut broken = Vec::new();
+    // Left behind: counted, then ended (a campaign must not leave them either).
+    let left = processes_of(&run_id);
+    if !left.is_empty() {
+        broken.push((Invariant::NoProcessLeft, left.join(", ")));
+        let _ = std::process::Command::new("pkill")
+            .args(["-KILL", "-f", &run_id])
+            .status();
+    }
+    match code {
+        Some(0) => {
+            match crate::report::build(&mcap) {
+                Ok((report, ..)) => broken.extend(check_recording(&report)),
+                Err(e) => broken.push((Invariant::RecordingComplete, e.to_string())),
+            }
+            if !m.process {
+                let (code, stderr) = cosim(
+                    opts,
+                    &[
+                        "run",
+                        &f,
+                        "--quiet",
+                        "--in-memory",
+                        "--no-record",
+                        "--trace",
+                        &mem.display().to_string(),
+                    ],
+                )?;
+                let same = code == Some(0)
+                    && std::fs::read(&csv).ok().is_some()
+                    && std::fs::read(&csv).ok() == std::fs::read(&mem).ok();
+                if !same {
+                    let why = match code {
+                        Some(0) => "the traces differ".to_string(),
+                        _ => format!("the in-memory run failed: {}", last_error(&stderr)),
+                    };
+                    broken.push((Invariant::TraceEqualsInMemory, why));
+                }
+            }
+        }
+        Some(c) => broken.push((
+            Invariant::EndsCleanly,
+            format!("exit {c}: {}", last_error(&stderr)),
+        )),
+        None => broken.push((
+            Invariant::EndsCleanly,
+            format!("no end within {} s (killed)", RUN_TIMEOUT.as_secs()),
+        )),
+    }
+    if broken.is_empty() {
+        if !opts.keep {
+            for p in [&csv, &mem] {
+                let _ = std::fs::remove_file(p);
+            }
+            for p in recorder::segments(&mcap) {
+                let _ = std::fs::remove_file(p);
+            }
+        }
+    } else {
+        let dir = opts.out.join("violations");
+        std::fs::create_dir_all(&dir)?;
+        let mut kept = text.clone();
+        for (inv, why) in &broken {
+            kept.push_str(&format!(
+                "
+# broke: {}: {}",
+                inv.name(),
+                why.replace('\n', " ")
+            ));
+        }
+        kept.push('\n');
+        std::fs::write(dir.join(format!("mixture-{index}.toml")), kept)?;
+    }
+    Ok(Outcome {
+        index,
+        kinds,
+        process: m.process,
+        broken,
+        wall_s: started.elapsed().as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = include_str!("../../scenarios/paper-circle.toml");
+
+    /// The same seed gives the same mixtures; every mixture is a valid scenario; over 200
+    /// mixtures every fault kind of the catalogue is drawn, and process faults on every node.
+    #[test]
+    fn mixtures_repeat_parse_and_cover_the_catalogue() {
+        let mut kinds = std::collections::BTreeSet::new();
+        let mut process = 0;
+        for i in 0..200 {
+            let m = draw(7, i);
+            assert_eq!(m, draw(7, i));
+            let text = m.scenario(BASE, 7);
+            let s = scenario::Scenario::from_toml(&text, "mixture")
+                .unwrap_or_else(|e| panic!("mixture {i}: {e}\n{text}"));
+            assert_eq!(s.steps(), 4000);
+            assert_eq!(s.faults.process_faults().is_empty(), !m.process);
+            process += usize::from(m.process);
+            for f in &s.faults.faults {
+                let node = f.node.map(|n| n.name()).unwrap_or("");
+                kinds.insert(format!("{}{node}", f.kind.name()));
+            }
+        }
+        for k in [
+            "drop",
+            "burst_drop",
+            "delay",
+            "duplicate",
+            "reorder",
+            "corrupt",
+            "freeze",
+            "partition",
+            "bias",
+            "stuck",
+            "spikes",
+            "dropout",
+        ] {
+            assert!(kinds.contains(k), "{k} never drawn: {kinds:?}");
+        }
+        for k in [
+            "killobserver",
+            "killcontroller",
+            "restartplant",
+            "restartrecorder",
+            "restartcontroller",
+            "restartobserver",
+            "pauseplant",
+        ] {
+            assert!(kinds.contains(k), "{k} never drawn: {kinds:?}");
+        }
+        assert!(
+            (50..110).contains(&process),
+            "{process} of 200 with a process fault"
+        );
+        assert_ne!(draw(7, 0), draw(8, 0));
+    }
+}
