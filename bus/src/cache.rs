@@ -22,8 +22,9 @@ pub struct PublicationCache {
     depth: usize,
     /// Per topic: (sequence number, step, envelope).
     keys: BTreeMap<Topic, VecDeque<(u64, u64, Vec<u8>)>>,
-    /// Earlier processes whose numbering this one goes on ([`CacheReply::continues`]).
-    pub continues: Vec<u64>,
+    /// Whose numbering it holds, when not the answering process's own (a plant that went on
+    /// from a checkpoint).
+    pub numbering: Option<u64>,
 }
 
 impl PublicationCache {
@@ -31,7 +32,7 @@ impl PublicationCache {
         PublicationCache {
             depth: depth.max(1),
             keys: BTreeMap::new(),
-            continues: Vec::new(),
+            numbering: None,
         }
     }
 
@@ -60,13 +61,13 @@ impl PublicationCache {
 
     /// The answer to `req` from the process `incarnation`.
     pub fn answer(&self, req: &CacheRequest, incarnation: u64) -> CacheReply {
+        let incarnation = self.numbering.unwrap_or(incarnation);
         let q = Topic::parse_suffix(&req.key).and_then(|(t, _)| self.keys.get(&t));
         let Some(q) = q else {
             return CacheReply {
                 incarnation,
                 frames: Vec::new(),
                 oldest: None,
-                continues: self.continues.clone(),
             };
         };
         let oldest = q.front().map(|(s, _, _)| *s);
@@ -91,7 +92,6 @@ impl PublicationCache {
             incarnation,
             frames,
             oldest,
-            continues: self.continues.clone(),
         }
     }
 }

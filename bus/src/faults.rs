@@ -516,6 +516,12 @@ impl FaultHandle {
     pub fn applied(&self) -> u64 {
         self.0.applied.load(Ordering::Relaxed)
     }
+
+    /// Count on from `n` faults applied (a process that goes on from its predecessor's
+    /// checkpoint: its tally is the predecessor's too).
+    pub fn count_on_from(&self, n: u64) {
+        self.0.applied.fetch_add(n, Ordering::Relaxed);
+    }
 }
 
 /// The transport of a detached handle: nothing is ever sent through it.

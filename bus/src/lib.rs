@@ -316,6 +316,9 @@ pub struct Bus {
     /// This process's incarnation (a restarted node is a new one), and the incarnations of
     /// others this node has declared it sees (`seen/<self>/<other>/<id>`).
     incarnation: u64,
+    /// Whose numbering this process's envelopes carry (`Envelope::sender`): its own
+    /// incarnation, or a predecessor's it went on from ([`Bus::take_over`]).
+    numbering: u64,
     sees: BTreeSet<String>,
     /// Bytes that could not be decoded, or that belong to another run.
     pub decode_errors: u64,
@@ -354,6 +357,7 @@ impl Bus {
 
     fn assemble(transport: Box<dyn Transport>, faults: FaultHandle, run: RunId, node: Node) -> Bus {
         let (tx, rx) = mpsc::channel();
+        let now = wall_ns();
         Bus {
             transport,
             faults,
@@ -370,7 +374,8 @@ impl Bus {
             left_at: BTreeMap::new(),
             linked: BTreeSet::new(),
             // Its start time: a restarted process has a larger one than its predecessor.
-            incarnation: wall_ns(),
+            incarnation: now,
+            numbering: now,
             sees: BTreeSet::new(),
             decode_errors: 0,
             closed: false,
@@ -779,6 +784,7 @@ impl Bus {
             step,
             t,
             wall_ns: wall_ns(),
+            sender: self.numbering,
             body,
         };
         let payload = env.to_bytes()?;
@@ -825,30 +831,22 @@ impl Bus {
         }
     }
 
-    /// This process's incarnation id.
-    pub fn incarnation(&self) -> u64 {
-        self.incarnation
-    }
-
-    /// Earlier processes of this node whose numbering this one goes on, this one last.
-    pub fn incarnations(&self) -> Vec<u64> {
-        let mut v = lock(&self.cache).continues.clone();
-        v.push(self.incarnation);
-        v
-    }
-
-    /// Go on from the processes `earlier` (their numbering, and their cache answers for
-    /// them), holding `envelope` (of `topic`, step `step`, number `seq`) as if published.
+    /// Go on with the numbering of sender `numbering` (a process before this one) and its
+    /// tally of `faults_applied`, holding `envelope` (of `topic`, step `step`, number `seq`)
+    /// as if published.
     pub fn take_over(
         &mut self,
-        earlier: &[u64],
+        numbering: u64,
+        faults_applied: u64,
         topic: Topic,
         seq: u64,
         step: u64,
         envelope: &[u8],
     ) {
+        self.numbering = numbering;
+        self.faults.count_on_from(faults_applied);
         let mut cache = lock(&self.cache);
-        cache.continues = earlier.to_vec();
+        cache.numbering = Some(numbering);
         cache.keep(topic, seq, step, envelope);
     }
 

@@ -3,7 +3,7 @@
 //! random links with random parameters, value faults, at most one process fault, overlapping
 //! windows — runs each between real processes, and checks every invariant the project
 //! promises ([`Invariant`]). A mixture that breaks one is kept as a scenario file, ready to
-//! run again with `cosim run`.
+//! run again with `cosim run`, beside the stderr of its runs.
 //!
 //! A draw is a function of (seed, mixture, draw number) ([`vessel::random::unit`]): the same
 //! seed gives the same mixtures on any machine, whatever ran before.
@@ -30,6 +30,9 @@ pub enum Invariant {
     FaultsCounted,
     /// No node process of the run is left once `cosim run` returned.
     NoProcessLeft,
+    /// With process faults (no in-memory run to compare with), a second lockstep run
+    /// between processes gives the same trace byte for byte.
+    Repeatable,
 }
 
 impl Invariant {
@@ -40,6 +43,7 @@ impl Invariant {
             Invariant::RecordingComplete => "recording complete against every Done",
             Invariant::FaultsCounted => "every fault event counted",
             Invariant::NoProcessLeft => "no process left behind",
+            Invariant::Repeatable => "a second run gives the same trace",
         }
     }
 }
@@ -81,18 +85,23 @@ impl Draws {
     }
 }
 
+/// The link fault kinds a mixture draws from (every one of the catalogue).
+pub const LINK_KINDS: [&str; 8] = [
+    "drop",
+    "burst_drop",
+    "delay",
+    "duplicate",
+    "reorder",
+    "corrupt",
+    "freeze",
+    "partition",
+];
+/// The value fault kinds (on measured quantities).
+pub const VALUE_KINDS: [&str; 4] = ["bias", "stuck", "spikes", "dropout"];
+
 /// The link faults: kind and its parameters (TOML lines), drawn.
 fn link_fault(d: &mut Draws) -> String {
-    let kind = *d.pick(&[
-        "drop",
-        "burst_drop",
-        "delay",
-        "duplicate",
-        "reorder",
-        "corrupt",
-        "freeze",
-        "partition",
-    ]);
+    let kind = *d.pick(&LINK_KINDS);
     let mut s = format!("kind = \"{kind}\"\n");
     match kind {
         "drop" => writeln!(s, "probability = {:.2}", d.range(0.01, 0.5, 0.01)),
@@ -143,7 +152,7 @@ fn value_fault(d: &mut Draws) -> String {
         "r" => 0.01,
         _ => 0.3,
     };
-    match *d.pick(&["bias", "stuck", "spikes", "dropout"]) {
+    match *d.pick(&VALUE_KINDS) {
         "bias" => format!(
             "kind = \"bias\"\nquantity = \"{q}\"\nvalue = {:.4}\n",
             d.range(-scale, scale, scale / 100.0)
@@ -267,13 +276,12 @@ pub fn check_recording(report: &crate::report::Report) -> Vec<(Invariant, String
     }
     if let Some(f) = &report.faults {
         for (node, n) in &f.nodes {
-            if let Some(applied) = n.applied_reported {
-                if applied != n.fault_events {
+            if let (Some(applied), Some(events)) = (n.applied_reported, n.tallied_events) {
+                if applied != events {
                     broken.push((
                         Invariant::FaultsCounted,
                         format!(
-                            "{node}: its layer applied {applied} faults, {} fault events recorded",
-                            n.fault_events
+                            "{node}: its layer applied {applied} faults, {events} fault events of that process recorded"
                         ),
                     ));
                 }
@@ -411,6 +419,8 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
             &csv.display().to_string(),
         ],
     )?;
+    let run_id_again = format!("{run_id}-again");
+    let mut log = stderr.clone();
     let mut broken = Vec::new();
     // Left behind: counted, then ended (a campaign must not leave them either).
     let left = processes_of(&run_id);
@@ -426,29 +436,48 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
                 Ok((report, ..)) => broken.extend(check_recording(&report)),
                 Err(e) => broken.push((Invariant::RecordingComplete, e.to_string())),
             }
-            if !m.process {
-                let (code, stderr) = cosim(
-                    opts,
-                    &[
-                        "run",
-                        &f,
-                        "--quiet",
-                        "--in-memory",
-                        "--no-record",
-                        "--trace",
-                        &mem.display().to_string(),
-                    ],
-                )?;
-                let same = code == Some(0)
-                    && std::fs::read(&csv).ok().is_some()
-                    && std::fs::read(&csv).ok() == std::fs::read(&mem).ok();
-                if !same {
-                    let why = match code {
-                        Some(0) => "the traces differ".to_string(),
-                        _ => format!("the in-memory run failed: {}", last_error(&stderr)),
-                    };
-                    broken.push((Invariant::TraceEqualsInMemory, why));
-                }
+            // The trace again: in memory without process faults, else between processes.
+            let (again, invariant, what) = if m.process {
+                (
+                    vec!["--run-id", &run_id_again],
+                    Invariant::Repeatable,
+                    "the second run",
+                )
+            } else {
+                (
+                    vec!["--in-memory"],
+                    Invariant::TraceEqualsInMemory,
+                    "the in-memory run",
+                )
+            };
+            let mem_path = mem.display().to_string();
+            let mut args = vec![
+                "run",
+                f.as_str(),
+                "--quiet",
+                "--no-record",
+                "--trace",
+                &mem_path,
+            ];
+            args.extend(again);
+            let (code, stderr2) = cosim(opts, &args)?;
+            let left = processes_of(&run_id_again);
+            if !left.is_empty() {
+                broken.push((Invariant::NoProcessLeft, left.join(", ")));
+                let _ = std::process::Command::new("pkill")
+                    .args(["-KILL", "-f", &run_id_again])
+                    .status();
+            }
+            let same = code == Some(0)
+                && std::fs::read(&csv).ok().is_some()
+                && std::fs::read(&csv).ok() == std::fs::read(&mem).ok();
+            if !same {
+                let why = match code {
+                    Some(0) => "the traces differ".to_string(),
+                    _ => format!("{what} failed: {}", last_error(&stderr2)),
+                };
+                log.push_str(&stderr2);
+                broken.push((invariant, why));
             }
         }
         Some(c) => broken.push((
@@ -483,6 +512,7 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
         }
         kept.push('\n');
         std::fs::write(dir.join(format!("mixture-{index}.toml")), kept)?;
+        std::fs::write(dir.join(format!("mixture-{index}.log")), log)?;
     }
     Ok(Outcome {
         index,
@@ -519,21 +549,8 @@ mod tests {
                 kinds.insert(format!("{}{node}", f.kind.name()));
             }
         }
-        for k in [
-            "drop",
-            "burst_drop",
-            "delay",
-            "duplicate",
-            "reorder",
-            "corrupt",
-            "freeze",
-            "partition",
-            "bias",
-            "stuck",
-            "spikes",
-            "dropout",
-        ] {
-            assert!(kinds.contains(k), "{k} never drawn: {kinds:?}");
+        for k in LINK_KINDS.iter().chain(&VALUE_KINDS) {
+            assert!(kinds.contains(*k), "{k} never drawn: {kinds:?}");
         }
         for k in [
             "killobserver",

@@ -45,6 +45,9 @@ pub struct NodeFaults {
     pub fault_events: u64,
     /// Faults its layer says it applied (its `Done` tally), if the tally was recorded.
     pub applied_reported: Option<u64>,
+    /// Of `fault_events`: those of the sender whose tally that is (a process killed before
+    /// its `Done` leaves its events untallied), if the tally was recorded.
+    pub tallied_events: Option<u64>,
     /// Events of what it detected: decode_error, stale_message, degraded, …
     pub detected: BTreeMap<String, u64>,
     /// Time it ran degraded (held or predicted inputs), s.
@@ -115,7 +118,19 @@ pub fn build(s: &Scenario, run: &RecordedRun, records: &[StepRecord]) -> Option<
     }
     for (node, done) in &run.dones {
         if done.faults > 0 || rep.nodes.contains_key(node) {
-            rep.nodes.entry(node.clone()).or_default().applied_reported = Some(done.faults);
+            let sender = run.done_senders.get(node);
+            let tallied = run
+                .node_events
+                .iter()
+                .filter(|e| {
+                    e.body.kind == EventKind::Fault
+                        && &e.body.node == node
+                        && sender.is_none_or(|s| *s == e.sender)
+                })
+                .count() as u64;
+            let n = rep.nodes.entry(node.clone()).or_default();
+            n.applied_reported = Some(done.faults);
+            n.tallied_events = Some(tallied);
         }
     }
     let y: Vec<(f64, f64)> = records

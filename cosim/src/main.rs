@@ -54,7 +54,8 @@ enum Cmd {
     Sweep(SweepArgs),
     /// A generated fault campaign: N random mixtures of the fault catalogue from one seed,
     /// each run between real processes and checked against every invariant (ends cleanly,
-    /// trace = in-memory run, recording complete, every fault counted, no process left).
+    /// trace = in-memory run or, with process faults, = a second run; recording complete,
+    /// every fault counted, no process left).
     /// Mixtures that break one are kept as scenario files in OUT/violations/. Exit 1 if any.
     Campaign(CampaignArgs),
     /// Make a certificate authority and one certificate per node for mutual TLS

@@ -184,6 +184,7 @@ mod tests {
             step,
             t: step as f64 * 0.05,
             wall_ns: 0,
+            sender: 1,
             body,
         }
     }

@@ -262,18 +262,15 @@ pub struct CacheRequest {
 /// A node's answer to a [`CacheRequest`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct CacheReply {
-    /// The process that answers (a restarted node is a new incarnation with a cache of its
-    /// own: what it holds is not its predecessor's).
+    /// Whose numbering the cache holds (the envelopes' `sender`: a restarted node is a new
+    /// incarnation with a cache of its own; a plant that went on from a checkpoint keeps its
+    /// predecessor's numbering).
     pub incarnation: u64,
     /// The payloads found (postcard envelopes as published), ascending by sequence number.
     pub frames: Vec<Vec<u8>>,
     /// The oldest sequence number the cache still holds on that key (`None`: it holds
     /// nothing there): a wanted one below it is gone for good.
     pub oldest: Option<u64>,
-    /// Earlier processes of the node whose sequence numbers this one goes on (a plant that
-    /// took over from a checkpoint): its answers are good for their gaps too.
-    #[serde(default)]
-    pub continues: Vec<u64>,
 }
 
 /// The plant's whole state before measurement k (the envelope's step): what a new plant
@@ -298,8 +295,8 @@ pub struct Checkpoint {
     /// checkpoint not included): a new process goes on numbering from there, so the
     /// recorder sees one sender without gaps or repeats.
     pub sent: Vec<KeyCount>,
-    /// The plant process that published it (its incarnation), and the ones it went on from.
-    pub incarnations: Vec<u64>,
+    /// Faults its fault layer applied so far (the `Done` tally's count goes on from it).
+    pub faults_applied: u64,
 }
 
 /// The simulated ship's state at t_k (the plant library's, field by field).

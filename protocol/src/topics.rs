@@ -90,6 +90,11 @@ macro_rules! topics {
                 match self { $( Data::$variant(_) => Topic::$variant, )* }
             }
 
+            /// Whose numbering its `seq` is (`Envelope::sender`).
+            pub fn sender(&self) -> u64 {
+                match self { $( Data::$variant(e) => e.sender, )* }
+            }
+
             /// Envelope fields common to every topic: (run id, seq, step, t).
             pub fn header(&self) -> (&str, u64, u64, f64) {
                 match self { $( Data::$variant(e) => (&e.run_id, e.seq, e.step, e.t), )* }
@@ -202,6 +207,7 @@ mod tests {
             step: 9,
             t: 0.45,
             wall_ns: 1,
+            sender: 1,
             body,
         };
         let bytes = env(Command::default()).to_bytes().unwrap();

@@ -14,7 +14,7 @@
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 /// Version of the wire format carried in every envelope. Bump on any layout change.
-pub const WIRE_VERSION: u16 = 3;
+pub const WIRE_VERSION: u16 = 4;
 
 /// Bytes of the CRC-32 trailer after the postcard envelope.
 pub const CHECKSUM_LEN: usize = 4;
@@ -35,6 +35,10 @@ pub struct Envelope<T> {
     /// Sender's wall clock when the message was published, ns since the Unix epoch.
     /// Informational only (MCAP publish time); never enters the computation.
     pub wall_ns: u64,
+    /// Whose numbering `seq` is: the incarnation id of the process that started it (a
+    /// restarted observer or controller starts its own at 0; a plant that went on from a
+    /// checkpoint keeps its predecessor's). A recorder counts losses per sender.
+    pub sender: u64,
     /// The message itself.
     pub body: T,
 }
@@ -103,6 +107,7 @@ pub struct Header {
     pub step: u64,
     pub t: f64,
     pub wall_ns: u64,
+    pub sender: u64,
 }
 
 /// Decode the header of an envelope (the body is left unread).
@@ -225,6 +230,7 @@ mod tests {
             step: seq,
             t: seq as f64 * 0.05,
             wall_ns: 7,
+            sender: 1,
             body,
         }
     }

@@ -18,6 +18,7 @@ fn env<T>(run: &str, seq: u64, t: f64, body: T) -> Envelope<T> {
         step: seq,
         t,
         wall_ns: 1_700_000_000_000_000_000 + seq,
+        sender: 1,
         body,
     }
 }

@@ -17,7 +17,7 @@ pub mod writer;
 
 pub use read::{segment_path, segments, RecordedRun};
 pub use writer::{
-    LiveSink, McapRecorder, RecordError, RunInfo, TopicStats, FAULTS_TOPIC, RECOVERED_METADATA,
+    Gap, LiveSink, McapRecorder, RecordError, RunInfo, TopicStats, FAULTS_TOPIC, RECOVERED_METADATA,
 };
 
 /// The desired path of a scenario sampled every 5 m in NED, for the scene: the whole path

@@ -82,7 +82,8 @@ impl EnvelopeVisitor for Json {
 pub fn mirror(topic: Topic, payload: &[u8]) -> Result<(Data, Decoded), protocol::CodecError> {
     let data = Data::decode(topic, payload)?;
     let (_, seq, step, t) = data.header();
-    let wall_ns = protocol::decode_header(payload)?.wall_ns;
+    let header = protocol::decode_header(payload)?;
+    let (wall_ns, sender) = (header.wall_ns, header.sender);
     let json = data.visit(Json);
     Ok((
         data,
@@ -91,6 +92,7 @@ pub fn mirror(topic: Topic, payload: &[u8]) -> Result<(Data, Decoded), protocol:
             t,
             wall_ns,
             seq,
+            sender,
             json,
         },
     ))
@@ -103,6 +105,8 @@ pub struct Decoded {
     pub t: f64,
     pub wall_ns: u64,
     pub seq: u64,
+    /// Whose numbering `seq` is (`Envelope::sender`).
+    pub sender: u64,
     pub json: Vec<u8>,
 }
 
@@ -120,6 +124,7 @@ mod tests {
             step: 3,
             t: 0.15,
             wall_ns: 9,
+            sender: 1,
             body: Measurement {
                 x: 1.0,
                 y: 2.0,

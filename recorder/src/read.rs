@@ -52,8 +52,11 @@ pub struct RecordedRun {
     pub foreign: u64,
     /// MCAP summary statistics per channel topic (finished files only).
     pub summary_counts: BTreeMap<String, u64>,
-    /// The sequence numbers recorded per raw key (what a restarted recorder starts from).
-    pub seqs: BTreeMap<String, Vec<u64>>,
+    /// The sequence numbers recorded per raw key and sender (what a restarted recorder
+    /// starts from).
+    pub seqs: BTreeMap<(String, u64), Vec<u64>>,
+    /// The sender (`Envelope::sender`) of each node's `Done`: the process its tally is of.
+    pub done_senders: BTreeMap<String, u64>,
     /// The files read: the first segment, then `<stem>.seg2.mcap`, … ([`segment_path`]).
     pub segments: Vec<std::path::PathBuf>,
 }
@@ -129,6 +132,7 @@ impl RecordedRun {
         self.events.extend(later.events);
         self.end = later.end.or(self.end.take());
         self.dones.extend(later.dones);
+        self.done_senders.extend(later.done_senders);
         for (k, n) in later.counts {
             *self.counts.entry(k).or_insert(0) += n;
         }
@@ -281,10 +285,8 @@ impl RecordedRun {
                     }
                 }
                 if let Ok(d) = &decoded {
-                    self.seqs
-                        .entry(topic.clone())
-                        .or_default()
-                        .push(d.header().1);
+                    let key = (topic.clone(), d.sender());
+                    self.seqs.entry(key).or_default().push(d.header().1);
                 }
                 let ok = match decoded {
                     Ok(Data::Measurement(e)) => {
@@ -317,6 +319,7 @@ impl RecordedRun {
                     }
                     Ok(Data::Done(e)) => {
                         let node = suffix.rsplit('/').next().unwrap_or("").to_string();
+                        self.done_senders.insert(node.clone(), e.sender);
                         self.dones.insert(node, e.body);
                         true
                     }

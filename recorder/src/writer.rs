@@ -30,6 +30,18 @@ pub const RUN_METADATA: &str = "run";
 pub const SCENARIO_ATTACHMENT: &str = "scenario.toml";
 
 /// Counts for one key expression, from the envelopes' sequence numbers and the sender's
+/// Missing messages of one sender on one key ([`McapRecorder::gaps`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Gap {
+    /// The key expression.
+    pub key: String,
+    /// Whose numbering (`Envelope::sender`): only that sender's cache holds them.
+    pub sender: u64,
+    /// The stats row ([`McapRecorder::give_up`] takes it).
+    pub row: String,
+    pub seqs: Vec<u64>,
+}
+
 /// [`protocol::Done`] tally. Missing, duplicate and reordered are counted separately: a late
 /// message is reordered, not missing and not a duplicate.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
@@ -273,6 +285,9 @@ pub struct McapRecorder {
     channels: Channels,
     schemas_raw: HashMap<Topic, u16>,
     stats: BTreeMap<String, TopicStats>,
+    /// The stats row of each (key, sender): the key itself for the first sender seen on it,
+    /// `<key>#<sender>` for a later one (a restarted process numbers from 0 again).
+    rows: BTreeMap<(String, u64), String>,
     mirror_seq: HashMap<u16, u32>,
     last_t: f64,
     last_step: u64,
@@ -393,6 +408,7 @@ impl McapRecorder {
             },
             schemas_raw: HashMap::new(),
             stats: BTreeMap::new(),
+            rows: BTreeMap::new(),
             mirror_seq: HashMap::new(),
             last_t: 0.0,
             last_step: 0,
@@ -573,12 +589,19 @@ impl McapRecorder {
     }
 
     /// The missing sequence numbers of every key, at most `limit` per key, with the key.
-    pub fn gaps(&self, limit: usize) -> Vec<(String, Vec<u64>)> {
-        self.stats
+    pub fn gaps(&self, limit: usize) -> Vec<Gap> {
+        self.rows
             .iter()
-            .filter(|(_, st)| st.missing > 0)
-            .map(|(k, st)| (k.clone(), st.gaps(limit)))
-            .filter(|(_, g)| !g.is_empty())
+            .filter_map(|((key, sender), row)| {
+                let st = self.stats.get(row).filter(|st| st.missing > 0)?;
+                let seqs = st.gaps(limit);
+                (!seqs.is_empty()).then(|| Gap {
+                    key: key.clone(),
+                    sender: *sender,
+                    row: row.clone(),
+                    seqs,
+                })
+            })
             .collect()
     }
 
@@ -586,9 +609,10 @@ impl McapRecorder {
     /// Start from the earlier segments of this recording: the sequence numbers they hold
     /// per key count as received, so that this segment's counts (and the gaps it asks the
     /// publishers' caches for) are the whole recording's.
-    pub fn continue_from(&mut self, earlier: &BTreeMap<String, Vec<u64>>) {
-        for (key, seqs) in earlier {
-            let st = self.stats.entry(key.clone()).or_default();
+    pub fn continue_from(&mut self, earlier: &BTreeMap<(String, u64), Vec<u64>>) {
+        for ((key, sender), seqs) in earlier {
+            let row = self.row(key, *sender);
+            let st = self.stats.entry(row).or_default();
             for &seq in seqs {
                 st.see_earlier(seq);
             }
@@ -633,7 +657,8 @@ impl McapRecorder {
         let raw_id = self.raw_channel(key, kind)?;
         match mirror::mirror(kind, payload) {
             Ok((data, d)) => {
-                let st = self.stats.entry(key.to_string()).or_default();
+                let row = self.row(key, d.sender);
+                let st = self.stats.entry(row).or_default();
                 if recovered {
                     if !st.see_recovered(d.seq) {
                         return Ok(false);
@@ -662,7 +687,7 @@ impl McapRecorder {
                 self.live_log(mirror_topic(kind), &d.json, log_time);
                 match &data {
                     Data::Truth(env) => self.scene(d.step, d.t, env)?,
-                    Data::Done(env) => self.note_due(key, &env.body),
+                    Data::Done(env) => self.note_due(key, env.sender, &env.body),
                     _ => {}
                 }
             }
@@ -723,15 +748,28 @@ impl McapRecorder {
     }
 
     /// A node's `Done`: what it published per key, so the counts know what was due.
-    fn note_due(&mut self, key: &str, done: &protocol::Done) {
+    fn note_due(&mut self, key: &str, sender: u64, done: &protocol::Done) {
         // `cosim/<run>/done/<node>` → `cosim/<run>/`
         let prefix: String = key.split_inclusive('/').take(2).collect();
         for kc in &done.published {
-            self.stats
-                .entry(format!("{prefix}{}", kc.key))
-                .or_default()
-                .set_due(kc.messages);
+            let row = self.row(&format!("{prefix}{}", kc.key), sender);
+            self.stats.entry(row).or_default().set_due(kc.messages);
         }
+    }
+
+    /// The stats row of `key` for `sender` ([`McapRecorder::rows`]).
+    fn row(&mut self, key: &str, sender: u64) -> String {
+        if let Some(r) = self.rows.get(&(key.to_string(), sender)) {
+            return r.clone();
+        }
+        let first = !self.rows.keys().any(|(k, _)| k == key);
+        let row = if first {
+            key.to_string()
+        } else {
+            format!("{key}#{sender}")
+        };
+        self.rows.insert((key.to_string(), sender), row.clone());
+        row
     }
 
     /// Record an event the recorder itself observed (a node joining or leaving, a payload it

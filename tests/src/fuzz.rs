@@ -74,6 +74,7 @@ fn envelope<M: Message>(rng: &mut Rng, body: M) -> Vec<u8> {
         step: rng.next_u64() % 100_000,
         t: (rng.next_u64() % 1000) as f64 * 0.05,
         wall_ns: rng.next_u64(),
+        sender: rng.next_u64(),
         body,
     };
     // Unsealed: `decoders` mutates the postcard bytes and then seals them (most of the time),

@@ -21,6 +21,29 @@ fn last_off_path(rows: &[Vec<f64>]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// `cosim run SCENARIO --out <name>.mcap --trace <name>.csv` in `dir`: (output, csv, mcap).
+fn run_recorded(
+    dir: &Scratch,
+    s: &Path,
+    name: &str,
+    extra: &[&str],
+) -> (std::process::Output, PathBuf, PathBuf) {
+    let (csv, mcap) = (
+        dir.path(&format!("{name}.csv")),
+        dir.path(&format!("{name}.mcap")),
+    );
+    let mut args = vec!["run", s.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    args.extend([
+        "--out",
+        mcap.to_str().unwrap(),
+        "--trace",
+        csv.to_str().unwrap(),
+    ]);
+    let out = run(&args);
+    (out, csv, mcap)
+}
+
 fn run(args: &[&str]) -> std::process::Output {
     let out = output(cosim().args(args).arg("--quiet"), RUN_TIMEOUT);
     assert_ok(&out, &format!("cosim {args:?}"));
@@ -212,15 +235,8 @@ fn a_planned_plant_restart_gives_the_undisturbed_trace_byte_for_byte() {
     let text = std::fs::read_to_string(&s).unwrap();
     let cut = text.find("[[faults]]").unwrap();
     std::fs::write(&plain, &text[..cut]).unwrap();
-    let (a, b, mcap) = (dir.path("r.csv"), dir.path("u.csv"), dir.path("r.mcap"));
-    let out = run(&[
-        "run",
-        s.to_str().unwrap(),
-        "--out",
-        mcap.to_str().unwrap(),
-        "--trace",
-        a.to_str().unwrap(),
-    ]);
+    let b = dir.path("u.csv");
+    let (out, a, mcap) = run_recorded(&dir, &s, "r", &[]);
     let err = String::from_utf8_lossy(&out.stderr);
     for node in ["plant", "observer", "controller", "recorder"] {
         assert!(err.contains(&format!("{node}: exit status: 0")), "{err}");
@@ -266,15 +282,7 @@ fn a_restarted_recorder_writes_a_second_segment_and_nothing_is_missing() {
         "restart-recorder",
         &[("duration = 800.0", "duration = 450.0")],
     );
-    let (csv, mcap) = (dir.path("r.csv"), dir.path("r.mcap"));
-    let out = run(&[
-        "run",
-        s.to_str().unwrap(),
-        "--out",
-        mcap.to_str().unwrap(),
-        "--trace",
-        csv.to_str().unwrap(),
-    ]);
+    let (out, csv, mcap) = run_recorded(&dir, &s, "r", &[]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("recorder: exit status: 0"), "{err}");
     assert!(
@@ -325,6 +333,53 @@ fn a_short_campaign_breaks_no_invariant() {
     assert!(!dir.path("c/violations").exists());
 }
 
+/// Every mixture a campaign found breaking an invariant (`scenarios/regressions/`), run
+/// between processes: it ends cleanly, twice with the same trace, its recording is complete
+/// and every fault of each tallied process is an event.
+#[test]
+fn every_regression_scenario_keeps_every_invariant() {
+    let _g = serial();
+    let dir = Scratch::new("faults-regressions");
+    let folder = scenario("regressions/x").parent().unwrap().to_path_buf();
+    let mut names: Vec<PathBuf> = std::fs::read_dir(&folder)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    names.sort();
+    assert!(
+        !names.is_empty(),
+        "no regression scenario in {}",
+        folder.display()
+    );
+    for s in names {
+        let name = s.file_stem().unwrap().to_string_lossy().into_owned();
+        let (_, csv, mcap) = run_recorded(&dir, &s, &name, &[]);
+        let again = dir.path(&format!("{name}-again.csv"));
+        run(&[
+            "run",
+            s.to_str().unwrap(),
+            "--no-record",
+            "--trace",
+            again.to_str().unwrap(),
+        ]);
+        assert!(
+            std::fs::read(&csv).unwrap() == std::fs::read(&again).unwrap(),
+            "{name}: two runs differ"
+        );
+        let r = report(&mcap);
+        assert_recording_complete(&r);
+        for (node, n) in r["faults"]["nodes"].as_object().unwrap() {
+            assert_eq!(
+                n["applied_reported"],
+                n["tallied_events"],
+                "{}: {node}: {n}",
+                s.display()
+            );
+        }
+    }
+}
+
 /// The entry of a key suffix in a report's `topics`.
 fn topic<'a>(r: &'a serde_json::Value, suffix: &str) -> &'a serde_json::Value {
     r["topics"]
@@ -364,17 +419,7 @@ fn a_crashed_plant_is_restarted_from_its_checkpoint_and_the_run_completes() {
         format!("{base}\n[supervisor]\nrestart = {{ plant = \"on-failure\" }}\nmax_restarts = 1\n"),
     )
     .unwrap();
-    let (csv, mcap) = (dir.path("c.csv"), dir.path("c.mcap"));
-    let out = run(&[
-        "run",
-        s.to_str().unwrap(),
-        "--debug-crash",
-        "plant@6050",
-        "--out",
-        mcap.to_str().unwrap(),
-        "--trace",
-        csv.to_str().unwrap(),
-    ]);
+    let (out, csv, mcap) = run_recorded(&dir, &s, "c", &["--debug-crash", "plant@6050"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("plant exited with exit status: 1 at about step 60"),

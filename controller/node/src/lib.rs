@@ -225,6 +225,8 @@ pub fn run(
     let rejoined = opts.follow.start_step > 0 || opts.follow.rejoin;
     // The step it rejoins at: the scenario's, or (after a failure) the first it sees.
     let mut rejoin_at = (opts.follow.start_step > 0).then_some(opts.follow.start_step);
+    // s re-acquired (a restarted controller does that at the first step with a position).
+    let mut reacquired = false;
     // The observer died and the scenario lets the run go on: estimates are lost until it is
     // back (its first estimate). A controller restarted in real time starts the same way:
     // the observer may publish a few estimates before it knows the new process's
@@ -344,16 +346,43 @@ pub fn run(
         if opts.follow.crash_at == Some(k) {
             return Err(ControllerError::DebugCrash(k));
         }
-        if rejoin_at == Some(k) {
-            if let Slot::Got((_, m)) = inputs.measurements[&k] {
-                controller.reacquire(&m);
+        let t_k = k as f64 * opts.follow.h;
+        if rejoin_at.is_some_and(|r| r <= k) && !reacquired {
+            // A restarted controller re-acquires s from the first position it has: the
+            // measured one, or the observer's where the measurement has none (a dropout).
+            let fix = match (inputs.measurements[&k], inputs.estimates[&k]) {
+                (Slot::Got((_, mut m)), e) => {
+                    if let Slot::Got(e) = e {
+                        if !m.x.is_finite() || !m.y.is_finite() {
+                            (m.x, m.y) = (e.x_hat, e.y_hat);
+                        }
+                    }
+                    (m.x.is_finite() && m.y.is_finite()).then_some(m)
+                }
+                (Slot::Lost, _) => None,
+            };
+            let Some(m) = fix else {
+                // Nothing to steer by yet. The plant waits for a command every step: the
+                // safe one (zero thrust, rudder amidships) until there is a position.
+                bus.publish(k, t_k, &protocol::Command::default())?;
                 bus.event(
-                    EventKind::Recovered,
+                    EventKind::Degraded,
                     k,
-                    k as f64 * opts.follow.h,
-                    format!("restarted controller rejoined at step {k}: s = {:.3} m from the measured position", controller.s()),
+                    t_k,
+                    format!("restarted controller has no position at step {k} to rejoin with: safe command"),
                 )?;
-            }
+                inputs.advance(k.saturating_add(1));
+                deadline = Instant::now() + opts.follow.step_timeout;
+                continue;
+            };
+            controller.reacquire(&m);
+            reacquired = true;
+            bus.event(
+                EventKind::Recovered,
+                k,
+                t_k,
+                format!("restarted controller rejoined at step {k}: s = {:.3} m from the measured position", controller.s()),
+            )?;
         } else if k > inputs.next {
             controller.coast(k - inputs.next);
             bus.event(
@@ -363,14 +392,14 @@ pub fn run(
                 format!("controller skipped steps {}..{k} to catch up", inputs.next),
             )?;
         }
-        let t_k = k as f64 * opts.follow.h;
         let (m_slot, e_slot) = (inputs.measurements[&k], inputs.estimates[&k]);
         let t = match m_slot {
             Slot::Got((t, _)) => t,
             Slot::Lost => t_k,
         };
         let Some((m, e, stale)) = held.resolve(m_slot, e_slot) else {
-            // Nothing to hold yet (a fault window cannot start at step 0): wait for input.
+            // Nothing to hold yet (a fault window cannot start at step 0; a restarted
+            // controller got a position above): wait for input.
             inputs.advance(k.saturating_add(1));
             continue;
         };

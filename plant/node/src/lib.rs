@@ -576,7 +576,7 @@ impl Stepper<'_> {
             deadline_misses: self.misses,
             published: self.published,
             sent,
-            incarnations: self.bus.incarnations(),
+            faults_applied: self.bus.tally().faults,
         }
     }
 
@@ -634,10 +634,12 @@ impl Stepper<'_> {
             }
         }
         self.restore(env.step, &env.body);
-        // The checkpoint itself is the old plant's last message: held here for a recorder
-        // that missed it, with the numbering of the processes before.
+        // The new process goes on with the old one's numbering (one sender for the
+        // recorder), and holds the checkpoint, the old one's last message, for a recorder
+        // that missed it.
         self.bus.take_over(
-            &env.body.incarnations,
+            env.sender,
+            env.body.faults_applied,
             Topic::Checkpoint,
             env.seq,
             env.step,

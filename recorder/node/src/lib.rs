@@ -57,7 +57,7 @@ pub struct Options {
     pub plant_grace: Duration,
     /// The sequence numbers the earlier segments of this recording hold per key (a
     /// restarted recorder writes the next segment and goes on from them).
-    pub earlier: BTreeMap<String, Vec<u64>>,
+    pub earlier: BTreeMap<(String, u64), Vec<u64>>,
 }
 
 impl Options {
@@ -137,12 +137,9 @@ pub enum Phase {
     Draining { since: Instant },
 }
 
-/// The recorder's side of the repair: which process of each node it first heard.
+/// The recorder's side of the repair.
 #[derive(Default)]
 struct Repair {
-    /// The incarnation of each node first seen: a cache of another one (a restarted
-    /// process) does not hold the missing messages, whatever its sequence numbers say.
-    first: BTreeMap<Node, u64>,
     last: Option<Instant>,
     recovered: u64,
 }
@@ -152,27 +149,26 @@ impl Repair {
     /// number of messages recovered.
     fn run(&mut self, bus: &mut Bus, shared: &Mutex<Shared>) -> Result<u64, RecorderError> {
         self.last = Some(Instant::now());
-        for node in Node::ALL {
-            if let Some(id) = bus.incarnation_of(node).and_then(|i| i.parse().ok()) {
-                self.first.entry(node).or_insert(id);
-            }
-        }
         let run = bus.run_id().clone();
         let gaps = match lock(shared).rec.as_ref() {
             Some(rec) => rec.gaps(REPAIR_BATCH),
             None => return Ok(0),
         };
         let mut got = 0;
-        for (key, seqs) in gaps {
-            let Some((_, node)) = Topic::parse(&run, &key) else {
+        for gap in gaps {
+            let Some((_, node)) = Topic::parse(&run, &gap.key) else {
                 continue;
             };
             if node == bus.node() || !bus.is_alive(node) {
                 continue;
             }
             let req = CacheRequest {
-                key: key.strip_prefix(&run.prefix()).unwrap_or(&key).to_string(),
-                seqs,
+                key: gap
+                    .key
+                    .strip_prefix(&run.prefix())
+                    .unwrap_or(&gap.key)
+                    .to_string(),
+                seqs: gap.seqs,
                 from_step: None,
             };
             // Not answered (yet), or the query failed: asked again next time.
@@ -183,16 +179,17 @@ impl Repair {
             let Some(rec) = g.rec.as_mut() else {
                 break;
             };
-            let first = self.first.get(&node);
-            if first.is_some_and(|f| *f == reply.incarnation || reply.continues.contains(f)) {
+            // Only the cache of the same numbering holds them (a process restarted since
+            // numbers from 0 again): from another, nothing is taken.
+            if reply.incarnation == gap.sender {
                 for frame in &reply.frames {
-                    if rec.record_recovered(&key, frame)? {
+                    if rec.record_recovered(&gap.key, frame)? {
                         got += 1;
                     }
                 }
             }
             // What did not come back now is not coming (give_up passes over what arrived).
-            rec.give_up(&key, &req.seqs);
+            rec.give_up(&gap.row, &req.seqs);
         }
         self.recovered += got;
         Ok(got)

@@ -62,6 +62,7 @@ fn main() -> ExitCode {
                 step,
                 t: 0.0,
                 wall_ns: 0,
+                sender: 0,
                 body: Command {
                     thrust: args.thrust,
                     rudder: args.rudder,
