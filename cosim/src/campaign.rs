@@ -402,7 +402,8 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
         })
         .unwrap_or_default();
     let path = |ext: &str| opts.out.join(format!("mixture-{index}{ext}"));
-    let (csv, mcap, mem) = (path(".csv"), path(".mcap"), path("-memory.csv"));
+    let (csv, mcap, mem) = (path(".csv"), path(".mcap"), path("-again.csv"));
+    let again_mcap = path("-again.mcap");
     let run_id = format!("campaign-{}-{index}-{}", opts.seed, std::process::id());
     let f = file.display().to_string();
     let (code, stderr) = cosim(
@@ -417,6 +418,7 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
             &mcap.display().to_string(),
             "--trace",
             &csv.display().to_string(),
+            "--trace-from-sink",
         ],
     )?;
     let run_id_again = format!("{run_id}-again");
@@ -437,28 +439,29 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
                 Err(e) => broken.push((Invariant::RecordingComplete, e.to_string())),
             }
             // The trace again: in memory without process faults, else between processes.
+            // (Recorded as the first: a recorder fault needs a recorder.)
+            let again_mcap = again_mcap.display().to_string();
             let (again, invariant, what) = if m.process {
                 (
-                    vec!["--run-id", &run_id_again],
+                    vec![
+                        "--run-id",
+                        &run_id_again,
+                        "--out",
+                        &again_mcap,
+                        "--trace-from-sink",
+                    ],
                     Invariant::Repeatable,
                     "the second run",
                 )
             } else {
                 (
-                    vec!["--in-memory"],
+                    vec!["--in-memory", "--no-record"],
                     Invariant::TraceEqualsInMemory,
                     "the in-memory run",
                 )
             };
             let mem_path = mem.display().to_string();
-            let mut args = vec![
-                "run",
-                f.as_str(),
-                "--quiet",
-                "--no-record",
-                "--trace",
-                &mem_path,
-            ];
+            let mut args = vec!["run", f.as_str(), "--quiet", "--trace", &mem_path];
             args.extend(again);
             let (code, stderr2) = cosim(opts, &args)?;
             let left = processes_of(&run_id_again);
@@ -494,7 +497,10 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
             for p in [&csv, &mem] {
                 let _ = std::fs::remove_file(p);
             }
-            for p in recorder::segments(&mcap) {
+            for p in recorder::segments(&mcap)
+                .into_iter()
+                .chain(recorder::segments(&again_mcap))
+            {
                 let _ = std::fs::remove_file(p);
             }
         }

@@ -30,6 +30,9 @@ pub struct Options {
     /// Serve the Foxglove channels live on this port (needs `record`).
     pub live: Option<u16>,
     pub quiet: bool,
+    /// Keep the trace sink's rows when recording (default: the recording's, which proves
+    /// it holds every row).
+    pub trace_from_sink: bool,
 }
 
 /// Run a scenario as separate processes; blocks until every child has exited.
@@ -48,7 +51,7 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
 
     // The launcher's session: listens on loopback, children connect to it and find each
     // other by gossip.
-    let full = opts.record.is_none();
+    let full = opts.record.is_none() || opts.trace_from_sink;
     let (mut bus, connect_to) = open_sink(&opts.run_id, &opts.zenoh, full)?;
     bus.serve_scenario(text)?;
     bus.declare_alive()?;
@@ -96,7 +99,12 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
 
     let mut outcome = collect(bus, scenario, &mut children, &stop, opts.quiet, full)?;
     if let Some(path) = &opts.record {
-        crate::record::take_log(&mut outcome, path, &scenario.faults.outages())?;
+        crate::record::take_log(
+            &mut outcome,
+            path,
+            &scenario.faults.outages(),
+            opts.trace_from_sink,
+        )?;
     }
     Ok(outcome)
 }

@@ -243,6 +243,11 @@ struct RunArgs {
     /// Do not start the recorder.
     #[arg(long, conflicts_with = "out")]
     no_record: bool,
+    /// With a recording, write the trace sink's rows instead of the recording's (what
+    /// `cosim campaign` compares; the recording can miss the in-flight tail of a process
+    /// killed while the recorder lagged).
+    #[arg(long, hide = true)]
+    trace_from_sink: bool,
     /// Serve the Foxglove channels live over WebSocket while recording (default port 8765).
     #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "8765")]
     live: Option<u16>,
@@ -737,6 +742,7 @@ fn run_distributed(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         record: record.clone(),
         live: args.live,
         quiet: args.quiet,
+        trace_from_sink: args.trace_from_sink,
     };
     // Fail before anything starts if a binary is missing.
     let needed: &[&str] = if record.is_some() {

@@ -165,11 +165,13 @@ pub fn assemble(
 
 /// Take the trace from the recording at `path` instead of the sink (the recorder held every
 /// data topic): its complete rows and the steps whose applied actuators the plant clipped.
-/// The recording must be finished.
+/// The recording must be finished. With `check_only` the sink's rows stay (the recording is
+/// only checked to be finished).
 pub fn take_log(
     outcome: &mut crate::run::Outcome,
     path: &Path,
     outages: &[scenario::Outage],
+    check_only: bool,
 ) -> anyhow::Result<()> {
     // The recorder subscribed like any other node: its file is what crossed the network.
     let recorded = recorder::RecordedRun::open(path)?;
@@ -180,6 +182,9 @@ pub fn take_log(
             crate::children::status_report(&outcome.children)
         ))
         .into());
+    }
+    if check_only {
+        return Ok(());
     }
     outcome.records = records_from_log(&recorded, outages);
     outcome.final_current = recorded

@@ -536,10 +536,13 @@ fn live_view_serves_every_channel() {
             "{who}: {:?}",
             w.times.get("/events")
         );
-        for t in ["/scene", "/events"] {
+        // The scene has one source (the recorder): in order. Events come from every node over
+        // links of their own: one node's event of step k may arrive after another's of step
+        // k + 1 (lockstep orders the steps, not the links), so two steps (0.1 s) of slack.
+        for (t, slack_ns) in [("/scene", 0), ("/events", 100_000_000)] {
             let v = &w.times[t];
             assert!(
-                v.windows(2).all(|p| p[0] <= p[1]),
+                v.windows(2).all(|p| p[0] <= p[1] + slack_ns),
                 "{who}: {t} out of order {v:?}"
             );
         }
