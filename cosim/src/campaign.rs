@@ -7,6 +7,10 @@
 //!
 //! A draw is a function of (seed, mixture, draw number) ([`vessel::random::unit`]): the same
 //! seed gives the same mixtures on any machine, whatever ran before.
+//!
+//! The traces compared are the launcher's trace sink's (`cosim run --trace-from-sink`), not
+//! the recording's: a process killed while the recorder lagged can take its last messages with
+//! it (no `Done` says they were due, no cache is left), which `docs/deployment.md` describes.
 
 use protocol::Node;
 use std::fmt::Write as _;
