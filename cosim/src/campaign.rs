@@ -408,7 +408,10 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
     let path = |ext: &str| opts.out.join(format!("mixture-{index}{ext}"));
     let (csv, mcap, mem) = (path(".csv"), path(".mcap"), path("-again.csv"));
     let again_mcap = path("-again.mcap");
-    let run_id = format!("campaign-{}-{index}-{}", opts.seed, std::process::id());
+    // The run id is in every message's bytes, and a corruption's bit positions depend on a
+    // message's length: the runs compared share one id length (the in-memory run the same
+    // id), or the same mixture would corrupt other bits.
+    let run_id = format!("campaign-{}-{index}-{:010}-a", opts.seed, std::process::id());
     let f = file.display().to_string();
     let (code, stderr) = cosim(
         opts,
@@ -425,7 +428,7 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
             "--trace-from-sink",
         ],
     )?;
-    let run_id_again = format!("{run_id}-again");
+    let run_id_again = format!("{}b", &run_id[..run_id.len() - 1]);
     let mut log = stderr.clone();
     let mut broken = Vec::new();
     // Left behind: counted, then ended (a campaign must not leave them either).
@@ -459,7 +462,7 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
                 )
             } else {
                 (
-                    vec!["--in-memory", "--no-record"],
+                    vec!["--in-memory", "--no-record", "--run-id", &run_id],
                     Invariant::TraceEqualsInMemory,
                     "the in-memory run",
                 )
