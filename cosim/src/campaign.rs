@@ -411,7 +411,11 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
     // The run id is in every message's bytes, and a corruption's bit positions depend on a
     // message's length: the runs compared share one id length (the in-memory run the same
     // id), or the same mixture would corrupt other bits.
-    let run_id = format!("campaign-{}-{index}-{:010}-a", opts.seed, std::process::id());
+    let run_id = format!(
+        "campaign-{}-{index}-{:010}-a",
+        opts.seed,
+        std::process::id()
+    );
     let f = file.display().to_string();
     let (code, stderr) = cosim(
         opts,
