@@ -140,6 +140,9 @@ pub fn exit_code(
     }
 }
 
+/// The newest checkpoint a node keeps: (step, envelope as published).
+type CheckpointSlot = Arc<Mutex<Option<(u64, Vec<u8>)>>>;
+
 /// For the nodes that follow the plant (observer, controller): notices the plant's
 /// liveliness token disappearing and gives its end of run a grace period to arrive, since the
 /// token and the last data travel on different queues.
@@ -330,7 +333,7 @@ pub struct Bus {
     closed: bool,
     /// The newest plant checkpoint received (step, envelope), served to a plant that
     /// restarts ([`Bus::serve_checkpoints`]).
-    checkpoint: Option<Arc<Mutex<Option<(u64, Vec<u8>)>>>>,
+    checkpoint: Option<CheckpointSlot>,
 }
 
 impl Bus {

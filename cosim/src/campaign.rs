@@ -295,6 +295,19 @@ pub fn check_recording(report: &crate::report::Report) -> Vec<(Invariant, String
     broken
 }
 
+/// The processes of run `run_id` left behind, as a broken [`Invariant::NoProcessLeft`];
+/// they are ended (a campaign must not leave them either).
+fn reap(run_id: &str) -> Option<(Invariant, String)> {
+    let left = processes_of(run_id);
+    if left.is_empty() {
+        return None;
+    }
+    let _ = std::process::Command::new("pkill")
+        .args(["-KILL", "-f", run_id])
+        .status();
+    Some((Invariant::NoProcessLeft, left.join(", ")))
+}
+
 /// Node processes whose command line names `run_id` (left behind by a run that returned).
 pub fn processes_of(run_id: &str) -> Vec<String> {
     let Ok(dir) = std::fs::read_dir("/proc") else {
@@ -436,13 +449,7 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
     let mut log = stderr.clone();
     let mut broken = Vec::new();
     // Left behind: counted, then ended (a campaign must not leave them either).
-    let left = processes_of(&run_id);
-    if !left.is_empty() {
-        broken.push((Invariant::NoProcessLeft, left.join(", ")));
-        let _ = std::process::Command::new("pkill")
-            .args(["-KILL", "-f", &run_id])
-            .status();
-    }
+    broken.extend(reap(&run_id));
     match code {
         Some(0) => {
             match crate::report::build(&mcap) {
@@ -475,16 +482,9 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
             let mut args = vec!["run", f.as_str(), "--quiet", "--trace", &mem_path];
             args.extend(again);
             let (code, stderr2) = cosim(opts, &args)?;
-            let left = processes_of(&run_id_again);
-            if !left.is_empty() {
-                broken.push((Invariant::NoProcessLeft, left.join(", ")));
-                let _ = std::process::Command::new("pkill")
-                    .args(["-KILL", "-f", &run_id_again])
-                    .status();
-            }
-            let same = code == Some(0)
-                && std::fs::read(&csv).ok().is_some()
-                && std::fs::read(&csv).ok() == std::fs::read(&mem).ok();
+            broken.extend(reap(&run_id_again));
+            let first = std::fs::read(&csv).ok();
+            let same = code == Some(0) && first.is_some() && first == std::fs::read(&mem).ok();
             if !same {
                 let why = match code {
                     Some(0) => "the traces differ".to_string(),
@@ -521,8 +521,7 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
         let mut kept = text.clone();
         for (inv, why) in &broken {
             kept.push_str(&format!(
-                "
-# broke: {}: {}",
+                "\n# broke: {}: {}",
                 inv.name(),
                 why.replace('\n', " ")
             ));

@@ -485,7 +485,7 @@ impl Stepper<'_> {
         }
         let restart_here = self.opts.restart_at.contains(&k) && self.opts.resume != Resume::At(k);
         let every = self.opts.checkpoint_every;
-        if restart_here || (every > 0 && k % every == 0 && self.resumed_at != Some(k)) {
+        if restart_here || (every > 0 && k.is_multiple_of(every) && self.resumed_at != Some(k)) {
             self.bus.publish(k, t, &self.checkpoint())?;
         }
         if restart_here {
