@@ -14,6 +14,12 @@
 //! transport congested and drops at once until it drains), and the other destinations go on.
 //! The queues are made deep ([`QUEUE_BATCHES`](crate::session::QUEUE_BATCHES) batches per
 //! destination, then the TCP send buffer), so a live peer that only reads late loses nothing.
+//!
+//! Queries (the recorder's repair, the scenario and checkpoint fetches) and their replies use
+//! `Drop` too, on priority `DataLow` (zenoh's default for them is `Block` on `Data`).
+//! zenoh's TCP sockets linger at most 1 s on close (`TCP_LINGER_TIMEOUT` in
+//! `.cargo/config.toml`; zenoh's own default of 10 s parks one of its two receive threads in
+//! `close()` for that long when the peer is unreachable).
 
 use crate::transport::{Arrival, Deliver, Frame, Responder, Transport, TransportError};
 use protocol::RunId;
@@ -177,7 +183,17 @@ impl Transport for ZenohTransport {
         request: &[u8],
         timeout: Duration,
     ) -> Result<Option<Vec<u8>>, TransportError> {
-        let mut get = self.session.get(key.to_string()).timeout(timeout);
+        // Queries and their replies (which take the query's QoS) go with `Drop` on a priority
+        // of their own: a reply towards a peer that stopped reading (a recorder cut off, its
+        // repair query still in flight) is dropped after one wait instead of holding the
+        // receive task it runs on and the queue it shares with the loop's data for up to
+        // `wait_before_close`; the asker asks again.
+        let mut get = self
+            .session
+            .get(key.to_string())
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::DataLow)
+            .timeout(timeout);
         if !request.is_empty() {
             get = get.payload(request.to_vec());
         }

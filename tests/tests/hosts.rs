@@ -231,6 +231,57 @@ fn three_hosts_through_a_router_give_the_in_process_trace() {
     assert_same_trace(&trace, &reference, "three hosts through a router");
 }
 
+/// Plant, controller, and observer + recorder + trace sink on three hosts, every link QUIC
+/// with mutual TLS (certificates made now, naming each host's address) and the access rules
+/// of config/mtls-acl.json5: the lockstep trace equals the in-process one and the recording
+/// is complete.
+#[test]
+fn three_hosts_over_mutual_tls_and_access_control_give_the_in_process_trace() {
+    let _g = serial();
+    let net = match Net::new("tls", 3) {
+        Ok(n) => n,
+        Err(why) => return skip("three_hosts_over_mutual_tls", &why),
+    };
+    let dir = Scratch::new("hosts-mtls");
+    let pki = dir.path("pki");
+    let o = output(
+        cosim()
+            .arg("certs")
+            .arg(&pki)
+            .args(["--nodes", "plant,observer,controller,trace,recorder"])
+            .args([
+                "--san",
+                &(0..3).map(|i| net.addr(i)).collect::<Vec<_>>().join(","),
+            ]),
+        Duration::from_secs(30),
+    );
+    assert_ok(&o, "cosim certs");
+    let plant_at = format!("quic/{}:7447", net.addr(0));
+    let acl = config("mtls-acl.json5");
+    let tls = |endpoint: &str, at: &str| -> Vec<String> {
+        vec![
+            endpoint.into(),
+            at.into(),
+            "--tls-certs".into(),
+            pki.display().to_string(),
+            "--zenoh-config".into(),
+            acl.clone(),
+        ]
+    };
+    let layout = Layout {
+        net: &net,
+        plant: 0,
+        controller: 1,
+        others: 2,
+        plant_args: tls("--listen", &plant_at),
+        node_args: tls("--connect", &plant_at),
+    };
+    let trace = run_on_hosts(&dir, &layout, &run_id("hosts-mtls"));
+    let reference = dir.path("ref.csv");
+    in_process_trace(&scenario("paper-line"), &reference);
+    assert_same_trace(&trace, &reference, "three hosts over mutual TLS + ACL");
+}
+
 const SIGINT: i32 = 2;
 
 /// Start a lockstep run on loopback with every link over mutual TLS; returns the launcher.
