@@ -919,6 +919,44 @@ impl Bus {
             .and_then(|slot| lock(slot).as_ref().map(|(k, _)| *k))
     }
 
+    /// The newest checkpoint this node keeps, decoded ([`Bus::serve_checkpoints`]).
+    pub fn newest_checkpoint_envelope(&self) -> Option<Envelope<protocol::Checkpoint>> {
+        let slot = self.checkpoint.as_ref()?;
+        let bytes = lock(slot).as_ref().map(|(_, b)| b.clone())?;
+        protocol::decode_envelope(&bytes).ok()
+    }
+
+    /// Answer [`protocol::RecordedRequest`]s on `cosim/<run>/recorded` with `answer` (the
+    /// recorder does: what its recording holds of a sender). A request that does not decode
+    /// gets no answer.
+    pub fn serve_recorded(
+        &mut self,
+        answer: impl Fn(&protocol::RecordedRequest) -> protocol::RecordedReply + Send + Sync + 'static,
+    ) -> Result<(), BusError> {
+        let key = self.run.recorded();
+        Ok(self.transport.serve(
+            &key,
+            Arc::new(move |bytes| {
+                let req: protocol::RecordedRequest = protocol::decode(bytes).ok()?;
+                encode(&answer(&req)).ok()
+            }),
+        )?)
+    }
+
+    /// Ask the recorder what its recording holds of `req` ([`Bus::serve_recorded`]); `None`
+    /// if no recorder answered within `timeout`.
+    pub fn ask_recorded(
+        &mut self,
+        req: &protocol::RecordedRequest,
+        timeout: Duration,
+    ) -> Result<Option<protocol::RecordedReply>, BusError> {
+        let key = self.run.recorded();
+        match self.transport.query(&key, &encode(req)?, timeout)? {
+            Some(bytes) => Ok(Some(protocol::decode(&bytes)?)),
+            None => Ok(None),
+        }
+    }
+
     /// Fetch the newest plant checkpoint from the run's queryable, retrying until `timeout`
     /// (or until one of step `at_least` or later is served); with its bytes as published.
     pub fn fetch_checkpoint(

@@ -95,6 +95,14 @@ const QUEUE_KEYS: [(&str, u32); 4] = [
     ),
 ];
 
+/// `COSIM_PUBLICATION=block` in the environment: the publication scheme of before the
+/// partition work (every put and query `Block` on `Data`, zenoh's queue defaults), for the
+/// cost benchmark's A/B only (`cosim/benches/lockstep.rs`). Never for a run: one cut-off peer
+/// stalls such a publisher's healthy destinations (docs/deployment.md).
+pub fn block_scheme() -> bool {
+    std::env::var("COSIM_PUBLICATION").is_ok_and(|v| v == "block")
+}
+
 /// The TLS file settings zenoh reads, and what each one is.
 const TLS_FILES: [(&str, &str); 5] = [
     ("root_ca_certificate", "the CA certificate"),
@@ -310,7 +318,7 @@ impl ZenohArgs {
                 )
                 .map_err(err("set multicast scouting"))?;
         }
-        for (key, value) in QUEUE_KEYS {
+        for (key, value) in QUEUE_KEYS.into_iter().filter(|_| !block_scheme()) {
             let own =
                 self.zenoh_config.is_some() && config.get_json(key).is_ok_and(|j| is_set(key, &j));
             if !own {
@@ -447,6 +455,18 @@ impl ZenohArgs {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// zenoh reads its TCP linger at compile time from the same environment as this crate:
+    /// `.cargo/config.toml` sets it to 1 s (docs/deployment.md), which only holds when cargo
+    /// runs in the workspace root.
+    #[test]
+    fn zenoh_is_built_with_a_1_s_tcp_linger() {
+        assert_eq!(
+            option_env!("TCP_LINGER_TIMEOUT"),
+            Some("1"),
+            "build from the workspace root: cargo reads .cargo/config.toml from the folder it runs in"
+        );
+    }
 
     fn listen_of(args: &ZenohArgs) -> String {
         args.config("plant")

@@ -21,6 +21,7 @@
 //! `.cargo/config.toml`; zenoh's own default of 10 s parks one of its two receive threads in
 //! `close()` for that long when the peer is unreachable).
 
+use crate::session::block_scheme;
 use crate::transport::{Arrival, Deliver, Frame, Responder, Transport, TransportError};
 use protocol::RunId;
 use std::collections::HashMap;
@@ -31,6 +32,15 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::Queryable;
 use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
+
+/// `Drop`, or `Block` under [`block_scheme`] (the cost benchmark's A/B).
+fn congestion() -> CongestionControl {
+    if block_scheme() {
+        CongestionControl::Block
+    } else {
+        CongestionControl::Drop
+    }
+}
 
 fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> TransportError {
     let what = what.into();
@@ -72,7 +82,7 @@ impl ZenohTransport {
             let p = self
                 .session
                 .declare_publisher(key.to_string())
-                .congestion_control(CongestionControl::Drop)
+                .congestion_control(congestion())
                 .priority(Priority::Data)
                 .express(true)
                 .wait()
@@ -191,8 +201,12 @@ impl Transport for ZenohTransport {
         let mut get = self
             .session
             .get(key.to_string())
-            .congestion_control(CongestionControl::Drop)
-            .priority(Priority::DataLow)
+            .congestion_control(congestion())
+            .priority(if block_scheme() {
+                Priority::Data
+            } else {
+                Priority::DataLow
+            })
             .timeout(timeout);
         if !request.is_empty() {
             get = get.payload(request.to_vec());

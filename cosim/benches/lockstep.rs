@@ -187,6 +187,27 @@ fn main() -> Result<()> {
         "| slow-down by the recorder | {:+.1} % (target ≤ 10 %) |",
         100.0 * (steps_per_s / rsteps_per_s - 1.0)
     );
+    // The publication scheme (Drop, deep queues, queries on their own priority) against the
+    // one before it (every put Block, zenoh's queue defaults: `COSIM_PUBLICATION=block`, read
+    // by this process and the nodes it starts), alternating. (The 1 s TCP linger is a build
+    // setting: both sides have it.)
+    let (mut drop_runs, mut block_runs) = (Vec::new(), Vec::new());
+    for _ in 0..3 {
+        drop_runs.push(lockstep(None)?);
+        std::env::set_var("COSIM_PUBLICATION", "block");
+        let before = lockstep(None);
+        std::env::remove_var("COSIM_PUBLICATION");
+        block_runs.push(before?);
+    }
+    let (dsteps, dstepping, _) = median(&mut drop_runs);
+    let (bsteps, bstepping, _) = median(&mut block_runs);
+    let (drop_rate, block_rate) = (dsteps as f64 / dstepping, bsteps as f64 / bstepping);
+    println!("| lockstep paper circle, publication scheme Drop + deep queues (median of 3, alternating) | {drop_rate:.0} steps/s |");
+    println!("| lockstep paper circle, the scheme before: every put Block, zenoh's queues (median of 3) | {block_rate:.0} steps/s |");
+    println!(
+        "| ratio Drop scheme / Block scheme | {:.3} (target ≥ 0.95) |",
+        drop_rate / block_rate
+    );
     // Every link over mutual TLS in QUIC (certificates made here) against plain TCP, alternating.
     let pki = std::env::temp_dir().join(format!("cosim-bench-pki-{}", std::process::id()));
     let names: Vec<String> = ["plant", "observer", "controller", "trace"]

@@ -120,6 +120,14 @@ fn exited(node: Node, status: &ChildStatus, when: &str) -> String {
     format!("{node} exited with {} {when} the run ended", status.text)
 }
 
+/// Longest wait of a planned plant restart for the recorder ([`Run::recorder_has_the_plant`]);
+/// at most half the scenario's `peer_timeout` (the waiting plant's own limit).
+const HANDOVER_WAIT: Duration = Duration::from_secs(5);
+/// One question to the recorder.
+const HANDOVER_ASK: Duration = Duration::from_millis(500);
+/// Longest wait of a process fault for the sink to hold the node's last outputs before it.
+const KILL_WAIT: Duration = Duration::from_secs(2);
+
 struct Run<'a> {
     bus: Bus,
     children: &'a mut dyn Supervisor,
@@ -143,6 +151,13 @@ struct Run<'a> {
     /// The first node failure seen once the plant's end of run was in (the end and the
     /// failure race to the launcher): a failed end names it, whichever came first.
     late_failure: Option<String>,
+    /// A planned plant restart waits for the recorder to hold everything the plant published
+    /// up to its checkpoint, at most this long (then the restart goes on and the recording's
+    /// counts say what it lacks): since when it waits.
+    handover_wait: Duration,
+    handover_since: Option<Instant>,
+    /// Since when a process fault waits for the sink ([`Run::outputs_before_outage_in`]).
+    kill_wait_since: Option<Instant>,
 }
 
 impl Run<'_> {
@@ -185,15 +200,16 @@ impl Run<'_> {
     /// run.
     fn process_faults(&mut self) -> Result<(), String> {
         let t = self.sink.last_measurement.map(|k| k as f64 * self.h);
-        while let Some(f) = self.process_faults.first() {
+        while let Some(f) = self.process_faults.first().cloned() {
             // A planned plant restart is due once the plant published its checkpoint of that
             // step (it waits there to be replaced); the others at their simulated time.
             let due = if f.node == Some(Node::Plant) {
                 self.bus
                     .newest_checkpoint()
                     .is_some_and(|k| k >= f.first_step)
+                    && self.recorder_has_the_plant()
             } else {
-                t.is_some_and(|t| t + 1e-9 >= f.start)
+                t.is_some_and(|t| t + 1e-9 >= f.start) && self.outputs_before_outage_in(&f)
             };
             if !due {
                 break;
@@ -233,6 +249,79 @@ impl Run<'_> {
             );
         }
         self.continue_paused(false)
+    }
+
+    /// Before the launcher stops or kills a node by the scenario (its outage from step K): does
+    /// the trace sink hold that node's outputs of step K − 1? The trace shows them for the
+    /// whole outage, and a killed process's messages still in its queues die with it (with
+    /// one core busy the sink missed a killed observer's last 7 estimates in 1 of 60 runs).
+    /// Waited for at most [`KILL_WAIT`].
+    fn outputs_before_outage_in(&mut self, f: &scenario::Fault) -> bool {
+        let (Some(node), Some(k)) = (f.node, f.first_step.checked_sub(1)) else {
+            return true;
+        };
+        let since = *self.kill_wait_since.get_or_insert_with(Instant::now);
+        if self.sink.has_outputs(node, k) || since.elapsed() >= KILL_WAIT {
+            self.kill_wait_since = None;
+            return true;
+        }
+        false
+    }
+
+    /// Before a planned plant restart (the plant waits at its newest checkpoint): does the
+    /// recorder, if there is one, hold every message the plant published up to and including
+    /// that checkpoint? Asked until it does (its repair fetches what it lacks from the
+    /// waiting plant's cache, which dies with the process), or for `handover_wait`: then the
+    /// restart goes on, with an event naming what the recording lacks.
+    fn recorder_has_the_plant(&mut self) -> bool {
+        if !self.bus.is_alive(Node::Recorder) {
+            return true;
+        }
+        let Some(env) = self.bus.newest_checkpoint_envelope() else {
+            return false;
+        };
+        let since = *self.handover_since.get_or_insert_with(Instant::now);
+        // The checkpoint's tally leaves the checkpoint itself out.
+        let own = Topic::Checkpoint.key_suffix(Node::Plant);
+        let mut counts: Vec<protocol::KeyCount> = env
+            .body
+            .sent
+            .iter()
+            .filter(|c| c.key != own)
+            .cloned()
+            .collect();
+        counts.push(protocol::KeyCount {
+            key: own,
+            messages: env.seq + 1,
+        });
+        let req = protocol::RecordedRequest {
+            numbering: env.sender,
+            counts,
+        };
+        let missing = match self.bus.ask_recorded(&req, HANDOVER_ASK) {
+            Ok(Some(r)) => Some(r.missing),
+            _ => None,
+        };
+        if missing == Some(0) || since.elapsed() >= self.handover_wait {
+            self.handover_since = None;
+            if missing != Some(0) {
+                let what = missing.map_or("did not answer".to_string(), |n| {
+                    format!("still lacks {n} of its messages")
+                });
+                let _ = self.bus.event(
+                    EventKind::Degraded,
+                    env.step,
+                    env.step as f64 * self.h,
+                    format!(
+                        "planned plant restart at step {}: the recorder {what} after {:.1} s; restarting anyway (the recording counts them missing)",
+                        env.step,
+                        self.handover_wait.as_secs_f64()
+                    ),
+                );
+            }
+            return true;
+        }
+        false
     }
 
     /// SIGCONT to the paused nodes whose pause is over (`all`: to every paused node). Runs in
@@ -458,6 +547,9 @@ pub fn collect(
         supervision: scenario.faults.supervision.clone(),
         restarts: BTreeMap::new(),
         late_failure: None,
+        handover_wait: Duration::from_secs_f64(scenario.peer_timeout / 2.0).min(HANDOVER_WAIT),
+        handover_since: None,
+        kill_wait_since: None,
     };
     run.sink.outages = scenario.faults.outages();
     let mut phase = Phase::Running;

@@ -130,6 +130,34 @@ impl TraceSink {
         })
     }
 
+    /// The sink holds `node`'s outputs of step `k` (the observer's estimate; the controller's
+    /// guidance and command), or does not subscribe to them (the trace is then taken from the
+    /// recording); the other nodes have no columns in the trace.
+    pub fn has_outputs(&self, node: Node, k: u64) -> bool {
+        let held = |v: Option<bool>| v.unwrap_or(false);
+        let slot = usize::try_from(k).ok();
+        let has = |topic: Topic, present: Option<bool>| {
+            !self.subscribed.contains(&topic) || held(present)
+        };
+        match node {
+            Node::Observer => has(
+                Topic::Estimate,
+                slot.and_then(|k| self.estimates.get(k))
+                    .map(Option::is_some),
+            ),
+            Node::Controller => {
+                has(
+                    Topic::Guidance,
+                    slot.and_then(|k| self.guidance.get(k)).map(Option::is_some),
+                ) && has(
+                    Topic::Command,
+                    slot.and_then(|k| self.commands.get(k)).map(Option::is_some),
+                )
+            }
+            _ => true,
+        }
+    }
+
     /// All rows of steps 0 … steps − 1 are complete (steps past the buffers are not).
     pub fn complete(&self, steps: u64) -> bool {
         usize::try_from(steps).is_ok_and(|n| {

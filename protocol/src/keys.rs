@@ -121,6 +121,12 @@ impl RunId {
         format!("{ROOT}/{}/checkpoint", self.0)
     }
 
+    /// `cosim/<run>/recorded` (queryable, served by the recorder: what a recording holds of a
+    /// sender, [`RecordedRequest`](crate::RecordedRequest)).
+    pub fn recorded(&self) -> String {
+        format!("{ROOT}/{}/recorded", self.0)
+    }
+
     /// `cosim/<run>/alive/<node>` (liveliness token).
     pub fn alive(&self, node: Node) -> String {
         format!("{ROOT}/{}/alive/{node}", self.0)

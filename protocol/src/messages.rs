@@ -273,6 +273,26 @@ pub struct CacheReply {
     pub oldest: Option<u64>,
 }
 
+/// The launcher's question to the recorder (`cosim/<run>/recorded`) before it replaces the
+/// plant at a planned restart: does the recording hold every message the sender of numbering
+/// `numbering` published, `counts` per key? The recorder takes the counts as due (so its
+/// repair asks the still-running process's cache for what it lacks) and answers with a
+/// [`RecordedReply`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct RecordedRequest {
+    /// The sender's numbering (its envelopes' `sender`).
+    pub numbering: u64,
+    /// Messages due per key (suffixes after `cosim/<run>/`).
+    pub counts: Vec<KeyCount>,
+}
+
+/// The recorder's answer to a [`RecordedRequest`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct RecordedReply {
+    /// Messages of those keys the recording still lacks (0: all in).
+    pub missing: u64,
+}
+
 /// The plant's whole state before measurement k (the envelope's step): what a new plant
 /// process needs to go on from step k exactly as the one before it would have
 /// (`[runtime] checkpoint_every`; a restarted plant fetches the newest from the launcher).

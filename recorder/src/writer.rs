@@ -180,6 +180,22 @@ impl TopicStats {
         self.recount();
     }
 
+    /// The sender published at least `messages` on this key (it said so before its `Done`).
+    pub fn raise_due(&mut self, messages: u64) {
+        self.due = Some(self.due.map_or(messages, |d| d.max(messages)));
+        self.recount();
+    }
+
+    /// How many of the sequence numbers below `messages` have not arrived.
+    pub fn missing_below(&self, messages: u64) -> u64 {
+        // Counted from what arrived, so that a huge `messages` costs nothing.
+        let span = messages.saturating_sub(self.contiguous);
+        span - self
+            .ahead
+            .range(self.contiguous..messages.max(self.contiguous))
+            .count() as u64
+    }
+
     /// Distinct sequence numbers received.
     pub fn unique(&self) -> u64 {
         self.contiguous + self.ahead.len() as u64
@@ -757,6 +773,21 @@ impl McapRecorder {
         }
     }
 
+    /// What the recording holds of the first `counts` messages per key (suffixes after
+    /// `prefix` = `cosim/<run>/`) of the sender of numbering `sender`: each count is taken as
+    /// due (so the repair asks for what is missing), and the messages still missing are
+    /// returned.
+    pub fn expect(&mut self, prefix: &str, sender: u64, counts: &[protocol::KeyCount]) -> u64 {
+        let mut missing = 0;
+        for kc in counts {
+            let row = self.row(&format!("{prefix}{}", kc.key), sender);
+            let st = self.stats.entry(row).or_default();
+            st.raise_due(kc.messages);
+            missing += st.missing_below(kc.messages);
+        }
+        missing
+    }
+
     /// The stats row of `key` for `sender` ([`McapRecorder::rows`]).
     fn row(&mut self, key: &str, sender: u64) -> String {
         if let Some(r) = self.rows.get(&(key.to_string(), sender)) {
@@ -885,5 +916,31 @@ mod tests {
         st.see(u64::MAX - 1);
         assert_eq!(st.unique(), 11);
         assert_eq!(st.missing, u64::MAX - 11);
+    }
+
+    #[test]
+    fn counts_said_before_the_done_are_due_and_their_gaps_named() {
+        let mut st = TopicStats::default();
+        for seq in [0, 1, 2, 5, 6, 9] {
+            st.see(seq);
+        }
+        // Against an independent count: the numbers below 8 not among those seen.
+        let seen = [0u64, 1, 2, 5, 6, 9];
+        let below = |m: u64| (0..m).filter(|s| !seen.contains(s)).count() as u64;
+        for m in [0, 2, 3, 7, 8, 10, 12] {
+            assert_eq!(st.missing_below(m), below(m), "below {m}");
+        }
+        assert_eq!(st.missing_below(u64::MAX), u64::MAX - 6);
+        st.raise_due(12);
+        assert_eq!(
+            (st.due, st.missing, st.gaps(100)),
+            (Some(12), 6, vec![3, 4, 7, 8, 10, 11])
+        );
+        // A smaller count later (an earlier checkpoint) does not lower what is due.
+        st.raise_due(4);
+        assert_eq!(st.due, Some(12));
+        let mut rec_rows = TopicStats::default();
+        rec_rows.raise_due(3);
+        assert_eq!((rec_rows.missing, rec_rows.gaps(2)), (3, vec![0, 1]));
     }
 }

@@ -312,14 +312,9 @@ fn a_restarted_recorder_writes_a_second_segment_and_nothing_is_missing() {
 }
 
 /// A short generated campaign (`cosim campaign 10 --seed 1`): ten random mixtures of the
-/// catalogue between real processes, every invariant checked; none may break.
-///
-/// Not in the default suite yet: it passed 6 of 7 runs of this session after its last fix;
-/// the one failure's reason was not kept (its output names the broken mixture and
-/// invariant). Run it with `cargo test --release --workspace --test faults -- --ignored
-/// a_short_campaign`.
+/// catalogue between real processes, every invariant checked; none may break. (`cosim
+/// campaign 200 --seed 2026` is the long one: README.md, "Faults".)
 #[test]
-#[ignore = "6 of 7 runs passed; one unexplained failure (see its doc)"]
 fn a_short_campaign_breaks_no_invariant() {
     let _g = serial();
     let dir = Scratch::new("faults-campaign");

@@ -795,15 +795,10 @@ fn a_partitioned_observer_costs_only_its_own_links() {
     partition("observer");
 }
 
-/// Not in the default suite: in 2 of the 3 runs here with the shipped settings (3 of 4 in all)
-/// a healthy node was lost around the recorder's return (once the plant dropped the
-/// controller 6 s after the cut; once the observer and the recovered recorder did not re-link
-/// within the plant's 10 s rejoin wait, zenoh logging "Resource … remapped. Remapping
-/// unsupported!" on the new link), so it would fail CI. The recovery itself held in every
-/// run: 2 913 – 4 978 messages fetched, 0 missing.
-/// `cargo test --release --workspace --test hosts -- --ignored a_partitioned_recorder`.
+/// The recorder's host cut: nobody else is dropped, and what the recorder missed comes back
+/// from the caches. (It lost a healthy node in 3 of 4 runs while zenoh's TCP sockets lingered
+/// 10 s on close and replies to the cut recorder were `Block`: docs/deployment.md.)
 #[test]
-#[ignore = "a healthy node is lost around the recorder's return in 2 of 3 runs (zenoh re-link); see its doc"]
 fn a_partitioned_recorder_recovers_what_it_missed() {
     partition("recorder");
 }

@@ -122,6 +122,8 @@ struct Shared {
     last_message: Instant,
     end_seen: bool,
     done_from: BTreeSet<Node>,
+    /// A [`protocol::RecordedRequest`] made counts due: repair now, not at the next period.
+    repair_now: bool,
 }
 
 fn lock(s: &Mutex<Shared>) -> MutexGuard<'_, Shared> {
@@ -217,6 +219,7 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
         last_message: Instant::now(),
         end_seen: false,
         done_from: BTreeSet::new(),
+        repair_now: false,
     }));
     {
         let shared = shared.clone();
@@ -236,6 +239,21 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
                     g.error.get_or_insert(e);
                 }
             }
+        })?;
+    }
+    {
+        // What the recording holds of a sender, asked before a planned plant restart: the
+        // counts become due, so the next repair asks the still-running process for the rest.
+        let shared = shared.clone();
+        let prefix = run_id.prefix();
+        bus.serve_recorded(move |req| {
+            let mut g = lock(&shared);
+            let missing = match g.rec.as_mut() {
+                Some(rec) => rec.expect(&prefix, req.numbering, &req.counts),
+                None => req.counts.iter().map(|c| c.messages).sum(),
+            };
+            g.repair_now |= missing > 0;
+            protocol::RecordedReply { missing }
         })?;
     }
     bus.declare_alive()?;
@@ -306,7 +324,7 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
                 }
             };
         }
-        if repair.due() {
+        if repair.due() || std::mem::take(&mut lock(&shared).repair_now) {
             if let Err(e) = repair.run(&mut bus, &shared) {
                 outcome = Err(e);
                 break Vec::new();
