@@ -103,6 +103,9 @@ pub enum BusError {
 }
 
 /// Something that arrived at a node, decoded.
+// `Data` is large only for the plant's checkpoint (once per 100 steps, when the plant may
+// restart); boxing it would cost an allocation for every message on the lockstep path.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Incoming {
     /// A message of the run on a subscribed topic, from `from`.
