@@ -960,6 +960,35 @@ impl Bus {
         }
     }
 
+    /// Before this process ends without its `Done` (a crash it noticed itself): wait until the
+    /// recorder, if there is one, holds every message this process published (asked on
+    /// `cosim/<run>/recorded` with its tally, so that the recorder's repair fetches the rest
+    /// from this process's cache meanwhile), for at most `timeout`. Returns how many are still
+    /// missing (`None`: no recorder answered).
+    pub fn settle_with_recorder(&mut self, timeout: Duration) -> Option<u64> {
+        if !self.is_alive(Node::Recorder) {
+            return None;
+        }
+        let req = protocol::RecordedRequest {
+            numbering: self.numbering,
+            counts: self.tally().published,
+        };
+        let deadline = Instant::now() + timeout;
+        let mut missing = None;
+        while Instant::now() < deadline {
+            missing = self
+                .ask_recorded(&req, Self::QUERY_TIMEOUT)
+                .ok()
+                .flatten()
+                .map(|r| r.missing);
+            if missing == Some(0) {
+                break;
+            }
+            std::thread::sleep(Self::QUERY_RETRY);
+        }
+        missing
+    }
+
     /// Fetch the newest plant checkpoint from the run's queryable, retrying until `timeout`
     /// (or until one of step `at_least` or later is served); with its bytes as published.
     pub fn fetch_checkpoint(

@@ -85,17 +85,28 @@ pub struct TopicStats {
 }
 
 impl TopicStats {
-    /// Count a message with sequence number `seq`.
-    pub fn see(&mut self, seq: u64) {
+    /// Count a message with sequence number `seq`; `false` (and nothing counted) for the late
+    /// live copy of one already fetched from the sender's cache (a repair can overtake a
+    /// message still on its way): not a duplicate, and not written again.
+    pub fn see(&mut self, seq: u64) -> bool {
+        if self
+            .recovered_seqs
+            .iter()
+            .rev()
+            .any(|&(a, b)| (a..b).contains(&seq))
+        {
+            return false;
+        }
         self.received += 1;
         if seq < self.contiguous || self.ahead.contains(&seq) {
             self.duplicates += 1;
-            return;
+            return true;
         }
         if self.max_seen.is_some_and(|m| seq < m) {
             self.reordered += 1;
         }
         self.take(seq);
+        true
     }
 
     /// Note the first copy of `seq` as arrived.
@@ -679,8 +690,8 @@ impl McapRecorder {
                     if !st.see_recovered(d.seq) {
                         return Ok(false);
                     }
-                } else {
-                    st.see(d.seq);
+                } else if !st.see(d.seq) {
+                    return Ok(false);
                 }
                 self.last_t = self.last_t.max(d.t);
                 self.last_step = self.last_step.max(d.step);
@@ -916,6 +927,20 @@ mod tests {
         st.see(u64::MAX - 1);
         assert_eq!(st.unique(), 11);
         assert_eq!(st.missing, u64::MAX - 11);
+    }
+
+    #[test]
+    fn a_live_copy_after_its_recovery_is_no_duplicate() {
+        let mut st = TopicStats::default();
+        assert!(st.see(0));
+        assert!(st.see_recovered(1) && st.see_recovered(2));
+        assert!(!st.see(2), "the late live copy of a recovered message");
+        assert!(st.see(3));
+        assert!(st.see(3), "a true duplicate is counted and kept");
+        assert_eq!(
+            (st.received, st.duplicates, st.recovered, st.missing),
+            (5, 1, 2, 0)
+        );
     }
 
     #[test]

@@ -797,6 +797,9 @@ impl Stepper<'_> {
 /// Run the plant until the end of the scenario, a stop request or a failure. Returns the end
 /// of run it published; a failed run returns its error (the end of run, reason `failed`, was
 /// published if it could be).
+/// How long a crashing plant waits for the recorder to hold what it published.
+const SETTLE_TIMEOUT: Duration = Duration::from_secs(5);
+
 pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, PlantError> {
     bus.declare_alive()?;
     let mut stepper = Stepper {
@@ -855,11 +858,15 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
                 reason: EndReason::Failed,
                 error: Some(e),
             }),
-            // A crash publishes nothing more.
+            // A crash publishes nothing more, but first lets the recorder take what it lacks
+            // of this process from its cache (which dies with it).
             Phase::Ending {
                 error: Some(e @ PlantError::DebugCrash(_)),
                 ..
-            } => return Err(e),
+            } => {
+                stepper.bus.settle_with_recorder(SETTLE_TIMEOUT);
+                return Err(e);
+            }
             Phase::Ending { reason, error } => break (reason, error),
         };
     };

@@ -325,9 +325,15 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
             };
         }
         if repair.due() || std::mem::take(&mut lock(&shared).repair_now) {
-            if let Err(e) = repair.run(&mut bus, &shared) {
-                outcome = Err(e);
-                break Vec::new();
+            match repair.run(&mut bus, &shared) {
+                // A round that brought something back goes on at once: a gap is fetched
+                // [`REPAIR_BATCH`] per key a round, and in lockstep the run moves on while it
+                // waits, until the publishers' caches no longer hold the gap.
+                Ok(got) => lock(&shared).repair_now |= got > 0,
+                Err(e) => {
+                    outcome = Err(e);
+                    break Vec::new();
+                }
             }
         }
         // Everything queued, before the next decision: the nodes seen must be up to date
