@@ -357,7 +357,9 @@ fn every_regression_scenario_keeps_every_invariant() {
     );
     for s in names {
         let name = s.file_stem().unwrap().to_string_lossy().into_owned();
-        let (_, csv, mcap) = run_recorded(&dir, &s, &name, &[]);
+        // The trace from the launcher's sink, as the campaign takes it: a recording can lack
+        // a killed process's last messages (docs/deployment.md), the sink waits for them.
+        let (_, csv, mcap) = run_recorded(&dir, &s, &name, &["--trace-from-sink"]);
         let again = dir.path(&format!("{name}-again.csv"));
         run(&[
             "run",
