@@ -134,25 +134,15 @@ impl TraceSink {
     /// guidance and command), or does not subscribe to them (the trace is then taken from the
     /// recording); the other nodes have no columns in the trace.
     pub fn has_outputs(&self, node: Node, k: u64) -> bool {
-        let held = |v: Option<bool>| v.unwrap_or(false);
-        let slot = usize::try_from(k).ok();
-        let has = |topic: Topic, present: Option<bool>| {
-            !self.subscribed.contains(&topic) || held(present)
-        };
+        fn at<T>(v: &[Option<T>], k: u64) -> bool {
+            usize::try_from(k).is_ok_and(|k| v.get(k).is_some_and(Option::is_some))
+        }
+        let has = |topic: Topic, held: bool| !self.subscribed.contains(&topic) || held;
         match node {
-            Node::Observer => has(
-                Topic::Estimate,
-                slot.and_then(|k| self.estimates.get(k))
-                    .map(Option::is_some),
-            ),
+            Node::Observer => has(Topic::Estimate, at(&self.estimates, k)),
             Node::Controller => {
-                has(
-                    Topic::Guidance,
-                    slot.and_then(|k| self.guidance.get(k)).map(Option::is_some),
-                ) && has(
-                    Topic::Command,
-                    slot.and_then(|k| self.commands.get(k)).map(Option::is_some),
-                )
+                has(Topic::Guidance, at(&self.guidance, k))
+                    && has(Topic::Command, at(&self.commands, k))
             }
             _ => true,
         }

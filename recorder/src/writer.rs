@@ -89,19 +89,22 @@ impl TopicStats {
     /// live copy of one already fetched from the sender's cache (a repair can overtake a
     /// message still on its way): not a duplicate, and not written again.
     pub fn see(&mut self, seq: u64) -> bool {
-        if self
-            .recovered_seqs
-            .iter()
-            .rev()
-            .any(|&(a, b)| (a..b).contains(&seq))
-        {
-            return false;
-        }
-        self.received += 1;
         if seq < self.contiguous || self.ahead.contains(&seq) {
+            // Only a number already taken can have been recovered: the ranges are looked at
+            // off the path of every new message.
+            if self
+                .recovered_seqs
+                .iter()
+                .rev()
+                .any(|&(a, b)| (a..b).contains(&seq))
+            {
+                return false;
+            }
+            self.received += 1;
             self.duplicates += 1;
             return true;
         }
+        self.received += 1;
         if self.max_seen.is_some_and(|m| seq < m) {
             self.reordered += 1;
         }

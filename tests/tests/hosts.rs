@@ -244,18 +244,8 @@ fn three_hosts_over_mutual_tls_and_access_control_give_the_in_process_trace() {
     };
     let dir = Scratch::new("hosts-mtls");
     let pki = dir.path("pki");
-    let o = output(
-        cosim()
-            .arg("certs")
-            .arg(&pki)
-            .args(["--nodes", "plant,observer,controller,trace,recorder"])
-            .args([
-                "--san",
-                &(0..3).map(|i| net.addr(i)).collect::<Vec<_>>().join(","),
-            ]),
-        Duration::from_secs(30),
-    );
-    assert_ok(&o, "cosim certs");
+    let hosts: Vec<String> = (0..3).map(|i| net.addr(i)).collect();
+    certs(&pki, "plant,observer,controller,trace,recorder", &hosts);
     let plant_at = format!("quic/{}:7447", net.addr(0));
     let acl = config("mtls-acl.json5");
     let tls = |endpoint: &str, at: &str| -> Vec<String> {
@@ -354,11 +344,14 @@ fn free_udp_port() -> u16 {
     bus::free_loopback_port_for("quic").expect("a free UDP port on loopback")
 }
 
-fn certs(dir: &Path, nodes: &str) {
-    let o = output(
-        cosim().arg("certs").arg(dir).args(["--nodes", nodes]),
-        Duration::from_secs(30),
-    );
+/// `cosim certs DIR --nodes NODES`, the certificates also valid for `sans`.
+fn certs(dir: &Path, nodes: &str, sans: &[String]) {
+    let mut c = cosim();
+    c.arg("certs").arg(dir).args(["--nodes", nodes]);
+    if !sans.is_empty() {
+        c.args(["--san", &sans.join(",")]);
+    }
+    let o = output(&mut c, Duration::from_secs(30));
     assert_ok(&o, "cosim certs");
 }
 
@@ -376,8 +369,12 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
     let dir = Scratch::new("mtls");
     let pki = dir.path("pki");
     let foreign = dir.path("foreign");
-    certs(&pki, "plant,observer,controller,trace,recorder,intruder");
-    certs(&foreign, "controller");
+    certs(
+        &pki,
+        "plant,observer,controller,trace,recorder,intruder",
+        &[],
+    );
+    certs(&foreign, "controller", &[]);
     let short = dir.scenario("paper-line", &[("duration = 800.0", "duration = 40.0")]);
     let reference = dir.path("ref.csv");
     in_process_trace(&short, &reference);

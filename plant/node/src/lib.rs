@@ -794,12 +794,12 @@ impl Stepper<'_> {
     }
 }
 
-/// Run the plant until the end of the scenario, a stop request or a failure. Returns the end
-/// of run it published; a failed run returns its error (the end of run, reason `failed`, was
-/// published if it could be).
 /// How long a crashing plant waits for the recorder to hold what it published.
 const SETTLE_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// Run the plant until the end of the scenario, a stop request or a failure. Returns the end
+/// of run it published; a failed run returns its error (the end of run, reason `failed`, was
+/// published if it could be).
 pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, PlantError> {
     bus.declare_alive()?;
     let mut stepper = Stepper {
