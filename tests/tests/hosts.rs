@@ -299,9 +299,10 @@ fn intruder(run: &str, port: u16, certs: &Path, extra: &[&str]) -> Command {
 }
 
 /// The intruder (our CA, identity `intruder`) forging a full-thrust, 0.3 rad rudder command
-/// for each of the 801 steps of the shortened run, every 100 ms for 4 s.
-fn forge_commands(run: &str, port: u16, pki: &Path) -> std::process::Output {
-    output(
+/// for each of the 801 steps of the shortened run every 100 ms, and answering each
+/// measurement it hears with one for that step, for `seconds`: (commands put, answers).
+fn forge_commands(run: &str, port: u16, pki: &Path, seconds: u32) -> (u64, u64) {
+    let o = output(
         &mut intruder(
             run,
             port,
@@ -312,13 +313,25 @@ fn forge_commands(run: &str, port: u16, pki: &Path) -> std::process::Output {
                 "--steps",
                 "801",
                 "--seconds",
-                "4",
+                &seconds.to_string(),
                 "--pause-ms",
                 "100",
+                "--react",
             ],
         ),
-        Duration::from_secs(30),
-    )
+        Duration::from_secs(30 + u64::from(seconds)),
+    );
+    assert_ok(&o, "intruder");
+    // "intruder: PUTS commands put on KEY, ANSWERS of them answers to measurements heard"
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let words: Vec<&str> = out.split_whitespace().collect();
+    let count = |i: usize| -> u64 {
+        words
+            .get(i)
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("the intruder's count {i} in {out:?}"))
+    };
+    (count(1), count(6))
 }
 
 /// A launcher's QUIC endpoint is bound: its UDP port is in /proc/net/udp (QUIC has no
@@ -406,7 +419,7 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
         ),
         Duration::from_secs(30),
     );
-    let attack = forge_commands(&run, port, &pki);
+    let (puts, answers) = forge_commands(&run, port, &pki, 4);
     let st = wait_timeout(&mut launcher, RUN_TIMEOUT);
     assert_eq!(st.code(), Some(0), "{}", logs(&dir, &["mtls-acl.json5"]));
     assert_ok(&ok, "a client with our CA's certificate");
@@ -417,31 +430,34 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
             && why.contains("same CA"),
         "{why}"
     );
-    assert_ok(&attack, "intruder");
-    let puts: u64 = String::from_utf8_lossy(&attack.stdout)
-        .split_whitespace()
-        .nth(1)
-        .and_then(|n| n.parse().ok())
-        .unwrap_or(0);
     assert!(puts >= 801, "the intruder put {puts} commands");
+    assert_eq!(answers, 0, "access control lets the intruder hear no measurement");
     assert_same_trace(
         &dir.path("mtls-acl.json5.csv"),
         &reference,
         "mTLS + ACL under attack",
     );
 
-    // The same attack without access rules (mutual TLS only) changes the run.
+    // The same attack without access rules (mutual TLS only) changes the run. A run of 200 s
+    // (4001 steps, seconds of wall time) so that the intruder is surely in it for a while.
+    let longer = dir.scenario("paper-line", &[("duration = 800.0", "duration = 200.0")]);
+    let longer_reference = dir.path("ref-200.csv");
+    in_process_trace(&longer, &longer_reference);
     let run = run_id("mtls-open");
     let port = free_udp_port();
-    let mut launcher = tls_run(&dir, &short, &run, port, &pki, "peer.json5");
+    let mut launcher = tls_run(&dir, &longer, &run, port, &pki, "peer.json5");
     wait_for_launcher(port);
-    let attack = forge_commands(&run, port, &pki);
-    assert_ok(&attack, "intruder without access rules");
+    let (_, answers) = forge_commands(&run, port, &pki, 8);
     let _ = wait_timeout(&mut launcher, RUN_TIMEOUT);
+    assert!(
+        answers > 0,
+        "the intruder heard no measurement of the open run: {}",
+        logs(&dir, &["peer.json5"])
+    );
     let open = std::fs::read(dir.path("peer.json5.csv")).unwrap_or_default();
     assert!(
-        open != std::fs::read(&reference).unwrap(),
-        "without access control the intruder should have changed the run"
+        open != std::fs::read(&longer_reference).unwrap(),
+        "without access control the intruder's {answers} answers should have changed the run"
     );
 }
 

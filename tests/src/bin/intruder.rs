@@ -1,12 +1,16 @@
 //! A stranger on the run's network (tests only): presents a certificate with the wrong
 //! identity and puts commands that would turn the ship hard (full thrust, rudder at
 //! `--rudder`) for every step of the run, again and again, on the controller's command key.
-//! Whether the plant ever applies one is what access control decides.
+//! With `--react` it also listens to the plant's measurements and answers each one at once
+//! with a forged command for its step, ahead of the controller (which waits for the
+//! observer's estimate first): an attacker that wins the race for the step the plant waits
+//! on. Whether the plant ever applies one is what access control decides.
 
-use bus::{Frame, Transport, ZenohArgs, ZenohTransport};
+use bus::{Arrival, Frame, Transport, ZenohArgs, ZenohTransport};
 use clap::Parser;
-use protocol::{Command, Envelope, Node, RunId, Topic, WIRE_VERSION};
+use protocol::{Command, Envelope, Measurement, Node, RunId, Topic, WIRE_VERSION};
 use std::process::ExitCode;
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
@@ -28,6 +32,9 @@ struct Args {
     /// The forged thrust, N.
     #[arg(long, default_value_t = 1.0e5)]
     thrust: f64,
+    /// Also answer every measurement heard with a forged command for its step.
+    #[arg(long)]
+    react: bool,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -50,42 +57,71 @@ fn main() -> ExitCode {
     };
     let mut transport = ZenohTransport::new(session, args.zenoh.connect.clone());
     let key = Topic::Command.key(&run, Node::Controller);
-    let end = Instant::now() + Duration::from_secs_f64(args.seconds);
-    let mut puts = 0u64;
-    let mut seq = 0u64;
-    while Instant::now() < end {
-        for step in 0..args.steps {
-            let env = Envelope {
-                wire_version: WIRE_VERSION,
-                run_id: run.to_string(),
-                seq,
-                step,
-                t: 0.0,
-                wall_ns: 0,
-                sender: 0,
-                body: Command {
-                    thrust: args.thrust,
-                    rudder: args.rudder,
-                    ..Command::default()
-                },
-            };
-            seq += 1;
-            let Ok(payload) = env.to_bytes() else {
-                continue;
-            };
-            if transport
-                .put(Frame {
-                    key: key.clone(),
-                    payload,
-                })
-                .is_ok()
-            {
-                puts += 1;
+    // Measurements heard (step, t), handed over from zenoh's thread.
+    let (heard_tx, heard) = mpsc::channel::<(u64, f64)>();
+    if args.react {
+        let tx = Mutex::new(heard_tx);
+        let deliver = Arc::new(move |a: Arrival| {
+            if let Arrival::Frame(f) = a {
+                if let Ok(m) = protocol::decode_envelope::<Measurement>(&f.payload) {
+                    let _ = tx.lock().map(|tx| tx.send((m.step, m.t)));
+                }
             }
+        });
+        if let Err(e) = transport.subscribe(&Topic::Measurement.key(&run, Node::Plant), deliver) {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
         }
-        std::thread::sleep(Duration::from_millis(args.pause_ms));
+    }
+    let forged = |seq: u64, step: u64, t: f64| Envelope {
+        wire_version: WIRE_VERSION,
+        run_id: run.to_string(),
+        seq,
+        step,
+        t,
+        wall_ns: 0,
+        sender: 0,
+        body: Command {
+            thrust: args.thrust,
+            rudder: args.rudder,
+            ..Command::default()
+        },
+    };
+    let end = Instant::now() + Duration::from_secs_f64(args.seconds);
+    let (mut puts, mut answered, mut seq) = (0u64, 0u64, 0u64);
+    let mut put = |transport: &mut ZenohTransport, env: Envelope<Command>| -> bool {
+        let Ok(payload) = env.to_bytes() else {
+            return false;
+        };
+        let ok = transport
+            .put(Frame {
+                key: key.clone(),
+                payload,
+            })
+            .is_ok();
+        puts += u64::from(ok);
+        ok
+    };
+    let mut next_round = Instant::now();
+    while Instant::now() < end {
+        if Instant::now() >= next_round {
+            for step in 0..args.steps {
+                put(&mut transport, forged(seq, step, 0.0));
+                seq += 1;
+            }
+            next_round = Instant::now() + Duration::from_millis(args.pause_ms);
+        }
+        let wait = next_round.min(end).saturating_duration_since(Instant::now());
+        if let Ok((step, t)) = heard.recv_timeout(wait) {
+            if put(&mut transport, forged(seq, step, t)) {
+                answered += 1;
+            }
+            seq += 1;
+        }
     }
     transport.close();
-    println!("intruder: {puts} commands put on {key}");
+    println!(
+        "intruder: {puts} commands put on {key}, {answered} of them answers to measurements heard"
+    );
     ExitCode::SUCCESS
 }
