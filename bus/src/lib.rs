@@ -837,6 +837,11 @@ impl Bus {
         }
     }
 
+    /// Whose numbering this process's envelopes carry (their `sender`).
+    pub fn numbering(&self) -> u64 {
+        self.numbering
+    }
+
     /// Go on with the numbering of sender `numbering` (a process before this one) and its
     /// tally of `faults_applied`, holding `envelope` (of `topic`, step `step`, number `seq`)
     /// as if published.
@@ -960,33 +965,64 @@ impl Bus {
         }
     }
 
-    /// Before this process ends without its `Done` (a crash it noticed itself): wait until the
-    /// recorder, if there is one, holds every message this process published (asked on
-    /// `cosim/<run>/recorded` with its tally, so that the recorder's repair fetches the rest
-    /// from this process's cache meanwhile), for at most `timeout`. Returns how many are still
-    /// missing (`None`: no recorder answered).
-    pub fn settle_with_recorder(&mut self, timeout: Duration) -> Option<u64> {
+    /// Ask the recorder, if there is one, how many of the messages this process published so
+    /// far it has not received (with `repair`, they become due and the recorder fetches them
+    /// from this process's cache); `None`: no recorder, or no answer within `timeout`.
+    fn ask_recorder_about_self(&mut self, repair: bool, timeout: Duration) -> Option<u64> {
         if !self.is_alive(Node::Recorder) {
             return None;
         }
         let req = protocol::RecordedRequest {
             numbering: self.numbering,
             counts: self.tally().published,
+            repair,
         };
-        let deadline = Instant::now() + timeout;
+        self.ask_recorded(&req, timeout)
+            .ok()
+            .flatten()
+            .map(|r| r.missing)
+    }
+
+    /// How far the recorder lags behind this process: how many of the messages it published
+    /// have not reached the recording yet (in flight, queued, or lost on the wire and not
+    /// repaired yet). Nothing becomes due. `None`: no recorder, or no answer within
+    /// `timeout`. (The lockstep plant's flow control.)
+    pub fn recorder_lag(&mut self, timeout: Duration) -> Option<u64> {
+        self.ask_recorder_about_self(false, timeout)
+    }
+
+    /// Before this process ends without its `Done` (a crash it noticed itself): wait until the
+    /// recorder, if there is one, holds every message this process published (asked on
+    /// `cosim/<run>/recorded` with its tally, so that the recorder's repair fetches the rest
+    /// from this process's cache meanwhile), for at most `timeout`. Returns how many are still
+    /// missing (`None`: no recorder answered).
+    pub fn settle_with_recorder(&mut self, timeout: Duration) -> Option<u64> {
         let mut missing = None;
+        let _ = self.retry(timeout, |bus| {
+            if !bus.is_alive(Node::Recorder) {
+                return Ok(Some(()));
+            }
+            missing = bus.ask_recorder_about_self(true, Self::QUERY_TIMEOUT);
+            Ok((missing == Some(0)).then_some(()))
+        });
+        missing
+    }
+
+    /// `attempt` until it gives a value or `timeout` is up, [`Bus::QUERY_RETRY`] apart (an
+    /// error ends it at once); `Ok(None)`: time ran out.
+    fn retry<T>(
+        &mut self,
+        timeout: Duration,
+        mut attempt: impl FnMut(&mut Bus) -> Result<Option<T>, BusError>,
+    ) -> Result<Option<T>, BusError> {
+        let deadline = Instant::now() + timeout;
         while Instant::now() < deadline {
-            missing = self
-                .ask_recorded(&req, Self::QUERY_TIMEOUT)
-                .ok()
-                .flatten()
-                .map(|r| r.missing);
-            if missing == Some(0) {
-                break;
+            if let Some(v) = attempt(self)? {
+                return Ok(Some(v));
             }
             std::thread::sleep(Self::QUERY_RETRY);
         }
-        missing
+        Ok(None)
     }
 
     /// Fetch the newest plant checkpoint from the run's queryable, retrying until `timeout`
@@ -997,17 +1033,14 @@ impl Bus {
         timeout: Duration,
     ) -> Result<(Envelope<protocol::Checkpoint>, Vec<u8>), BusError> {
         let key = self.run.checkpoint();
-        let deadline = Instant::now() + timeout;
-        while Instant::now() < deadline {
-            if let Some(bytes) = self.transport.query(&key, &[], Self::QUERY_TIMEOUT)? {
-                let env: Envelope<protocol::Checkpoint> = protocol::decode_envelope(&bytes)?;
-                if env.step >= at_least {
-                    return Ok((env, bytes));
-                }
-            }
-            std::thread::sleep(Self::QUERY_RETRY);
-        }
-        Err(BusError::NoCheckpoint {
+        let got = self.retry(timeout, |bus| {
+            let Some(bytes) = bus.transport.query(&key, &[], Self::QUERY_TIMEOUT)? else {
+                return Ok(None);
+            };
+            let env: Envelope<protocol::Checkpoint> = protocol::decode_envelope(&bytes)?;
+            Ok((env.step >= at_least).then_some((env, bytes)))
+        })?;
+        got.ok_or_else(|| BusError::NoCheckpoint {
             key,
             secs: timeout.as_secs_f64(),
             hint: self.network_hint(),
@@ -1035,14 +1068,13 @@ impl Bus {
         timeout: Duration,
     ) -> Result<protocol::ScenarioText, BusError> {
         let key = self.run.scenario();
-        let deadline = Instant::now() + timeout;
-        while Instant::now() < deadline {
-            if let Some(bytes) = self.transport.query(&key, &[], Self::QUERY_TIMEOUT)? {
-                return Ok(protocol::decode(&bytes)?);
+        let got = self.retry(timeout, |bus| {
+            match bus.transport.query(&key, &[], Self::QUERY_TIMEOUT)? {
+                Some(bytes) => Ok(Some(protocol::decode(&bytes)?)),
+                None => Ok(None),
             }
-            std::thread::sleep(Self::QUERY_RETRY);
-        }
-        Err(BusError::NoScenario {
+        })?;
+        got.ok_or_else(|| BusError::NoScenario {
             key,
             secs: timeout.as_secs_f64(),
             hint: self.network_hint(),

@@ -153,11 +153,12 @@ struct Run<'a> {
     late_failure: Option<String>,
     /// A planned plant restart waits for the recorder to hold everything the plant published
     /// up to its checkpoint, at most this long (then the restart goes on and the recording's
-    /// counts say what it lacks): since when it waits.
+    /// counts say what it lacks).
     handover_wait: Duration,
-    handover_since: Option<Instant>,
-    /// Since when a process fault waits for the sink ([`Run::outputs_before_outage_in`]).
-    kill_wait_since: Option<Instant>,
+    /// Since when the next process fault waits to be issued: for the recorder
+    /// ([`Run::recorder_has_the_plant`]) or for the trace sink
+    /// ([`Run::outputs_before_outage_in`]). One fault is issued at a time.
+    fault_waits_since: Option<Instant>,
 }
 
 impl Run<'_> {
@@ -260,9 +261,9 @@ impl Run<'_> {
         let (Some(node), Some(k)) = (f.node, f.first_step.checked_sub(1)) else {
             return true;
         };
-        let since = *self.kill_wait_since.get_or_insert_with(Instant::now);
+        let since = *self.fault_waits_since.get_or_insert_with(Instant::now);
         if self.sink.has_outputs(node, k) || since.elapsed() >= KILL_WAIT {
-            self.kill_wait_since = None;
+            self.fault_waits_since = None;
             return true;
         }
         false
@@ -280,7 +281,7 @@ impl Run<'_> {
         let Some(env) = self.bus.newest_checkpoint_envelope() else {
             return false;
         };
-        let since = *self.handover_since.get_or_insert_with(Instant::now);
+        let since = *self.fault_waits_since.get_or_insert_with(Instant::now);
         // The checkpoint's tally leaves the checkpoint itself out.
         let own = Topic::Checkpoint.key_suffix(Node::Plant);
         let mut counts: Vec<protocol::KeyCount> = env
@@ -297,13 +298,14 @@ impl Run<'_> {
         let req = protocol::RecordedRequest {
             numbering: env.sender,
             counts,
+            repair: true,
         };
         let missing = match self.bus.ask_recorded(&req, HANDOVER_ASK) {
             Ok(Some(r)) => Some(r.missing),
             _ => None,
         };
         if missing == Some(0) || since.elapsed() >= self.handover_wait {
-            self.handover_since = None;
+            self.fault_waits_since = None;
             if missing != Some(0) {
                 let what = missing.map_or("did not answer".to_string(), |n| {
                     format!("still lacks {n} of its messages")
@@ -548,8 +550,7 @@ pub fn collect(
         restarts: BTreeMap::new(),
         late_failure: None,
         handover_wait: Duration::from_secs_f64(scenario.peer_timeout / 2.0).min(HANDOVER_WAIT),
-        handover_since: None,
-        kill_wait_since: None,
+        fault_waits_since: None,
     };
     run.sink.outages = scenario.faults.outages();
     let mut phase = Phase::Running;
@@ -668,6 +669,7 @@ mod tests {
             let end = EndOfRun {
                 steps: 7,
                 deadline_misses: 0,
+                recorder_wait_ms: 0,
                 reason,
             };
             plant.publish(7, 0.7, &end).unwrap();

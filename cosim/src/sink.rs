@@ -225,6 +225,7 @@ mod tests {
         let end = EndOfRun {
             steps: u64::MAX,
             deadline_misses: 0,
+            recorder_wait_ms: 0,
             reason: EndReason::Completed,
         };
         sink.take(Node::Plant, Data::End(env(9, end)));

@@ -218,6 +218,9 @@ pub struct EndOfRun {
     pub steps: u64,
     /// Number of commands that missed their deadline and were held.
     pub deadline_misses: u64,
+    /// Wall time the lockstep plant spent waiting for a lagging recorder (flow control:
+    /// the plant's `RECORDER_LAG_LIMIT`), ms.
+    pub recorder_wait_ms: u64,
     /// Why the run ended.
     pub reason: EndReason,
 }
@@ -275,15 +278,19 @@ pub struct CacheReply {
 
 /// The launcher's question to the recorder (`cosim/<run>/recorded`) before it replaces the
 /// plant at a planned restart: does the recording hold every message the sender of numbering
-/// `numbering` published, `counts` per key? The recorder takes the counts as due (so its
-/// repair asks the still-running process's cache for what it lacks) and answers with a
-/// [`RecordedReply`].
+/// `numbering` published, `counts` per key? With `repair`, the recorder takes the counts as
+/// due (so its repair asks the still-running process's cache for what it lacks); without,
+/// it only counts (the lockstep plant's flow control: how far the recorder lags). It answers
+/// with a [`RecordedReply`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RecordedRequest {
     /// The sender's numbering (its envelopes' `sender`).
     pub numbering: u64,
-    /// Messages due per key (suffixes after `cosim/<run>/`).
+    /// Messages published per key (suffixes after `cosim/<run>/`).
     pub counts: Vec<KeyCount>,
+    /// The counts are due: fetch what is missing from the sender's cache now (a planned
+    /// restart, a crash). `false`: the sender goes on; only say what has not arrived yet.
+    pub repair: bool,
 }
 
 /// The recorder's answer to a [`RecordedRequest`].

@@ -210,6 +210,12 @@ impl TopicStats {
             .count() as u64
     }
 
+    /// How many of the sequence numbers below `messages` have not arrived and are not given
+    /// up on (still in flight, or still in the sender's cache).
+    pub fn pending_below(&self, messages: u64) -> u64 {
+        self.missing_below(messages) - self.given_up.range(..messages).count() as u64
+    }
+
     /// Distinct sequence numbers received.
     pub fn unique(&self) -> u64 {
         self.contiguous + self.ahead.len() as u64
@@ -802,6 +808,22 @@ impl McapRecorder {
         missing
     }
 
+    /// Of the first `counts` messages per key of the sender of numbering `sender`, how many
+    /// have not arrived yet and may still (as [`McapRecorder::expect`], but nothing becomes
+    /// due: the sender is still publishing, and what is in flight is not lost; what the
+    /// repair gave up on is not counted, it is not coming).
+    pub fn lacks(&self, prefix: &str, sender: u64, counts: &[protocol::KeyCount]) -> u64 {
+        counts
+            .iter()
+            .map(|kc| {
+                self.rows
+                    .get(&(format!("{prefix}{}", kc.key), sender))
+                    .and_then(|row| self.stats.get(row))
+                    .map_or(kc.messages, |st| st.pending_below(kc.messages))
+            })
+            .sum()
+    }
+
     /// The stats row of `key` for `sender` ([`McapRecorder::rows`]).
     fn row(&mut self, key: &str, sender: u64) -> String {
         if let Some(r) = self.rows.get(&(key.to_string(), sender)) {
@@ -967,6 +989,15 @@ mod tests {
         // A smaller count later (an earlier checkpoint) does not lower what is due.
         st.raise_due(4);
         assert_eq!(st.due, Some(12));
+        // Given up on (the cache no longer held them): no longer pending.
+        st.give_up(&[4, 7, 11]);
+        let given = [4u64, 7, 11];
+        for m in [0, 4, 5, 8, 12, 20] {
+            let pending = (0..m)
+                .filter(|s| !seen.contains(s) && !given.contains(s))
+                .count() as u64;
+            assert_eq!(st.pending_below(m), pending, "pending below {m}");
+        }
         let mut rec_rows = TopicStats::default();
         rec_rows.raise_due(3);
         assert_eq!((rec_rows.missing, rec_rows.gaps(2)), (3, vec![0, 1]));

@@ -96,6 +96,7 @@ fn valid(rng: &mut Rng) -> Vec<u8> {
             let body = EndOfRun {
                 steps: rng.next_u64(),
                 deadline_misses: rng.next_u64(),
+                recorder_wait_ms: rng.next_u64(),
                 reason: EndReason::Completed,
             };
             envelope(rng, body)

@@ -158,23 +158,44 @@ fn three_hosts_peer_to_peer_give_the_in_process_trace() {
     let dir = Scratch::new("p2p");
     let plant_at = format!("tcp/{}:7447", net.addr(0));
     let peer = config("peer.json5");
-    let layout = Layout {
-        net: &net,
-        plant: 0,
-        controller: 1,
-        others: 2,
-        plant_args: vec![
+    paper_line_on_three_hosts(
+        &dir,
+        &net,
+        vec![
             "--listen".into(),
             plant_at.clone(),
             "--zenoh-config".into(),
             peer.clone(),
         ],
-        node_args: vec!["--connect".into(), plant_at, "--zenoh-config".into(), peer],
+        vec!["--connect".into(), plant_at, "--zenoh-config".into(), peer],
+        "p2p",
+        "three hosts, peer to peer",
+    );
+}
+
+/// The paper line in lockstep with the plant on host 0, the controller on host 1 and the rest
+/// on host 2 (the plant's and the other nodes' zenoh arguments given): its trace must equal
+/// the in-process one.
+fn paper_line_on_three_hosts(
+    dir: &Scratch,
+    net: &Net,
+    plant_args: Vec<String>,
+    node_args: Vec<String>,
+    tag: &str,
+    what: &str,
+) {
+    let layout = Layout {
+        net,
+        plant: 0,
+        controller: 1,
+        others: 2,
+        plant_args,
+        node_args,
     };
-    let trace = run_on_hosts(&dir, &layout, &run_id("p2p"));
+    let trace = run_on_hosts(dir, &layout, &run_id(tag));
     let reference = dir.path("ref.csv");
     in_process_trace(&scenario("paper-line"), &reference);
-    assert_same_trace(&trace, &reference, "three hosts, peer to peer");
+    assert_same_trace(&trace, &reference, what);
 }
 
 /// The same through a router on a fourth host: every node in client mode reaches the router
@@ -209,15 +230,14 @@ fn three_hosts_through_a_router_give_the_in_process_trace() {
         std::thread::sleep(Duration::from_millis(50));
     }
     assert!(up, "router did not start: {}", logs(&dir, &["router"]));
-    let layout = Layout {
-        net: &net,
-        plant: 0,
-        controller: 1,
-        others: 2,
-        plant_args: client.clone(),
-        node_args: client,
-    };
-    let trace = run_on_hosts(&dir, &layout, &run_id("router"));
+    paper_line_on_three_hosts(
+        &dir,
+        &net,
+        client.clone(),
+        client,
+        "router",
+        "three hosts through a router",
+    );
     signal(router.id(), SIGINT);
     let st = wait_timeout(&mut router, Duration::from_secs(10));
     assert_eq!(
@@ -226,9 +246,6 @@ fn three_hosts_through_a_router_give_the_in_process_trace() {
         "router exit: {}",
         logs(&dir, &["router"])
     );
-    let reference = dir.path("ref.csv");
-    in_process_trace(&scenario("paper-line"), &reference);
-    assert_same_trace(&trace, &reference, "three hosts through a router");
 }
 
 /// Plant, controller, and observer + recorder + trace sink on three hosts, every link QUIC
@@ -258,18 +275,14 @@ fn three_hosts_over_mutual_tls_and_access_control_give_the_in_process_trace() {
             acl.clone(),
         ]
     };
-    let layout = Layout {
-        net: &net,
-        plant: 0,
-        controller: 1,
-        others: 2,
-        plant_args: tls("--listen", &plant_at),
-        node_args: tls("--connect", &plant_at),
-    };
-    let trace = run_on_hosts(&dir, &layout, &run_id("hosts-mtls"));
-    let reference = dir.path("ref.csv");
-    in_process_trace(&scenario("paper-line"), &reference);
-    assert_same_trace(&trace, &reference, "three hosts over mutual TLS + ACL");
+    paper_line_on_three_hosts(
+        &dir,
+        &net,
+        tls("--listen", &plant_at),
+        tls("--connect", &plant_at),
+        "hosts-mtls",
+        "three hosts over mutual TLS + ACL",
+    );
 }
 
 const SIGINT: i32 = 2;
@@ -431,7 +444,10 @@ fn mutual_tls_refuses_a_foreign_ca_and_access_control_a_wrong_identity() {
         "{why}"
     );
     assert!(puts >= 801, "the intruder put {puts} commands");
-    assert_eq!(answers, 0, "access control lets the intruder hear no measurement");
+    assert_eq!(
+        answers, 0,
+        "access control lets the intruder hear no measurement"
+    );
     assert_same_trace(
         &dir.path("mtls-acl.json5.csv"),
         &reference,

@@ -561,6 +561,7 @@ mod tests {
         let end = EndOfRun {
             steps: 4,
             deadline_misses: 0,
+            recorder_wait_ms: 0,
             reason: EndReason::Completed,
         };
         // Estimate first for step 0, measurement first for the others: order does not

@@ -278,6 +278,7 @@ mod tests {
         let end = EndOfRun {
             steps: 3,
             deadline_misses: 0,
+            recorder_wait_ms: 0,
             reason: EndReason::Completed,
         };
         plant.publish(3, 0.1, &end).unwrap();

@@ -13,6 +13,22 @@ use plant::Plant;
 use protocol::{Checkpoint, Command, Data, EndOfRun, EndReason, EventKind, Node, Topic};
 use std::time::{Duration, Instant};
 
+/// Flow control in lockstep: every this many steps the plant asks the recorder how many of
+/// its messages have not reached the recording yet ([`Bus::recorder_lag`]).
+pub const RECORDER_CHECK_EVERY: u64 = 250;
+/// If more than this many are missing (measurement and truth: two a step), the plant waits
+/// until at most half of it is, for at most [`RECORDER_WAIT`]. A sixth of a publication cache
+/// ([`bus::cache::CACHE_DEPTH`] per key): what a recorder starved of CPU misses on the wire
+/// is still in every publisher's cache when its repair asks (the others publish in step
+/// with the plant).
+pub const RECORDER_LAG_LIMIT: u64 = 2000;
+/// The longest the plant waits for the recorder at one check; then it goes on (an event
+/// says so) and asks again ten checks later.
+pub const RECORDER_WAIT: Duration = Duration::from_secs(5);
+/// How long one flow-control question waits for its answer (none: asked again, within
+/// [`RECORDER_WAIT`]).
+pub const RECORDER_ASK: Duration = Duration::from_millis(200);
+
 /// How the plant runs.
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -218,6 +234,10 @@ struct Stepper<'a> {
     /// The step of the checkpoint this process went on from (it does not publish that one
     /// again).
     resumed_at: Option<u64>,
+    /// Flow control: the next step at which the plant asks how far the recorder lags.
+    recorder_check_at: u64,
+    /// Flow control: how long the plant waited for the recorder so far.
+    recorder_wait: Duration,
 }
 
 impl Stepper<'_> {
@@ -483,6 +503,9 @@ impl Stepper<'_> {
         if self.opts.crash_at == Some(k) {
             return Err(PlantError::DebugCrash(k));
         }
+        if self.opts.realtime.is_none() && k >= self.recorder_check_at {
+            self.keep_recorder_close(k, t)?;
+        }
         let restart_here = self.opts.restart_at.contains(&k) && self.opts.resume != Resume::At(k);
         let every = self.opts.checkpoint_every;
         if restart_here || (every > 0 && k.is_multiple_of(every) && self.resumed_at != Some(k)) {
@@ -555,6 +578,64 @@ impl Stepper<'_> {
 }
 
 impl Stepper<'_> {
+    /// Lockstep flow control: a recorder that lags more than [`RECORDER_LAG_LIMIT`] of the
+    /// plant's messages behind (starved of CPU: nothing else slows the loop for it) is waited
+    /// for, so that what it misses on the wire stays within the publishers' caches. Waiting
+    /// changes no value of the run, only its pace.
+    fn keep_recorder_close(&mut self, k: u64, t: f64) -> Result<(), PlantError> {
+        self.recorder_check_at = k + RECORDER_CHECK_EVERY;
+        if !self.bus.is_alive(Node::Recorder) {
+            return Ok(());
+        }
+        // No answer is no all-clear: the question queues behind the data towards a lagging
+        // recorder, and is dropped with it when that queue is full.
+        let lag = self.bus.recorder_lag(RECORDER_ASK);
+        if lag.is_some_and(|l| l <= RECORDER_LAG_LIMIT) {
+            return Ok(());
+        }
+        let since = Instant::now();
+        let waited = self.wait_for_recorder(k, t, lag, since);
+        self.recorder_wait += since.elapsed();
+        waited
+    }
+
+    /// [`Stepper::keep_recorder_close`]'s wait, from `since`, while the recorder lags by
+    /// `lag` (`None`: it did not answer).
+    fn wait_for_recorder(
+        &mut self,
+        k: u64,
+        t: f64,
+        mut lag: Option<u64>,
+        since: Instant,
+    ) -> Result<(), PlantError> {
+        while lag.is_none_or(|l| l > RECORDER_LAG_LIMIT / 2) {
+            if !self.bus.is_alive(Node::Recorder) {
+                return Ok(());
+            }
+            if since.elapsed() >= RECORDER_WAIT {
+                let what = lag.map_or("has not answered".to_string(), |l| {
+                    format!("still lacks {l} of the plant's messages")
+                });
+                self.bus.event(
+                    EventKind::Degraded,
+                    k,
+                    t,
+                    format!(
+                        "the recorder {what} after the plant waited {:.0} s for it at step {k}; going on (what the publishers' caches no longer hold when it repairs stays missing)",
+                        RECORDER_WAIT.as_secs_f64()
+                    ),
+                )?;
+                // Not again at the next check: a recorder that cannot keep up at all would
+                // stall the run.
+                self.recorder_check_at = k + 10 * RECORDER_CHECK_EVERY;
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(5));
+            lag = self.bus.recorder_lag(RECORDER_ASK);
+        }
+        Ok(())
+    }
+
     /// The plant's whole state before measurement k (to be published next).
     fn checkpoint(&self) -> Checkpoint {
         let mut sent = self.bus.tally().published;
@@ -818,6 +899,8 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
         published: 0,
         start: Instant::now(),
         resumed_at: None,
+        recorder_check_at: RECORDER_CHECK_EVERY,
+        recorder_wait: Duration::ZERO,
     };
     let mut phase = match stepper.resume(opts.resume)? {
         0 if opts.resume == Resume::Fresh => Phase::Joining,
@@ -873,6 +956,7 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
     let end = EndOfRun {
         steps: stepper.published,
         deadline_misses: stepper.misses,
+        recorder_wait_ms: stepper.recorder_wait.as_millis() as u64,
         reason,
     };
     let last_step = stepper.published.saturating_sub(1);
@@ -1154,5 +1238,94 @@ mod tests {
             ]
         );
         ctrl.join().unwrap();
+    }
+
+    /// Lockstep flow control: a recorder that says it lacks more than [`RECORDER_LAG_LIMIT`]
+    /// of the plant's messages holds the plant at its next check, until it lacks at most half
+    /// of that; the plant asks with its own tally (counted independently here: two messages
+    /// a step), without making anything due.
+    #[test]
+    fn a_lagging_recorder_holds_the_lockstep_plant_back() {
+        use std::sync::atomic::{AtomicU64, Ordering};
+        use std::sync::Mutex;
+        let net = MemoryNetwork::new();
+        let run = RunId::new("flow").unwrap();
+        let lag = Arc::new(AtomicU64::new(RECORDER_LAG_LIMIT + 1));
+        let asked = Arc::new(Mutex::new(Vec::<(bool, u64)>::new()));
+        let mut rec = Bus::new(Box::new(net.transport()), run.clone(), Node::Recorder);
+        rec.watch_liveliness().unwrap();
+        {
+            let (lag, asked) = (lag.clone(), asked.clone());
+            rec.serve_recorded(move |req| {
+                let sum = req.counts.iter().map(|c| c.messages).sum();
+                asked.lock().unwrap().push((req.repair, sum));
+                protocol::RecordedReply {
+                    missing: lag.load(Ordering::SeqCst),
+                }
+            })
+            .unwrap();
+        }
+        rec.declare_alive().unwrap();
+        let (tx, seen) = mpsc::channel();
+        let mut spy = net.transport();
+        spy.subscribe(
+            &Topic::Measurement.pattern(&run),
+            Arc::new(move |a| {
+                if let Arrival::Frame(f) = a {
+                    let _ = tx.send(f.header().map(|h| h.step).unwrap_or(0));
+                }
+            }),
+        )
+        .unwrap();
+        let last = 2 * RECORDER_CHECK_EVERY + 10;
+        let ctrl = fake_controller(&net, &run, last, true);
+        let mut bus = Bus::new(Box::new(net.transport()), run.clone(), Node::Plant);
+        subscribe(&mut bus).unwrap();
+        let opts = options(&[Node::Plant, Node::Controller], last);
+        let plant = std::thread::spawn(move || super::run(bus, plant(), &opts));
+        // Held before measurement 250: 0 … 249 are out, and nothing more for a while.
+        let mut newest = 0;
+        while newest + 1 < RECORDER_CHECK_EVERY {
+            newest = seen.recv_timeout(Duration::from_secs(5)).unwrap();
+        }
+        assert!(
+            seen.recv_timeout(Duration::from_millis(300)).is_err(),
+            "the plant went on past step {newest} while the recorder lagged"
+        );
+        {
+            let asked = asked.lock().unwrap();
+            // Measurement and truth of steps 0 … 249, not due: only counted.
+            assert_eq!(asked.first(), Some(&(false, 2 * RECORDER_CHECK_EVERY)));
+            assert!(asked.iter().all(|&(repair, _)| !repair), "{asked:?}");
+        }
+        // Half the limit is not enough; at most half of it lets the plant go on.
+        lag.store(RECORDER_LAG_LIMIT / 2 + 1, Ordering::SeqCst);
+        assert!(seen.recv_timeout(Duration::from_millis(200)).is_err());
+        lag.store(RECORDER_LAG_LIMIT / 2, Ordering::SeqCst);
+        assert_eq!(
+            seen.recv_timeout(Duration::from_secs(2)),
+            Ok(RECORDER_CHECK_EVERY)
+        );
+        // Below the limit at the next check (step 500): no wait there.
+        lag.store(RECORDER_LAG_LIMIT, Ordering::SeqCst);
+        while newest < last {
+            newest = seen.recv_timeout(Duration::from_secs(2)).unwrap();
+        }
+        rec.close();
+        let end = plant.join().unwrap().unwrap();
+        assert_eq!((end.steps, end.reason), (last + 1, EndReason::Completed));
+        // Held at least the 300 + 200 ms the test waited above, well under the bound.
+        assert!(
+            (500..5000).contains(&end.recorder_wait_ms),
+            "{}",
+            end.recorder_wait_ms
+        );
+        ctrl.join().unwrap();
+        let asked = asked.lock().unwrap();
+        assert_eq!(
+            asked.last(),
+            Some(&(false, 4 * RECORDER_CHECK_EVERY)),
+            "the check at step 500: {asked:?}"
+        );
     }
 }

@@ -71,8 +71,16 @@ fn run(args: Args) -> Result<ExitCode> {
         opts.peer_timeout = Duration::from_secs_f64(secs);
     }
     let end = plant_node::run(bus, Plant::new(&scenario.plant()), &opts)?;
+    let waited = if end.recorder_wait_ms > 0 {
+        format!(
+            ", waited {:.1} s for a lagging recorder",
+            end.recorder_wait_ms as f64 / 1000.0
+        )
+    } else {
+        String::new()
+    };
     eprintln!(
-        "plant: {} measurements, {} deadline misses, {:?}",
+        "plant: {} measurements, {} deadline misses{waited}, {:?}",
         end.steps, end.deadline_misses, end.reason
     );
     Ok(ExitCode::SUCCESS)

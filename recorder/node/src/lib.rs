@@ -242,17 +242,20 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
         })?;
     }
     {
-        // What the recording holds of a sender, asked before a planned plant restart: the
-        // counts become due, so the next repair asks the still-running process for the rest.
+        // What the recording holds of a sender. Asked before a planned plant restart or by a
+        // crashing process (`repair`): the counts become due, so the next repair asks the
+        // still-running process for the rest. Asked by the lockstep plant as it goes (flow
+        // control): only counted.
         let shared = shared.clone();
         let prefix = run_id.prefix();
         bus.serve_recorded(move |req| {
             let mut g = lock(&shared);
             let missing = match g.rec.as_mut() {
-                Some(rec) => rec.expect(&prefix, req.numbering, &req.counts),
+                Some(rec) if req.repair => rec.expect(&prefix, req.numbering, &req.counts),
+                Some(rec) => rec.lacks(&prefix, req.numbering, &req.counts),
                 None => req.counts.iter().map(|c| c.messages).sum(),
             };
-            g.repair_now |= missing > 0;
+            g.repair_now |= req.repair && missing > 0;
             protocol::RecordedReply { missing }
         })?;
     }
@@ -468,6 +471,7 @@ mod tests {
         let end = EndOfRun {
             steps: 100,
             deadline_misses: 0,
+            recorder_wait_ms: 0,
             reason: EndReason::Completed,
         };
         plant.publish(100, 100.0 * s.h, &end).unwrap();
@@ -522,6 +526,7 @@ mod tests {
         let end = EndOfRun {
             steps: 1,
             deadline_misses: 0,
+            recorder_wait_ms: 0,
             reason: EndReason::Completed,
         };
         plant.publish(1, 0.0, &end).unwrap();
@@ -546,5 +551,65 @@ mod tests {
         assert_eq!((st.received, st.due, st.missing), (1, Some(1), 0));
         let st = &file.stats["cosim/rec-late/plant/measurement"];
         assert_eq!((st.received, st.due, st.missing), (1, Some(1), 0));
+    }
+
+    /// The lockstep plant's flow-control question (`repair: false`) is only counted: the
+    /// answer is what has not arrived of the counts asked about, and nothing becomes due (the
+    /// recording says 0 missing of the 100 published, not 50 of 150).
+    #[test]
+    fn a_flow_control_question_is_counted_and_makes_nothing_due() {
+        let net = MemoryNetwork::new();
+        let run_id = RunId::new("rec-flow").unwrap();
+        let out = std::env::temp_dir().join(format!("rec-flow-{}.mcap", std::process::id()));
+        let s = scenario();
+        let mut bus = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Recorder);
+        subscribe(&mut bus).unwrap();
+        let opts = options(&run_id, &s, &out);
+        let node = std::thread::spawn(move || run(bus, opts, Arc::new(AtomicBool::new(false))));
+        let mut plant = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Plant);
+        plant.watch_liveliness().unwrap();
+        plant.declare_alive().unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        for k in 0..100u64 {
+            plant
+                .publish(k, k as f64 * s.h, &Measurement::default())
+                .unwrap();
+        }
+        let ask = |plant: &mut Bus, messages: u64| {
+            let req = protocol::RecordedRequest {
+                numbering: plant.numbering(),
+                counts: vec![protocol::KeyCount {
+                    key: "plant/measurement".into(),
+                    messages,
+                }],
+                repair: false,
+            };
+            plant
+                .ask_recorded(&req, Duration::from_secs(1))
+                .unwrap()
+                .map(|r| r.missing)
+        };
+        // Until the 100 are in (the memory transport delivers on its own thread).
+        let until = Instant::now() + Duration::from_secs(5);
+        while ask(&mut plant, 100) != Some(0) {
+            assert!(Instant::now() < until, "the recorder never held the 100");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert_eq!(ask(&mut plant, 150), Some(50));
+        assert_eq!(ask(&mut plant, 60), Some(0));
+        let end = EndOfRun {
+            steps: 100,
+            deadline_misses: 0,
+            recorder_wait_ms: 0,
+            reason: EndReason::Completed,
+        };
+        plant.publish(100, 100.0 * s.h, &end).unwrap();
+        let finished = std::thread::spawn(move || plant.finish(100, 100.0 * s.h, Bus::SINK_LINGER));
+        node.join().unwrap().unwrap();
+        assert!(finished.join().unwrap().unwrap().is_empty());
+        let file = recorder::RecordedRun::open(&out).unwrap();
+        let _ = std::fs::remove_file(&out);
+        let st = &file.stats["cosim/rec-flow/plant/measurement"];
+        assert_eq!((st.received, st.due, st.missing), (100, Some(100), 0));
     }
 }

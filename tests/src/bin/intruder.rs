@@ -111,7 +111,9 @@ fn main() -> ExitCode {
             }
             next_round = Instant::now() + Duration::from_millis(args.pause_ms);
         }
-        let wait = next_round.min(end).saturating_duration_since(Instant::now());
+        let wait = next_round
+            .min(end)
+            .saturating_duration_since(Instant::now());
         if let Ok((step, t)) = heard.recv_timeout(wait) {
             if put(&mut transport, forged(seq, step, t)) {
                 answered += 1;
