@@ -93,6 +93,10 @@ struct ReplayArgs {
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
+    /// Feed the node what was sent (the logged messages into the library as they are)
+    /// instead of what it received through the recorded scenario's fault plan.
+    #[arg(long)]
+    no_faults: bool,
 }
 
 #[derive(clap::Args)]
@@ -302,7 +306,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
             } else {
                 cosim::replay::ReplayNode::Controller
             };
-            let r = cosim::replay::replay(&log, &s, node, args.tolerance)?;
+            let feed = if args.no_faults {
+                cosim::replay::Feed::Sent
+            } else {
+                cosim::replay::Feed::Received
+            };
+            let r = cosim::replay::replay(&log, &s, node, args.tolerance, feed)?;
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {

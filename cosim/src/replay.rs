@@ -3,16 +3,27 @@
 //! from the scenario attached to the log, optionally with changed gains), and its outputs are
 //! compared with the logged ones: the first divergent step and the largest difference per field.
 //!
-//! The log holds what each node *sent*. A run without faults therefore replays its nodes'
-//! inputs exactly. Under receiver-side faults (the fault layer acts on the receiving node, after
-//! the recorder) the inputs a node saw are not all in the log: the replay then shows where the
-//! faults begin.
+//! The log holds what each node *sent*; the fault layer acts on the receiving side, after the
+//! recorder. Its decisions are functions of the plan's seed, the fault, the link and the step,
+//! so what a node *received* follows again from the log and the recorded scenario: by
+//! default the replay runs the node's own loop (`controller_node::run`, `observer_node::run`)
+//! over the in-memory transport with the fault layer on its links, and feeds it the logged
+//! messages in the order of a lockstep step (estimate k, measurement k, then the node's
+//! output of step k). Drops, delays, duplicates, reorders, corruption, freezes, value faults,
+//! the lost notices and holds, and a killed or restarted observer's silence (its token
+//! withdrawn over the outage) come out as they did. What cannot be derived (a delay in
+//! milliseconds, a restart of the replayed node itself) ends the comparison at its first
+//! step, and the result says so. `--no-faults` feeds the library what was sent.
 
 use anyhow::{bail, Context, Result};
-use protocol::{Envelope, Estimate, Measurement};
+use bus::{Arrival, Bus, Deliver, MemoryNetwork, Transport};
+use protocol::{Command, Data, Envelope, Estimate, EventKind, Guidance, Measurement, Node};
+use protocol::{RunId, Topic};
 use recorder::RecordedRun;
 use scenario::Scenario;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::{mpsc, Arc, Mutex};
+use std::time::{Duration, Instant};
 
 /// Which node to replay.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,6 +51,14 @@ pub struct Replay {
     pub first_divergent_step: Option<u64>,
     /// Per output field, in a fixed order.
     pub fields: Vec<FieldDiff>,
+    /// What the node was fed ([`Feed`]).
+    pub feed: String,
+    /// Inputs the fault plan changed on the way to the node.
+    pub reconstructed: Reconstructed,
+    /// Compared up to (not including) this step: from there the inputs cannot be derived.
+    pub exact_until: Option<u64>,
+    /// Why not.
+    pub inexact_because: Option<String>,
 }
 
 fn by_step<T: Copy>(items: &[Envelope<T>]) -> BTreeMap<u64, T> {
@@ -118,6 +137,10 @@ impl Tally {
             node: node.to_string(),
             steps,
             first_divergent_step: self.first,
+            feed: String::new(),
+            reconstructed: Reconstructed::default(),
+            exact_until: None,
+            inexact_because: None,
             fields: self
                 .names
                 .iter()
@@ -132,18 +155,361 @@ impl Tally {
     }
 }
 
-/// Replay `node` of the run in `log` against scenario `s` (the log's, possibly changed).
-pub fn replay(log: &RecordedRun, s: &Scenario, node: ReplayNode, tolerance: f64) -> Result<Replay> {
+/// What the replayed node is fed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Feed {
+    /// What it received: the logged messages through the recorded scenario's fault plan
+    /// (the node's own loop over the in-memory transport, with the fault layer on its links).
+    Received,
+    /// What was sent (`--no-faults`): the logged messages as they are, into the library.
+    Sent,
+}
+
+/// How many of the replayed node's inputs the fault plan changed on the way (the node's
+/// `fault` events, by kind).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Reconstructed {
+    /// Dropped, burst-dropped or partitioned.
+    pub lost: u64,
+    /// Held back by a delay or a reorder.
+    pub delayed: u64,
+    /// Duplicated, corrupted, frozen, or a value fault (bias, stuck, spikes, dropout).
+    pub changed: u64,
+}
+
+impl Reconstructed {
+    fn count(&mut self, kind: &str) {
+        match kind {
+            "drop" | "burst_drop" | "partition" => self.lost += 1,
+            "delay" | "reorder" => self.delayed += 1,
+            _ => self.changed += 1,
+        }
+    }
+}
+
+/// The controller's outputs of one step.
+type ControllerOut = (Guidance, Command);
+
+/// What a replay compares: the replayed node's outputs per step.
+#[derive(Default)]
+struct Outputs {
+    commands: BTreeMap<u64, Command>,
+    guidance: BTreeMap<u64, Guidance>,
+    estimates: BTreeMap<u64, Estimate>,
+    reconstructed: Reconstructed,
+}
+
+impl Outputs {
+    /// One frame the replayed node published (decoded by its key; events counted).
+    fn take(&mut self, run: &RunId, frame: &bus::Frame) {
+        let Some((topic, _)) = Topic::parse(run, &frame.key) else {
+            return;
+        };
+        let Ok(data) = Data::decode(topic, &frame.payload) else {
+            return;
+        };
+        match data {
+            Data::Command(e) => {
+                self.commands.insert(e.step, e.body);
+            }
+            Data::Guidance(e) => {
+                self.guidance.insert(e.step, e.body);
+            }
+            Data::Estimate(e) => {
+                self.estimates.insert(e.step, e.body);
+            }
+            Data::Event(e) if e.body.kind == EventKind::Fault => {
+                let kind = e.body.detail.split_whitespace().next().unwrap_or("");
+                self.reconstructed.count(kind);
+            }
+            _ => {}
+        }
+    }
+}
+
+/// The first step from which the node's inputs cannot be derived from the log and the
+/// plan, and why (`None`: all of them can).
+pub fn exact_until(s: &Scenario, node: ReplayNode) -> Option<(u64, String)> {
+    let me = node.node();
+    s.faults
+        .faults
+        .iter()
+        .filter_map(|f| match f.kind {
+            scenario::FaultKind::DelayMs { .. }
+                if Topic::ALL
+                    .iter()
+                    .any(|&t| t.publisher().is_some_and(|from| f.on_link(t, from, me))) =>
+            {
+                Some((
+                    f.first_step,
+                    format!(
+                        "{}: a delay in milliseconds depends on wall time",
+                        f.label()
+                    ),
+                ))
+            }
+            _ => None,
+        })
+        .min_by_key(|(k, _)| *k)
+}
+
+impl ReplayNode {
+    fn node(self) -> Node {
+        match self {
+            ReplayNode::Controller => Node::Controller,
+            ReplayNode::Observer => Node::Observer,
+        }
+    }
+}
+
+/// How long the replay waits for one output of the node before it calls it missing.
+const OUTPUT_WAIT: Duration = Duration::from_secs(5);
+
+/// Feed the logged messages, step by step in the order of a lockstep run, to the node's own
+/// loop (`controller_node::run` or `observer_node::run`) over the in-memory transport, its
+/// links through the scenario's fault layer; collect what it publishes. A planned restart of
+/// the node is a new process: the one before it is fed up to the kill, the new one (started
+/// as the launcher starts it, `--rejoin-step`) from its rejoin step on.
+fn through_faults(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Result<Outputs> {
+    let mut restarts: Vec<(u64, u64)> = s
+        .faults
+        .faults
+        .iter()
+        .filter(|f| {
+            matches!(f.kind, scenario::FaultKind::Restart { .. }) && f.node == Some(node.node())
+        })
+        .map(|f| (f.first_step, f.end_step))
+        .collect();
+    restarts.sort_unstable();
+    let mut out = Outputs::default();
+    let mut from = 0;
+    for (kill, rejoin) in restarts {
+        incarnation(log, s, node, from, Some(kill), &mut out)?;
+        from = rejoin;
+    }
+    incarnation(log, s, node, from, None, &mut out)?;
+    Ok(out)
+}
+
+/// One process of the replayed node, fed steps `from` … (`to` − 1, or the last logged one).
+fn incarnation(
+    log: &RecordedRun,
+    s: &Scenario,
+    node: ReplayNode,
+    from: u64,
+    to: Option<u64>,
+    out: &mut Outputs,
+) -> Result<()> {
+    let run = RunId::new("replay")?;
+    let net = MemoryNetwork::new();
+    let me = node.node();
+    // What the node publishes, handed over from the transport's thread.
+    let (tx, rx) = mpsc::channel::<bus::Frame>();
+    let tx = Mutex::new(tx);
+    let mut watch = net.transport();
+    let deliver: Deliver = Arc::new(move |a| {
+        if let Arrival::Frame(f) = a {
+            let _ = tx.lock().map(|t| t.send(f));
+        }
+    });
+    for topic in [
+        Topic::Command,
+        Topic::Guidance,
+        Topic::Estimate,
+        Topic::Event,
+    ] {
+        watch.subscribe(&topic.key(&run, me), deliver.clone())?;
+    }
+    let mut bus = Bus::new(Box::new(net.transport()), run.clone(), me);
+    bus.install_faults(&s.faults, s.h);
+    let follow = bus::Follow {
+        start_step: from,
+        ..bus::Follow::of(s)
+    };
+    let handle = match node {
+        ReplayNode::Controller => {
+            controller_node::subscribe(&mut bus)?;
+            let controller = controller::Controller::new(&s.controller())?;
+            let opts = controller_node::Options {
+                follow,
+                debug_delay: Duration::ZERO,
+                debug_delay_every: 1,
+                outages: s.faults.outages(),
+            };
+            std::thread::spawn(move || {
+                controller_node::run(bus, controller, &opts)
+                    .map(|_| ())
+                    .map_err(|e| e.to_string())
+            })
+        }
+        ReplayNode::Observer => {
+            observer_node::subscribe(&mut bus)?;
+            let config = s.observer();
+            std::thread::spawn(move || {
+                observer_node::run(bus, config, &follow)
+                    .map(|_| ())
+                    .map_err(|e| e.to_string())
+            })
+        }
+    };
+    let mut plant = Bus::without_fault_layer(Box::new(net.transport()), run.clone(), Node::Plant);
+    plant.declare_alive()?;
+    let peer = |net: &MemoryNetwork| -> Result<Bus> {
+        let mut b =
+            Bus::without_fault_layer(Box::new(net.transport()), run.clone(), Node::Observer);
+        b.declare_alive()?;
+        Ok(b)
+    };
+    // The observer, for the controller: gone (its token withdrawn) over its outages, as the
+    // killed process was.
+    let outages: Vec<scenario::Outage> = s
+        .faults
+        .outages()
+        .into_iter()
+        .filter(|o| o.node == Node::Observer)
+        .collect();
+    let mut observer = (node == ReplayNode::Controller)
+        .then(|| peer(&net))
+        .transpose()?;
+    let measurements = by_step_env(&log.measurements);
+    let estimates = by_step_env(&log.estimates);
+    let commands_due: BTreeSet<u64> = log.commands.iter().map(|e| e.step).collect();
+    let estimates_due: BTreeSet<u64> = estimates.keys().copied().collect();
+    let take_until = |out: &mut Outputs, done: &dyn Fn(&Outputs) -> bool| {
+        let until = Instant::now() + OUTPUT_WAIT;
+        while !done(out) {
+            let now = Instant::now();
+            if now >= until {
+                return false;
+            }
+            if let Ok(f) = rx.recv_timeout(until - now) {
+                out.take(&run, &f);
+            }
+        }
+        true
+    };
+    let logged_last = measurements.keys().copied().max().unwrap_or(0);
+    let last = to.map_or(logged_last, |to| to.saturating_sub(1).min(logged_last));
+    for k in from..=last {
+        if node == ReplayNode::Controller {
+            let down = scenario::Outage::any(&outages, Node::Observer, k);
+            match (&mut observer, down) {
+                (Some(_), true) => observer = None,
+                (None, false) => observer = Some(peer(&net)?),
+                _ => {}
+            }
+            if let (Some(o), Some(e)) = (&mut observer, estimates.get(&k)) {
+                o.publish(k, e.t, &e.body)?;
+            }
+        }
+        if let Some(m) = measurements.get(&k) {
+            plant.publish(k, m.t, &m.body)?;
+        }
+        // Lockstep: the step's output is in before the next step's inputs go out.
+        let answered = match node {
+            ReplayNode::Controller if commands_due.contains(&k) => {
+                take_until(out, &|o: &Outputs| o.commands.contains_key(&k))
+            }
+            ReplayNode::Observer if estimates_due.contains(&(k + 1)) => {
+                take_until(out, &|o: &Outputs| o.estimates.contains_key(&(k + 1)))
+            }
+            _ => true,
+        };
+        if !answered {
+            // Missing from here on: the comparison reports the first such step.
+            break;
+        }
+    }
+    // The end of run (the logged one), or for a process killed at `to` an end there: it
+    // leaves as the killed one could not.
+    let end = match (to, log.end.clone()) {
+        (None, Some(end)) => end,
+        _ => protocol::EndOfRun {
+            steps: last + 1,
+            deadline_misses: 0,
+            recorder_wait_ms: 0,
+            reason: protocol::EndReason::Completed,
+        },
+    };
+    plant.publish(end.steps, end.steps as f64 * s.h, &end)?;
+    let ended = handle
+        .join()
+        .map_err(|_| anyhow::anyhow!("the replayed {me} panicked"))?;
+    while let Ok(f) = rx.try_recv() {
+        out.take(&run, &f);
+    }
+    if let Err(e) = ended {
+        bail!("the replayed {me} failed: {e}");
+    }
+    Ok(())
+}
+
+fn by_step_env<T>(items: &[Envelope<T>]) -> BTreeMap<u64, &Envelope<T>> {
+    items.iter().map(|e| (e.step, e)).collect()
+}
+
+/// The outputs of `node` computed by the library from the logged inputs as sent.
+fn from_sent(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Result<Outputs> {
     let measurements: BTreeMap<u64, Measurement> = by_step(&log.measurements);
     let estimates: BTreeMap<u64, Estimate> = by_step(&log.estimates);
-    if measurements.is_empty() {
-        bail!("the log has no measurements to replay");
-    }
+    let mut out = Outputs::default();
     match node {
         ReplayNode::Controller => {
-            let commands = by_step(&log.commands);
-            let guidance = by_step(&log.guidance);
             let mut c = controller::Controller::new(&s.controller())?;
+            let logged: BTreeSet<u64> = log.commands.iter().map(|e| e.step).collect();
+            for (&k, m) in &measurements {
+                let Some(e) = estimates.get(&k) else {
+                    continue;
+                };
+                if !logged.contains(&k) {
+                    continue;
+                }
+                let (g, cmd): ControllerOut = c.step(m, e);
+                out.guidance.insert(k, g);
+                out.commands.insert(k, cmd);
+            }
+        }
+        ReplayNode::Observer => {
+            let first = measurements.values().next().copied().unwrap_or_default();
+            let mut o = observer::Observer::start(&s.observer(), &first);
+            for (&k, m) in &measurements {
+                // Estimate k was computed from measurements up to k − 1.
+                out.estimates.insert(k, o.estimate());
+                o.update(m);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Replay `node` of the run in `log` against scenario `s` (the log's, possibly with changed
+/// gains), fed as `feed` says.
+pub fn replay(
+    log: &RecordedRun,
+    s: &Scenario,
+    node: ReplayNode,
+    tolerance: f64,
+    feed: Feed,
+) -> Result<Replay> {
+    if log.measurements.is_empty() {
+        bail!("the log has no measurements to replay");
+    }
+    let exact = match feed {
+        Feed::Received => exact_until(s, node),
+        Feed::Sent => None,
+    };
+    let out = match feed {
+        Feed::Received => through_faults(log, s, node)?,
+        Feed::Sent => from_sent(log, s, node)?,
+    };
+    // Past its exact end; and over the node's own outages (what a killed process still sent
+    // before it died is not its output: nobody takes it, and it depends on when it died).
+    let outages = s.faults.outages();
+    let in_scope = |k: u64| exact.as_ref().is_none_or(|(until, _)| k < *until);
+    let own = |k: u64| !scenario::Outage::any(&outages, node.node(), k);
+    let mut r = match node {
+        ReplayNode::Controller => {
+            let guidance = by_step(&log.guidance);
             let mut t = Tally::new(
                 vec![
                     "command.thrust",
@@ -160,27 +526,28 @@ pub fn replay(log: &RecordedRun, s: &Scenario, node: ReplayNode, tolerance: f64)
                 tolerance,
             );
             let mut steps = 0;
-            for (&k, m) in &measurements {
-                let (Some(e), Some(want_c), Some(want_g)) =
-                    (estimates.get(&k), commands.get(&k), guidance.get(&k))
-                else {
+            for (k, want_c) in by_step(&log.commands) {
+                let Some(want_g) = guidance.get(&k) else {
                     continue;
                 };
-                let (g, cmd) = c.step(m, e);
+                if !in_scope(k) {
+                    break;
+                }
+                if !own(k) {
+                    continue;
+                }
+                let nan = f64::NAN;
+                let (g, c) = match (out.guidance.get(&k), out.commands.get(&k)) {
+                    (Some(g), Some(c)) => (
+                        [g.s, g.s_dot, g.y_bf, g.psi_d, g.psi_d_dot, g.psi_d_ddot],
+                        [c.thrust, c.rudder, c.tau_u, c.tau_r],
+                    ),
+                    // Not published by the replayed node: a divergence at this step.
+                    _ => ([nan; 6], [nan; 4]),
+                };
                 t.add(
                     k,
-                    &[
-                        cmd.thrust,
-                        cmd.rudder,
-                        cmd.tau_u,
-                        cmd.tau_r,
-                        g.s,
-                        g.s_dot,
-                        g.y_bf,
-                        g.psi_d,
-                        g.psi_d_dot,
-                        g.psi_d_ddot,
-                    ],
+                    &[c[0], c[1], c[2], c[3], g[0], g[1], g[2], g[3], g[4], g[5]],
                     &[
                         want_c.thrust,
                         want_c.rudder,
@@ -196,11 +563,9 @@ pub fn replay(log: &RecordedRun, s: &Scenario, node: ReplayNode, tolerance: f64)
                 );
                 steps += 1;
             }
-            Ok(t.finish("controller", steps))
+            t.finish("controller", steps)
         }
         ReplayNode::Observer => {
-            let first = measurements.values().next().copied().unwrap_or_default();
-            let mut o = observer::Observer::start(&s.observer(), &first);
             let mut t = Tally::new(
                 vec![
                     "estimate.x_hat",
@@ -213,36 +578,51 @@ pub fn replay(log: &RecordedRun, s: &Scenario, node: ReplayNode, tolerance: f64)
                 tolerance,
             );
             let mut steps = 0;
-            for (&k, m) in &measurements {
-                // Estimate k was computed from measurements up to k − 1.
-                let got = o.estimate();
-                if let Some(want) = estimates.get(&k) {
-                    t.add(
-                        k,
-                        &[
-                            got.x_hat,
-                            got.y_hat,
-                            got.vx_hat,
-                            got.vy_hat,
-                            got.vx_hat_dot,
-                            got.vy_hat_dot,
-                        ],
-                        &[
-                            want.x_hat,
-                            want.y_hat,
-                            want.vx_hat,
-                            want.vy_hat,
-                            want.vx_hat_dot,
-                            want.vy_hat_dot,
-                        ],
-                    );
-                    steps += 1;
+            for (k, want) in by_step(&log.estimates) {
+                if !in_scope(k) {
+                    break;
                 }
-                o.update(m);
+                if !own(k) {
+                    continue;
+                }
+                let got = out.estimates.get(&k).map_or([f64::NAN; 6], |g| {
+                    [
+                        g.x_hat,
+                        g.y_hat,
+                        g.vx_hat,
+                        g.vy_hat,
+                        g.vx_hat_dot,
+                        g.vy_hat_dot,
+                    ]
+                });
+                t.add(
+                    k,
+                    &got,
+                    &[
+                        want.x_hat,
+                        want.y_hat,
+                        want.vx_hat,
+                        want.vy_hat,
+                        want.vx_hat_dot,
+                        want.vy_hat_dot,
+                    ],
+                );
+                steps += 1;
             }
-            Ok(t.finish("observer", steps))
+            t.finish("observer", steps)
         }
+    };
+    r.feed = match feed {
+        Feed::Received => "received (through the recorded fault plan)",
+        Feed::Sent => "sent (--no-faults)",
     }
+    .to_string();
+    r.reconstructed = out.reconstructed;
+    if let Some((k, why)) = exact {
+        r.exact_until = Some(k);
+        r.inexact_because = Some(why);
+    }
+    Ok(r)
 }
 
 /// The replay as a table.
@@ -260,6 +640,23 @@ pub fn table(r: &Replay) -> String {
         out.push_str(&format!(
             "| {} | {:.3e} | {} |\n",
             f.field, f.max_abs, f.at_step
+        ));
+    }
+    let c = &r.reconstructed;
+    out.push_str(&format!(
+        "fed what it {}; inputs the fault plan changed: {} lost, {} delayed, {} changed\n",
+        if r.feed.starts_with("sent") {
+            "was sent"
+        } else {
+            "received"
+        },
+        c.lost,
+        c.delayed,
+        c.changed
+    ));
+    if let (Some(k), Some(why)) = (r.exact_until, &r.inexact_because) {
+        out.push_str(&format!(
+            "compared up to step {k} only: from there the inputs cannot be derived ({why})\n"
         ));
     }
     out

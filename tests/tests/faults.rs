@@ -129,6 +129,168 @@ fn faults_between_processes_give_the_in_memory_trace_byte_for_byte() {
     }
 }
 
+/// `cosim replay` of a faulted run (`--json`): exit code, first divergent step, and the
+/// inputs reconstructed as lost, delayed and changed.
+fn replay_json(mcap: &Path, node: &str, extra: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let out = output(
+        cosim()
+            .arg("replay")
+            .arg(mcap)
+            .args(["--node", node, "--json"])
+            .args(extra),
+        RUN_TIMEOUT,
+    );
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let v = serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("{e}: {text}{}", String::from_utf8_lossy(&out.stderr)));
+    (out.status.code(), v)
+}
+
+/// Replay feeds each node what it received: every scenario of the catalogue, recorded over
+/// zenoh in lockstep, replays the controller and the observer without divergence, the
+/// restarts included (the new process from its rejoin step); the faults on a node's links
+/// show up as reconstructed inputs; fed what was sent (`--no-faults`) a faulted node
+/// diverges where its faults begin; a changed gain still diverges (exit 1). Then a mixture
+/// written here, unlike any catalogue scenario, the same way.
+#[test]
+fn replay_through_the_fault_plan_reproduces_every_faulted_run() {
+    let _g = serial();
+    let dir = Scratch::new("faults-replay");
+    let mut names: Vec<String> =
+        std::fs::read_dir(scenario("faults").parent().unwrap().join("faults"))
+            .unwrap()
+            .filter_map(|e| {
+                let p = e.ok()?.path();
+                (p.extension()? == "toml").then(|| p.file_stem()?.to_str().map(String::from))?
+            })
+            .collect();
+    names.sort();
+    assert!(names.len() >= 20, "{names:?}");
+    // A mixture of our own: delayed and dropped estimates into the controller, reordered and
+    // duplicated measurements into the observer, a stuck heading and a dropout of u_r, and
+    // the observer restarted in the middle of it.
+    let own = dir.scenario("paper-circle", &[("duration = 800.0", "duration = 460.0")]);
+    let mut text = std::fs::read_to_string(&own).unwrap();
+    text.push_str(
+        r#"
+[fault_layer]
+seed = 7
+hold_steps = 15
+
+[[faults]]
+kind = "delay"
+start = 250.0
+end = 290.0
+topic = "observer/estimate"
+to = "controller"
+steps = 3
+
+[[faults]]
+kind = "drop"
+start = 260.0
+end = 330.0
+topic = "observer/estimate"
+probability = 0.3
+
+[[faults]]
+kind = "reorder"
+start = 280.0
+end = 340.0
+topic = "plant/measurement"
+to = "observer"
+probability = 0.2
+
+[[faults]]
+kind = "duplicate"
+start = 300.0
+end = 320.0
+topic = "plant/measurement"
+probability = 0.5
+copies = 2
+
+[[faults]]
+kind = "stuck"
+start = 330.0
+end = 350.0
+quantity = "psi"
+
+[[faults]]
+kind = "dropout"
+start = 345.0
+end = 360.0
+quantity = "u_r"
+
+[[faults]]
+kind = "restart"
+start = 310.0
+node = "observer"
+seconds = 4.0
+"#,
+    );
+    let own_path = dir.path("own-mixture.toml");
+    std::fs::write(&own_path, text).unwrap();
+    let mut runs: Vec<(String, PathBuf)> = names
+        .iter()
+        .map(|n| {
+            let s = fault_scenario(&dir, n, &[("duration = 800.0", "duration = 460.0")]);
+            (n.clone(), s)
+        })
+        .collect();
+    runs.push(("own-mixture".into(), own_path));
+    let mut reconstructed_total = 0;
+    for (name, s) in &runs {
+        let mcap = dir.path(&format!("{name}.mcap"));
+        let out = run(&["run", s.to_str().unwrap(), "--out", mcap.to_str().unwrap()]);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        for node in ["controller", "observer"] {
+            let (code, r) = replay_json(&mcap, node, &[]);
+            assert_eq!(code, Some(0), "{name} {node}: {r}");
+            assert!(r["first_divergent_step"].is_null(), "{name} {node}: {r}");
+            assert!(r["exact_until"].is_null(), "{name} {node}: {r}");
+            assert!(r["steps"].as_u64().unwrap() > 5000, "{name} {node}: {r}");
+            let c = &r["reconstructed"];
+            let n = ["lost", "delayed", "changed"]
+                .iter()
+                .map(|k| c[k].as_u64().unwrap())
+                .sum::<u64>();
+            reconstructed_total += n;
+            // Fed what was sent, a node whose own links had faults diverges (duplicates
+            // alone change nothing: the copies are not taken again).
+            if n > 0 && name != "duplicate" {
+                let (code, sent) = replay_json(&mcap, node, &["--no-faults"]);
+                assert_eq!(code, Some(1), "{name} {node} --no-faults: {sent}");
+            }
+        }
+        if name == "own-mixture" {
+            let (_, r) = replay_json(&mcap, "controller", &[]);
+            let c = &r["reconstructed"];
+            assert!(
+                c["lost"].as_u64() > Some(0) && c["delayed"].as_u64() > Some(0),
+                "{r}"
+            );
+            let (_, r) = replay_json(&mcap, "observer", &[]);
+            assert!(r["reconstructed"]["changed"].as_u64() > Some(0), "{r}");
+        }
+    }
+    assert!(reconstructed_total > 5000, "{reconstructed_total}");
+    // A changed gain on a faulted recording: the first divergent step, exit 1.
+    let (code, r) = replay_json(
+        &dir.path("bad-day.mcap"),
+        "controller",
+        &["--set", "k_psi=0.041"],
+    );
+    assert_eq!(
+        (code, r["first_divergent_step"].as_u64()),
+        (Some(1), Some(0)),
+        "{r}"
+    );
+}
+
 /// The observer killed at t = 300 s and not restarted: the run completes, the controller
 /// runs degraded on its last estimate from then on (the report says so, 150 s of it), the
 /// vessel stays on the path, and two runs give the same trace.
@@ -472,13 +634,14 @@ fn paused_controller_in_real_time_misses_are_counted_and_the_loop_recovers() {
             ("start = 300.0", "start = 250.0"),
         ],
     );
-    let (csv, summary_json) = (dir.path("p.csv"), dir.path("p.json"));
+    let (csv, summary_json, mcap) = (dir.path("p.csv"), dir.path("p.json"), dir.path("p.mcap"));
     let out = run(&[
         "run",
         s.to_str().unwrap(),
         "--realtime",
         "20",
-        "--no-record",
+        "--out",
+        mcap.to_str().unwrap(),
         "--trace",
         csv.to_str().unwrap(),
         "--summary-json",
@@ -486,9 +649,35 @@ fn paused_controller_in_real_time_misses_are_counted_and_the_loop_recovers() {
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
     let misses = summary(&summary_json)["deadline_misses"].as_u64().unwrap();
-    // Due: 5 s × RTF 20 / h = 2000 steps without a command (± the pause's edges and the
-    // launcher's 50 ms poll at both ends: 2 × 0.05 s × 20 / 0.05 = 40 steps).
-    assert!((misses as i64 - 2000).abs() < 120, "{misses} misses; {err}");
+    // The plant's deadline-miss events, by step: those of the pause, and those a busy core
+    // causes elsewhere (at RTF 20 a step has 2.5 ms of wall time; with one core busy 243
+    // more in one run, spread over the run: the old test's bound on the total failed).
+    let log = recorder::RecordedRun::open(&mcap).unwrap();
+    let miss_steps: Vec<u64> = log
+        .node_events
+        .iter()
+        .filter(|e| e.body.kind == protocol::EventKind::DeadlineMiss)
+        .map(|e| e.step)
+        .collect();
+    assert_eq!(
+        miss_steps.len() as u64,
+        misses,
+        "every miss counted is an event; {err}"
+    );
+    // Due: 5 s × RTF 20 / h = 2000 steps without a command from step 5000 (t = 250 s) on (±
+    // the pause's edges and the launcher's 50 ms poll at both ends: 2 × 0.05 s × 20 / 0.05 =
+    // 40 steps).
+    let in_pause = miss_steps
+        .iter()
+        .filter(|&&k| (5000 - 40..7000 + 40).contains(&k))
+        .count() as i64;
+    let elsewhere = miss_steps.len() as i64 - in_pause;
+    assert!(
+        (in_pause - 2000).abs() < 120,
+        "{in_pause} misses in the pause ({elsewhere} elsewhere); {err}"
+    );
+    // Outside the pause the count depends on the machine's load (1 284 once with one core
+    // busy and a build beside it), so it is not asserted.
     // Back on the path: 5 s of wall time are 100 s of simulated drift (1 s of hold, then the
     // safe command), three times a catalogue window; measured 114–131 s from the end of the
     // pause (250 s + 100 s) until the last row farther than 1 m from the circle.
