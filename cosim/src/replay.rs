@@ -10,10 +10,12 @@
 //! over the in-memory transport with the fault layer on its links, and feeds it the logged
 //! messages in the order of a lockstep step (estimate k, measurement k, then the node's
 //! output of step k). Drops, delays, duplicates, reorders, corruption, freezes, value faults,
-//! the lost notices and holds, and a killed or restarted observer's silence (its token
-//! withdrawn over the outage) come out as they did. What cannot be derived (a delay in
-//! milliseconds, a restart of the replayed node itself) ends the comparison at its first
-//! step, and the result says so. `--no-faults` feeds the library what was sent.
+//! the lost notices and holds, a killed or restarted observer's silence (its token withdrawn
+//! over the outage), and a planned restart of the replayed node (a second process from its
+//! rejoin step) come out as they did. What cannot be derived (a delay in milliseconds, a node
+//! that left unplanned, a real-time controller that skipped steps: [`exact_until`]) ends the
+//! comparison at its first step, and the result says so. `--no-faults` feeds the library
+//! what was sent.
 
 use anyhow::{bail, Context, Result};
 use bus::{Arrival, Bus, Deliver, MemoryNetwork, Transport};
@@ -229,28 +231,42 @@ impl Outputs {
 
 /// The first step from which the node's inputs cannot be derived from the log and the
 /// plan, and why (`None`: all of them can).
-pub fn exact_until(s: &Scenario, node: ReplayNode) -> Option<(u64, String)> {
+pub fn exact_until(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Option<(u64, String)> {
     let me = node.node();
-    s.faults
-        .faults
-        .iter()
-        .filter_map(|f| match f.kind {
-            scenario::FaultKind::DelayMs { .. }
-                if Topic::ALL
-                    .iter()
-                    .any(|&t| t.publisher().is_some_and(|from| f.on_link(t, from, me))) =>
-            {
-                Some((
-                    f.first_step,
-                    format!(
-                        "{}: a delay in milliseconds depends on wall time",
-                        f.label()
-                    ),
-                ))
+    // What the log says happened that no plan decided: a node the replayed one depends on
+    // (itself, or the observer for the controller) left unplanned, and a real-time
+    // controller skipped steps to catch up (both depend on wall time).
+    let feeds_me = |n: &str| n == me.name() || (me == Node::Controller && n == "observer");
+    let logged = log.node_events.iter().filter_map(|e| {
+        let d = &e.body.detail;
+        match e.body.kind {
+            EventKind::NodeLeft if feeds_me(d.split_whitespace().next().unwrap_or("")) => Some((
+                e.step,
+                format!("the log says: {d} (a failure: no plan decided it)"),
+            )),
+            EventKind::StaleMessage if e.body.node == me.name() && d.contains("skipped steps") => {
+                Some((e.step, format!("the log says: {d} (real time)")))
             }
             _ => None,
-        })
-        .min_by_key(|(k, _)| *k)
+        }
+    });
+    let planned = s.faults.faults.iter().filter_map(|f| match f.kind {
+        scenario::FaultKind::DelayMs { .. }
+            if Topic::ALL
+                .iter()
+                .any(|&t| t.publisher().is_some_and(|from| f.on_link(t, from, me))) =>
+        {
+            Some((
+                f.first_step,
+                format!(
+                    "{}: a delay in milliseconds depends on wall time",
+                    f.label()
+                ),
+            ))
+        }
+        _ => None,
+    });
+    planned.chain(logged).min_by_key(|(k, _)| *k)
 }
 
 impl ReplayNode {
@@ -495,7 +511,7 @@ pub fn replay(
         bail!("the log has no measurements to replay");
     }
     let exact = match feed {
-        Feed::Received => exact_until(s, node),
+        Feed::Received => exact_until(log, s, node),
         Feed::Sent => None,
     };
     let out = match feed {

@@ -734,6 +734,21 @@ fn supervisor_restarts_tolerates_or_ends_on_an_unplanned_failure() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("restart 1 of at most 1"), "{err}");
     assert!(err.contains("controller: exit status: 0"), "{err}");
+    // Replay cannot derive what follows an unplanned failure: it says where that begins and
+    // compares up to it.
+    let (code, r) = replay_json(&mcap, "controller", &[]);
+    assert_eq!(
+        (code, r["exact_until"].as_u64()),
+        (Some(0), Some(6000)),
+        "{r}"
+    );
+    assert!(
+        r["inexact_because"]
+            .as_str()
+            .is_some_and(|w| w.contains("controller left at step 6000")),
+        "{r}"
+    );
+    assert_eq!(r["steps"].as_u64(), Some(6000), "{r}");
     let rows = rows(&csv);
     let last_off = last_off_path(&rows);
     assert!(last_off <= 300.0 + 120.0, "off the path until {last_off} s");
