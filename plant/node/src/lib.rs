@@ -238,6 +238,8 @@ struct Stepper<'a> {
     recorder_check_at: u64,
     /// Flow control: how long the plant waited for the recorder so far.
     recorder_wait: Duration,
+    /// Flow control: the recorder answered a question of it at least once.
+    recorder_answered: bool,
 }
 
 impl Stepper<'_> {
@@ -588,9 +590,16 @@ impl Stepper<'_> {
             return Ok(());
         }
         // No answer is no all-clear: the question queues behind the data towards a lagging
-        // recorder, and is dropped with it when that queue is full.
+        // recorder, and is dropped with it when that queue is full. But a recorder that never
+        // answered (access rules without `cosim/*/recorded`, an older recorder) is not waited
+        // for: asked again ten checks later.
         let lag = self.bus.recorder_lag(RECORDER_ASK);
+        self.recorder_answered |= lag.is_some();
         if lag.is_some_and(|l| l <= RECORDER_LAG_LIMIT) {
+            return Ok(());
+        }
+        if !self.recorder_answered {
+            self.recorder_check_at = k + 10 * RECORDER_CHECK_EVERY;
             return Ok(());
         }
         let since = Instant::now();
@@ -901,6 +910,7 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
         resumed_at: None,
         recorder_check_at: RECORDER_CHECK_EVERY,
         recorder_wait: Duration::ZERO,
+        recorder_answered: false,
     };
     let mut phase = match stepper.resume(opts.resume)? {
         0 if opts.resume == Resume::Fresh => Phase::Joining,
@@ -1327,5 +1337,26 @@ mod tests {
             Some(&(false, 4 * RECORDER_CHECK_EVERY)),
             "the check at step 500: {asked:?}"
         );
+    }
+
+    /// A recorder that never answers the flow-control question (access rules without
+    /// `cosim/*/recorded`, an older recorder) is not waited for.
+    #[test]
+    fn a_recorder_that_never_answers_is_not_waited_for() {
+        let net = MemoryNetwork::new();
+        let run = RunId::new("flow-mute").unwrap();
+        let mut rec = Bus::new(Box::new(net.transport()), run.clone(), Node::Recorder);
+        rec.watch_liveliness().unwrap();
+        rec.declare_alive().unwrap();
+        let last = 3 * RECORDER_CHECK_EVERY;
+        let ctrl = fake_controller(&net, &run, last, true);
+        let mut bus = Bus::new(Box::new(net.transport()), run.clone(), Node::Plant);
+        subscribe(&mut bus).unwrap();
+        let opts = options(&[Node::Plant, Node::Controller], last);
+        let plant = std::thread::spawn(move || super::run(bus, plant(), &opts));
+        ctrl.join().unwrap();
+        rec.close();
+        let end = plant.join().unwrap().unwrap();
+        assert_eq!((end.steps, end.recorder_wait_ms), (last + 1, 0));
     }
 }
