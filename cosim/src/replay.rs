@@ -63,8 +63,13 @@ pub struct Replay {
     pub inexact_because: Option<String>,
 }
 
+/// Per step, the body of the newest process's envelope (a restarted node's first one and
+/// its predecessor's last can share a step; numberings grow with the process's start).
 fn by_step<T: Copy>(items: &[Envelope<T>]) -> BTreeMap<u64, T> {
-    items.iter().map(|e| (e.step, e.body)).collect()
+    by_step_env(items)
+        .into_iter()
+        .map(|(k, e)| (k, e.body))
+        .collect()
 }
 
 /// `k_psi=0.05` style overrides of the controller's or observer's gains.
@@ -460,8 +465,18 @@ fn incarnation(
     Ok(())
 }
 
+/// [`by_step`], the envelopes.
 fn by_step_env<T>(items: &[Envelope<T>]) -> BTreeMap<u64, &Envelope<T>> {
-    items.iter().map(|e| (e.step, e)).collect()
+    let mut m: BTreeMap<u64, &Envelope<T>> = BTreeMap::new();
+    for e in items {
+        match m.get(&e.step) {
+            Some(had) if had.sender > e.sender => {}
+            _ => {
+                m.insert(e.step, e);
+            }
+        }
+    }
+    m
 }
 
 /// The outputs of `node` computed by the library from the logged inputs as sent.

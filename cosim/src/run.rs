@@ -159,6 +159,9 @@ struct Run<'a> {
     /// ([`Run::recorder_has_the_plant`]) or for the trace sink
     /// ([`Run::outputs_before_outage_in`]). One fault is issued at a time.
     fault_waits_since: Option<Instant>,
+    /// What the sink held of the node a planned kill waits for ([`Run::outputs_before_outage_in`]),
+    /// taken when its outputs before the outage were in.
+    kill_counts: Option<(u64, Vec<protocol::KeyCount>)>,
 }
 
 impl Run<'_> {
@@ -256,17 +259,43 @@ impl Run<'_> {
     /// the trace sink hold that node's outputs of step K − 1? The trace shows them for the
     /// whole outage, and a killed process's messages still in its queues die with it (with
     /// one core busy the sink missed a killed observer's last 7 estimates in 1 of 60 runs).
-    /// Waited for at most [`KILL_WAIT`].
+    /// Waited for at most [`KILL_WAIT`]. Then does the recorder hold everything of that
+    /// process that the sink has (its repair fetches the rest from the process's cache while
+    /// it lives: a recording lacked a killed observer's last 11 estimates, which a replay of
+    /// the controller then missed), for at most `handover_wait`.
     fn outputs_before_outage_in(&mut self, f: &scenario::Fault) -> bool {
         let (Some(node), Some(k)) = (f.node, f.first_step.checked_sub(1)) else {
             return true;
         };
         let since = *self.fault_waits_since.get_or_insert_with(Instant::now);
-        if self.sink.has_outputs(node, k) || since.elapsed() >= KILL_WAIT {
+        if !self.sink.has_outputs(node, k) && since.elapsed() < KILL_WAIT {
+            return false;
+        }
+        if matches!(f.kind, scenario::FaultKind::Pause { .. }) {
+            // A paused process keeps its cache: the repair gets the rest after it continues.
             self.fault_waits_since = None;
             return true;
         }
-        false
+        // What the sink holds of it now: the process goes on publishing until it is killed,
+        // and what it publishes from step K on is nobody's input.
+        if self.kill_counts.is_none() {
+            self.kill_counts = self.sink.published_by(node);
+        }
+        let Some((numbering, counts)) = self.kill_counts.clone() else {
+            self.fault_waits_since = None;
+            return true;
+        };
+        let req = protocol::RecordedRequest {
+            numbering,
+            counts,
+            repair: true,
+        };
+        let what = format!(
+            "planned {} of the {node} at step {}",
+            f.kind.name(),
+            f.first_step
+        );
+        self.recorder_holds(&req, since, f.first_step, &what)
     }
 
     /// Before a planned plant restart (the plant waits at its newest checkpoint): does the
@@ -275,11 +304,8 @@ impl Run<'_> {
     /// waiting plant's cache, which dies with the process), or for `handover_wait`: then the
     /// restart goes on, with an event naming what the recording lacks.
     fn recorder_has_the_plant(&mut self) -> bool {
-        if !self.bus.is_alive(Node::Recorder) {
-            return true;
-        }
         let Some(env) = self.bus.newest_checkpoint_envelope() else {
-            return false;
+            return !self.bus.is_alive(Node::Recorder);
         };
         let since = *self.fault_waits_since.get_or_insert_with(Instant::now);
         // The checkpoint's tally leaves the checkpoint itself out.
@@ -300,30 +326,50 @@ impl Run<'_> {
             counts,
             repair: true,
         };
-        let missing = match self.bus.ask_recorded(&req, HANDOVER_ASK) {
+        let what = format!("planned plant restart at step {}", env.step);
+        self.recorder_holds(&req, since, env.step, &what)
+    }
+
+    /// Does the recorder, if there is one, hold all of `req` (the counts made due, so its
+    /// repair fetches what it lacks from the still-running process)? Asked once per call;
+    /// after `handover_wait` since `since` the answer is yes anyway, with an event naming
+    /// what the recording lacks before `what` goes ahead.
+    fn recorder_holds(
+        &mut self,
+        req: &protocol::RecordedRequest,
+        since: Instant,
+        step: u64,
+        what: &str,
+    ) -> bool {
+        if !self.bus.is_alive(Node::Recorder) {
+            self.fault_waits_since = None;
+            self.kill_counts = None;
+            return true;
+        }
+        let missing = match self.bus.ask_recorded(req, HANDOVER_ASK) {
             Ok(Some(r)) => Some(r.missing),
             _ => None,
         };
-        if missing == Some(0) || since.elapsed() >= self.handover_wait {
-            self.fault_waits_since = None;
-            if missing != Some(0) {
-                let what = missing.map_or("did not answer".to_string(), |n| {
-                    format!("still lacks {n} of its messages")
-                });
-                let _ = self.bus.event(
-                    EventKind::Degraded,
-                    env.step,
-                    env.step as f64 * self.h,
-                    format!(
-                        "planned plant restart at step {}: the recorder {what} after {:.1} s; restarting anyway (the recording counts them missing)",
-                        env.step,
-                        self.handover_wait.as_secs_f64()
-                    ),
-                );
-            }
-            return true;
+        if missing != Some(0) && since.elapsed() < self.handover_wait {
+            return false;
         }
-        false
+        self.fault_waits_since = None;
+        self.kill_counts = None;
+        if missing != Some(0) {
+            let lacks = missing.map_or("did not answer".to_string(), |n| {
+                format!("still lacks {n} of its messages")
+            });
+            let _ = self.bus.event(
+                EventKind::Degraded,
+                step,
+                step as f64 * self.h,
+                format!(
+                    "{what}: the recorder {lacks} after {:.1} s; going ahead anyway (the recording counts them missing)",
+                    self.handover_wait.as_secs_f64()
+                ),
+            );
+        }
+        true
     }
 
     /// SIGCONT to the paused nodes whose pause is over (`all`: to every paused node). Runs in
@@ -551,6 +597,7 @@ pub fn collect(
         late_failure: None,
         handover_wait: Duration::from_secs_f64(scenario.peer_timeout / 2.0).min(HANDOVER_WAIT),
         fault_waits_since: None,
+        kill_counts: None,
     };
     run.sink.outages = scenario.faults.outages();
     let mut phase = Phase::Running;

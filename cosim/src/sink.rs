@@ -37,6 +37,10 @@ pub struct TraceSink {
     received: BTreeMap<String, u64>,
     /// Messages published per key suffix, from the nodes' `Done`.
     due: BTreeMap<String, u64>,
+    /// Per node, the numbering of its newest process and, per key suffix, one past the
+    /// highest sequence number of it received (what the recorder must hold before a planned
+    /// kill of that process: [`TraceSink::published_by`]).
+    newest: BTreeMap<Node, (u64, BTreeMap<String, u64>)>,
     pub first_measurement_at: Option<Instant>,
     pub end_received_at: Option<Instant>,
     /// Nodes the scenario kills or restarts: while one is down its columns hold what it
@@ -69,6 +73,7 @@ impl TraceSink {
             subscribed: subscribed.to_vec(),
             received: BTreeMap::new(),
             due: BTreeMap::new(),
+            newest: BTreeMap::new(),
             first_measurement_at: None,
             end_received_at: None,
             outages: Vec::new(),
@@ -80,6 +85,13 @@ impl TraceSink {
         let topic = data.topic();
         let suffix = topic.key_suffix(from);
         let next = data.header().1.saturating_add(1);
+        let sender = data.sender();
+        let of = self.newest.entry(from).or_insert((sender, BTreeMap::new()));
+        if of.0 != sender {
+            *of = (sender, BTreeMap::new());
+        }
+        let n = of.1.entry(suffix.clone()).or_insert(0);
+        *n = (*n).max(next);
         let seen = self.received.entry(suffix).or_insert(0);
         *seen = (*seen).max(next);
         match data {
@@ -146,6 +158,21 @@ impl TraceSink {
             }
             _ => true,
         }
+    }
+
+    /// What this sink received of `node`'s newest process: its numbering and, per key, as
+    /// many messages as one past the highest sequence number in (`None`: nothing of it).
+    pub fn published_by(&self, node: Node) -> Option<(u64, Vec<protocol::KeyCount>)> {
+        self.newest.get(&node).map(|(sender, keys)| {
+            let counts = keys
+                .iter()
+                .map(|(key, &messages)| protocol::KeyCount {
+                    key: key.clone(),
+                    messages,
+                })
+                .collect();
+            (*sender, counts)
+        })
     }
 
     /// All rows of steps 0 … steps − 1 are complete (steps past the buffers are not).
@@ -265,5 +292,44 @@ mod tests {
         sink.take(Node::Controller, Data::Command(env(1, Command::default())));
         // Guidance is not subscribed: not due to this sink.
         assert!(sink.has_all_due());
+    }
+
+    /// What the sink saw of a node's newest process: its numbering and one past the highest
+    /// sequence number per key; a new process (another numbering) starts the count again.
+    #[test]
+    fn published_by_counts_the_newest_process_of_a_node() {
+        let mut sink = TraceSink::new(10, &[Topic::Estimate]);
+        assert_eq!(sink.published_by(Node::Observer), None);
+        for seq in [0u64, 1, 3, 2] {
+            let e = Envelope {
+                seq,
+                ..env(seq, protocol::Estimate::default())
+            };
+            sink.take(Node::Observer, Data::Estimate(e));
+        }
+        let count = |sink: &TraceSink| {
+            sink.published_by(Node::Observer).map(|(n, c)| {
+                (
+                    n,
+                    c.into_iter()
+                        .map(|k| (k.key, k.messages))
+                        .collect::<Vec<_>>(),
+                )
+            })
+        };
+        assert_eq!(
+            count(&sink),
+            Some((1, vec![("observer/estimate".to_string(), 4)]))
+        );
+        let restarted = Envelope {
+            seq: 0,
+            sender: 2,
+            ..env(7, protocol::Estimate::default())
+        };
+        sink.take(Node::Observer, Data::Estimate(restarted));
+        assert_eq!(
+            count(&sink),
+            Some((2, vec![("observer/estimate".to_string(), 1)]))
+        );
     }
 }

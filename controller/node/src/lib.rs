@@ -247,6 +247,8 @@ pub fn run(
     let mut deadline = Instant::now() + opts.follow.start_timeout;
     let mut plant = PlantWatch::new(opts.follow.reconnect);
     let mut end_at: Option<Instant> = None;
+    // The numberings of observer processes the scenario killed ([`scenario::Outage`]).
+    let mut dead_observers = std::collections::BTreeSet::new();
     let end = loop {
         // Once the plant ended the run, only END_GRACE bounds the wait for the last inputs.
         let ending = inputs.end.is_some();
@@ -305,9 +307,23 @@ pub fn run(
                     };
                     match &data {
                         Data::Estimate(e) if killed(e.step) => {
+                            // An observer process the scenario killed is dead from here
+                            // on, whatever it still sends.
+                            if scenario::Outage::any(
+                                &opts.outages,
+                                protocol::Node::Observer,
+                                e.step,
+                            ) {
+                                dead_observers.insert(e.sender);
+                            }
                             inputs.lost(Topic::Estimate, e.step, opts.follow.steps);
                             continue;
                         }
+                        // A killed observer that lived on through the outage also computed
+                        // the estimate of the step its successor rejoins at (from the
+                        // measurement before it), and it arrives first: whether it was
+                        // sent depends on when the kill landed, so it is never used.
+                        Data::Estimate(e) if dead_observers.contains(&e.sender) => continue,
                         Data::Measurement(m) if killed(m.step) => {
                             inputs.lost(Topic::Estimate, m.step, opts.follow.steps);
                         }
