@@ -966,16 +966,20 @@ impl Bus {
     }
 
     /// Ask the recorder, if there is one, how many of the messages this process published so
-    /// far it has not received (with `repair`, they become due and the recorder fetches them
-    /// from this process's cache); `None`: no recorder, or no answer within `timeout`.
-    fn ask_recorder_about_self(&mut self, repair: bool, timeout: Duration) -> Option<u64> {
+    /// far it has not received (`want`: [`protocol::RecordedWant`]); `None`: no recorder, or
+    /// no answer within `timeout`.
+    fn ask_recorder_about_self(
+        &mut self,
+        want: protocol::RecordedWant,
+        timeout: Duration,
+    ) -> Option<u64> {
         if !self.is_alive(Node::Recorder) {
             return None;
         }
         let req = protocol::RecordedRequest {
             numbering: self.numbering,
             counts: self.tally().published,
-            repair,
+            want,
         };
         self.ask_recorded(&req, timeout)
             .ok()
@@ -988,7 +992,7 @@ impl Bus {
     /// repaired yet). Nothing becomes due. `None`: no recorder, or no answer within
     /// `timeout`. (The lockstep plant's flow control.)
     pub fn recorder_lag(&mut self, timeout: Duration) -> Option<u64> {
-        self.ask_recorder_about_self(false, timeout)
+        self.ask_recorder_about_self(protocol::RecordedWant::Count, timeout)
     }
 
     /// Before this process ends without its `Done` (a crash it noticed itself): wait until the
@@ -1002,7 +1006,7 @@ impl Bus {
             if !bus.is_alive(Node::Recorder) {
                 return Ok(Some(()));
             }
-            missing = bus.ask_recorder_about_self(true, Self::QUERY_TIMEOUT);
+            missing = bus.ask_recorder_about_self(protocol::RecordedWant::Due, Self::QUERY_TIMEOUT);
             Ok((missing == Some(0)).then_some(()))
         });
         missing

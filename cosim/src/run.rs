@@ -288,7 +288,7 @@ impl Run<'_> {
         let req = protocol::RecordedRequest {
             numbering,
             counts,
-            repair: true,
+            want: protocol::RecordedWant::AtLeast,
         };
         let what = format!(
             "planned {} of the {node} at step {}",
@@ -324,7 +324,7 @@ impl Run<'_> {
         let req = protocol::RecordedRequest {
             numbering: env.sender,
             counts,
-            repair: true,
+            want: protocol::RecordedWant::Due,
         };
         let what = format!("planned plant restart at step {}", env.step);
         self.recorder_holds(&req, since, env.step, &what)

@@ -278,19 +278,29 @@ pub struct CacheReply {
 
 /// The launcher's question to the recorder (`cosim/<run>/recorded`) before it replaces the
 /// plant at a planned restart: does the recording hold every message the sender of numbering
-/// `numbering` published, `counts` per key? With `repair`, the recorder takes the counts as
-/// due (so its repair asks the still-running process's cache for what it lacks); without,
-/// it only counts (the lockstep plant's flow control: how far the recorder lags). It answers
-/// with a [`RecordedReply`].
+/// `numbering` published, `counts` per key? What the recorder does with the counts is
+/// [`RecordedWant`]; it answers with a [`RecordedReply`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RecordedRequest {
     /// The sender's numbering (its envelopes' `sender`).
     pub numbering: u64,
     /// Messages published per key (suffixes after `cosim/<run>/`).
     pub counts: Vec<KeyCount>,
-    /// The counts are due: fetch what is missing from the sender's cache now (a planned
-    /// restart, a crash). `false`: the sender goes on; only say what has not arrived yet.
-    pub repair: bool,
+    pub want: RecordedWant,
+}
+
+/// What a [`RecordedRequest`]'s counts are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub enum RecordedWant {
+    /// Only count what has not arrived yet: the sender goes on (the lockstep plant's flow
+    /// control: how far the recorder lags).
+    Count,
+    /// The counts are due, the sender publishes no more (a plant at its planned restart, a
+    /// crashing process): fetch what is missing from its cache now.
+    Due,
+    /// The sender published at least this many and may go on until it dies (a planned
+    /// kill): fetch what is missing below them now; they are a floor, not what is due.
+    AtLeast,
 }
 
 /// The recorder's answer to a [`RecordedRequest`].

@@ -82,6 +82,9 @@ pub struct TopicStats {
     ahead: BTreeSet<u64>,
     #[serde(skip)]
     max_seen: Option<u64>,
+    /// At least this many were published ([`TopicStats::raise_floor`]).
+    #[serde(skip)]
+    floor: u64,
 }
 
 impl TopicStats {
@@ -194,6 +197,13 @@ impl TopicStats {
         self.recount();
     }
 
+    /// The sender published at least `messages` on this key and may publish more (it is
+    /// about to be killed): they are missing if they do not arrive, but not what was due.
+    pub fn raise_floor(&mut self, messages: u64) {
+        self.floor = self.floor.max(messages);
+        self.recount();
+    }
+
     /// The sender published at least `messages` on this key (it said so before its `Done`).
     pub fn raise_due(&mut self, messages: u64) {
         self.due = Some(self.due.map_or(messages, |d| d.max(messages)));
@@ -224,7 +234,7 @@ impl TopicStats {
     /// Messages due: the sender's tally, or as far as the sequence numbers seen reach.
     fn expected(&self) -> u64 {
         let seen_span = self.max_seen.map_or(0, |m| m.saturating_add(1));
-        self.due.unwrap_or(0).max(seen_span)
+        self.due.unwrap_or(0).max(seen_span).max(self.floor)
     }
 
     fn recount(&mut self) {
@@ -796,13 +806,24 @@ impl McapRecorder {
     /// What the recording holds of the first `counts` messages per key (suffixes after
     /// `prefix` = `cosim/<run>/`) of the sender of numbering `sender`: each count is taken as
     /// due (so the repair asks for what is missing), and the messages still missing are
-    /// returned.
-    pub fn expect(&mut self, prefix: &str, sender: u64, counts: &[protocol::KeyCount]) -> u64 {
+    /// returned. `floor_only`: the sender may publish more until it dies, so the counts are
+    /// a floor ([`TopicStats::raise_floor`]), not what is due.
+    pub fn expect(
+        &mut self,
+        prefix: &str,
+        sender: u64,
+        counts: &[protocol::KeyCount],
+        floor_only: bool,
+    ) -> u64 {
         let mut missing = 0;
         for kc in counts {
             let row = self.row(&format!("{prefix}{}", kc.key), sender);
             let st = self.stats.entry(row).or_default();
-            st.raise_due(kc.messages);
+            if floor_only {
+                st.raise_floor(kc.messages);
+            } else {
+                st.raise_due(kc.messages);
+            }
             missing += st.missing_below(kc.messages);
         }
         missing
@@ -998,6 +1019,11 @@ mod tests {
                 .count() as u64;
             assert_eq!(st.pending_below(m), pending, "pending below {m}");
         }
+        // A floor (a process about to be killed said it published 14): missing below it,
+        // but not due.
+        let before = st.missing;
+        st.raise_floor(14);
+        assert_eq!((st.due, st.missing), (Some(12), before + 2));
         let mut rec_rows = TopicStats::default();
         rec_rows.raise_due(3);
         assert_eq!((rec_rows.missing, rec_rows.gaps(2)), (3, vec![0, 1]));

@@ -1268,7 +1268,10 @@ mod tests {
             let (lag, asked) = (lag.clone(), asked.clone());
             rec.serve_recorded(move |req| {
                 let sum = req.counts.iter().map(|c| c.messages).sum();
-                asked.lock().unwrap().push((req.repair, sum));
+                asked
+                    .lock()
+                    .unwrap()
+                    .push((req.want != protocol::RecordedWant::Count, sum));
                 protocol::RecordedReply {
                     missing: lag.load(Ordering::SeqCst),
                 }

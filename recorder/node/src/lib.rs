@@ -21,7 +21,7 @@
 pub mod live;
 
 use bus::{Bus, BusError, Incoming, PlantWatch};
-use protocol::{CacheRequest, EventKind, Node, Topic};
+use protocol::{CacheRequest, EventKind, Node, RecordedWant, Topic};
 use recorder::{LiveSink, McapRecorder, RecordError, RunInfo, TopicStats};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
@@ -251,11 +251,14 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
         bus.serve_recorded(move |req| {
             let mut g = lock(&shared);
             let missing = match g.rec.as_mut() {
-                Some(rec) if req.repair => rec.expect(&prefix, req.numbering, &req.counts),
-                Some(rec) => rec.lacks(&prefix, req.numbering, &req.counts),
+                Some(rec) => match req.want {
+                    RecordedWant::Due => rec.expect(&prefix, req.numbering, &req.counts, false),
+                    RecordedWant::AtLeast => rec.expect(&prefix, req.numbering, &req.counts, true),
+                    RecordedWant::Count => rec.lacks(&prefix, req.numbering, &req.counts),
+                },
                 None => req.counts.iter().map(|c| c.messages).sum(),
             };
-            g.repair_now |= req.repair && missing > 0;
+            g.repair_now |= req.want != RecordedWant::Count && missing > 0;
             protocol::RecordedReply { missing }
         })?;
     }
@@ -553,7 +556,7 @@ mod tests {
         assert_eq!((st.received, st.due, st.missing), (1, Some(1), 0));
     }
 
-    /// The lockstep plant's flow-control question (`repair: false`) is only counted: the
+    /// The lockstep plant's flow-control question (`RecordedWant::Count`) is only counted: the
     /// answer is what has not arrived of the counts asked about, and nothing becomes due (the
     /// recording says 0 missing of the 100 published, not 50 of 150).
     #[test]
@@ -582,7 +585,7 @@ mod tests {
                     key: "plant/measurement".into(),
                     messages,
                 }],
-                repair: false,
+                want: RecordedWant::Count,
             };
             plant
                 .ask_recorded(&req, Duration::from_secs(1))
