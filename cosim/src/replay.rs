@@ -53,8 +53,8 @@ pub struct Replay {
     pub first_divergent_step: Option<u64>,
     /// Per output field, in a fixed order.
     pub fields: Vec<FieldDiff>,
-    /// What the node was fed ([`Feed`]).
-    pub feed: String,
+    /// What the node was fed.
+    pub feed: Feed,
     /// Inputs the fault plan changed on the way to the node.
     pub reconstructed: Reconstructed,
     /// Compared up to (not including) this step: from there the inputs cannot be derived.
@@ -144,7 +144,7 @@ impl Tally {
             node: node.to_string(),
             steps,
             first_divergent_step: self.first,
-            feed: String::new(),
+            feed: Feed::Received,
             reconstructed: Reconstructed::default(),
             exact_until: None,
             inexact_because: None,
@@ -163,7 +163,8 @@ impl Tally {
 }
 
 /// What the replayed node is fed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Feed {
     /// What it received: the logged messages through the recorded scenario's fault plan
     /// (the node's own loop over the in-memory transport, with the fault layer on its links).
@@ -193,9 +194,6 @@ impl Reconstructed {
         }
     }
 }
-
-/// The controller's outputs of one step.
-type ControllerOut = (Guidance, Command);
 
 /// What a replay compares: the replayed node's outputs per step.
 #[derive(Default)]
@@ -302,19 +300,34 @@ fn through_faults(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Result<O
         .map(|f| (f.first_step, f.end_step))
         .collect();
     restarts.sort_unstable();
+    let inputs = Logged {
+        measurements: by_step_env(&log.measurements),
+        estimates: by_step_env(&log.estimates),
+        commands_due: log.commands.iter().map(|e| e.step).collect(),
+        end: log.end.clone(),
+    };
     let mut out = Outputs::default();
     let mut from = 0;
     for (kill, rejoin) in restarts {
-        incarnation(log, s, node, from, Some(kill), &mut out)?;
+        incarnation(&inputs, s, node, from, Some(kill), &mut out)?;
         from = rejoin;
     }
-    incarnation(log, s, node, from, None, &mut out)?;
+    incarnation(&inputs, s, node, from, None, &mut out)?;
     Ok(out)
+}
+
+/// What a replay feeds and expects, from the log, per step.
+struct Logged<'a> {
+    measurements: BTreeMap<u64, &'a Envelope<Measurement>>,
+    estimates: BTreeMap<u64, &'a Envelope<Estimate>>,
+    /// The steps with a logged command (the controller answered them).
+    commands_due: BTreeSet<u64>,
+    end: Option<protocol::EndOfRun>,
 }
 
 /// One process of the replayed node, fed steps `from` … (`to` − 1, or the last logged one).
 fn incarnation(
-    log: &RecordedRun,
+    log: &Logged,
     s: &Scenario,
     node: ReplayNode,
     from: u64,
@@ -392,10 +405,7 @@ fn incarnation(
     let mut observer = (node == ReplayNode::Controller)
         .then(|| peer(&net))
         .transpose()?;
-    let measurements = by_step_env(&log.measurements);
-    let estimates = by_step_env(&log.estimates);
-    let commands_due: BTreeSet<u64> = log.commands.iter().map(|e| e.step).collect();
-    let estimates_due: BTreeSet<u64> = estimates.keys().copied().collect();
+    let (measurements, estimates) = (&log.measurements, &log.estimates);
     let take_until = |out: &mut Outputs, done: &dyn Fn(&Outputs) -> bool| {
         let until = Instant::now() + OUTPUT_WAIT;
         while !done(out) {
@@ -428,10 +438,10 @@ fn incarnation(
         }
         // Lockstep: the step's output is in before the next step's inputs go out.
         let answered = match node {
-            ReplayNode::Controller if commands_due.contains(&k) => {
+            ReplayNode::Controller if log.commands_due.contains(&k) => {
                 take_until(out, &|o: &Outputs| o.commands.contains_key(&k))
             }
-            ReplayNode::Observer if estimates_due.contains(&(k + 1)) => {
+            ReplayNode::Observer if estimates.contains_key(&(k + 1)) => {
                 take_until(out, &|o: &Outputs| o.estimates.contains_key(&(k + 1)))
             }
             _ => true,
@@ -495,7 +505,7 @@ fn from_sent(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Result<Output
                 if !logged.contains(&k) {
                     continue;
                 }
-                let (g, cmd): ControllerOut = c.step(m, e);
+                let (g, cmd) = c.step(m, e);
                 out.guidance.insert(k, g);
                 out.commands.insert(k, cmd);
             }
@@ -513,6 +523,68 @@ fn from_sent(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Result<Output
     Ok(out)
 }
 
+/// The controller's compared fields, in the order of [`controller_fields`].
+const CONTROLLER_FIELDS: [&str; 10] = [
+    "command.thrust",
+    "command.rudder",
+    "command.tau_u",
+    "command.tau_r",
+    "guidance.s",
+    "guidance.s_dot",
+    "guidance.y_bf",
+    "guidance.psi_d",
+    "guidance.psi_d_dot",
+    "guidance.psi_d_ddot",
+];
+
+fn controller_fields(g: &Guidance, c: &Command) -> Vec<f64> {
+    vec![
+        c.thrust,
+        c.rudder,
+        c.tau_u,
+        c.tau_r,
+        g.s,
+        g.s_dot,
+        g.y_bf,
+        g.psi_d,
+        g.psi_d_dot,
+        g.psi_d_ddot,
+    ]
+}
+
+/// The observer's compared fields, in the order of [`observer_fields`].
+const OBSERVER_FIELDS: [&str; 6] = [
+    "estimate.x_hat",
+    "estimate.y_hat",
+    "estimate.vx_hat",
+    "estimate.vy_hat",
+    "estimate.vx_hat_dot",
+    "estimate.vy_hat_dot",
+];
+
+fn observer_fields(e: &Estimate) -> Vec<f64> {
+    vec![
+        e.x_hat,
+        e.y_hat,
+        e.vx_hat,
+        e.vy_hat,
+        e.vx_hat_dot,
+        e.vy_hat_dot,
+    ]
+}
+
+/// The controller's outputs per step as compared fields (steps with both a command and its
+/// guidance).
+fn controller_steps(
+    commands: &BTreeMap<u64, Command>,
+    guidance: &BTreeMap<u64, Guidance>,
+) -> BTreeMap<u64, Vec<f64>> {
+    commands
+        .iter()
+        .filter_map(|(k, c)| guidance.get(k).map(|g| (*k, controller_fields(g, c))))
+        .collect()
+}
+
 /// Replay `node` of the run in `log` against scenario `s` (the log's, possibly with changed
 /// gains), fed as `feed` says.
 pub fn replay(
@@ -525,129 +597,49 @@ pub fn replay(
     if log.measurements.is_empty() {
         bail!("the log has no measurements to replay");
     }
-    let exact = match feed {
-        Feed::Received => exact_until(log, s, node),
-        Feed::Sent => None,
+    let (exact, out) = match feed {
+        Feed::Received => (exact_until(log, s, node), through_faults(log, s, node)?),
+        Feed::Sent => (None, from_sent(log, s, node)?),
     };
-    let out = match feed {
-        Feed::Received => through_faults(log, s, node)?,
-        Feed::Sent => from_sent(log, s, node)?,
+    // Per step, the logged outputs and the replayed ones, as compared fields.
+    let (name, names, logged, got) = match node {
+        ReplayNode::Controller => (
+            "controller",
+            CONTROLLER_FIELDS.to_vec(),
+            controller_steps(&by_step(&log.commands), &by_step(&log.guidance)),
+            controller_steps(&out.commands, &out.guidance),
+        ),
+        ReplayNode::Observer => {
+            let fields = |m: &BTreeMap<u64, Estimate>| -> BTreeMap<u64, Vec<f64>> {
+                m.iter().map(|(k, e)| (*k, observer_fields(e))).collect()
+            };
+            (
+                "observer",
+                OBSERVER_FIELDS.to_vec(),
+                fields(&by_step(&log.estimates)),
+                fields(&out.estimates),
+            )
+        }
     };
     // Past its exact end; and over the node's own outages (what a killed process still sent
     // before it died is not its output: nobody takes it, and it depends on when it died).
     let outages = s.faults.outages();
-    let in_scope = |k: u64| exact.as_ref().is_none_or(|(until, _)| k < *until);
-    let own = |k: u64| !scenario::Outage::any(&outages, node.node(), k);
-    let mut r = match node {
-        ReplayNode::Controller => {
-            let guidance = by_step(&log.guidance);
-            let mut t = Tally::new(
-                vec![
-                    "command.thrust",
-                    "command.rudder",
-                    "command.tau_u",
-                    "command.tau_r",
-                    "guidance.s",
-                    "guidance.s_dot",
-                    "guidance.y_bf",
-                    "guidance.psi_d",
-                    "guidance.psi_d_dot",
-                    "guidance.psi_d_ddot",
-                ],
-                tolerance,
-            );
-            let mut steps = 0;
-            for (k, want_c) in by_step(&log.commands) {
-                let Some(want_g) = guidance.get(&k) else {
-                    continue;
-                };
-                if !in_scope(k) {
-                    break;
-                }
-                if !own(k) {
-                    continue;
-                }
-                let nan = f64::NAN;
-                let (g, c) = match (out.guidance.get(&k), out.commands.get(&k)) {
-                    (Some(g), Some(c)) => (
-                        [g.s, g.s_dot, g.y_bf, g.psi_d, g.psi_d_dot, g.psi_d_ddot],
-                        [c.thrust, c.rudder, c.tau_u, c.tau_r],
-                    ),
-                    // Not published by the replayed node: a divergence at this step.
-                    _ => ([nan; 6], [nan; 4]),
-                };
-                t.add(
-                    k,
-                    &[c[0], c[1], c[2], c[3], g[0], g[1], g[2], g[3], g[4], g[5]],
-                    &[
-                        want_c.thrust,
-                        want_c.rudder,
-                        want_c.tau_u,
-                        want_c.tau_r,
-                        want_g.s,
-                        want_g.s_dot,
-                        want_g.y_bf,
-                        want_g.psi_d,
-                        want_g.psi_d_dot,
-                        want_g.psi_d_ddot,
-                    ],
-                );
-                steps += 1;
-            }
-            t.finish("controller", steps)
+    let mut t = Tally::new(names, tolerance);
+    let mut steps = 0;
+    for (&k, want) in &logged {
+        if exact.as_ref().is_some_and(|(until, _)| k >= *until) {
+            break;
         }
-        ReplayNode::Observer => {
-            let mut t = Tally::new(
-                vec![
-                    "estimate.x_hat",
-                    "estimate.y_hat",
-                    "estimate.vx_hat",
-                    "estimate.vy_hat",
-                    "estimate.vx_hat_dot",
-                    "estimate.vy_hat_dot",
-                ],
-                tolerance,
-            );
-            let mut steps = 0;
-            for (k, want) in by_step(&log.estimates) {
-                if !in_scope(k) {
-                    break;
-                }
-                if !own(k) {
-                    continue;
-                }
-                let got = out.estimates.get(&k).map_or([f64::NAN; 6], |g| {
-                    [
-                        g.x_hat,
-                        g.y_hat,
-                        g.vx_hat,
-                        g.vy_hat,
-                        g.vx_hat_dot,
-                        g.vy_hat_dot,
-                    ]
-                });
-                t.add(
-                    k,
-                    &got,
-                    &[
-                        want.x_hat,
-                        want.y_hat,
-                        want.vx_hat,
-                        want.vy_hat,
-                        want.vx_hat_dot,
-                        want.vy_hat_dot,
-                    ],
-                );
-                steps += 1;
-            }
-            t.finish("observer", steps)
+        if scenario::Outage::any(&outages, node.node(), k) {
+            continue;
         }
-    };
-    r.feed = match feed {
-        Feed::Received => "received (through the recorded fault plan)",
-        Feed::Sent => "sent (--no-faults)",
+        // Not published by the replayed node: a divergence at this step.
+        let missing = vec![f64::NAN; want.len()];
+        t.add(k, got.get(&k).unwrap_or(&missing), want);
+        steps += 1;
     }
-    .to_string();
+    let mut r = t.finish(name, steps);
+    r.feed = feed;
     r.reconstructed = out.reconstructed;
     if let Some((k, why)) = exact {
         r.exact_until = Some(k);
@@ -676,10 +668,9 @@ pub fn table(r: &Replay) -> String {
     let c = &r.reconstructed;
     out.push_str(&format!(
         "fed what it {}; inputs the fault plan changed: {} lost, {} delayed, {} changed\n",
-        if r.feed.starts_with("sent") {
-            "was sent"
-        } else {
-            "received"
+        match r.feed {
+            Feed::Sent => "was sent",
+            Feed::Received => "received",
         },
         c.lost,
         c.delayed,

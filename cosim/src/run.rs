@@ -155,13 +155,27 @@ struct Run<'a> {
     /// up to its checkpoint, at most this long (then the restart goes on and the recording's
     /// counts say what it lacks).
     handover_wait: Duration,
-    /// Since when the next process fault waits to be issued: for the recorder
-    /// ([`Run::recorder_has_the_plant`]) or for the trace sink
-    /// ([`Run::outputs_before_outage_in`]). One fault is issued at a time.
-    fault_waits_since: Option<Instant>,
-    /// What the sink held of the node a planned kill waits for ([`Run::outputs_before_outage_in`]),
-    /// taken when its outputs before the outage were in.
+    /// The next process fault waits to be issued (one is issued at a time): for the recorder
+    /// ([`Run::recorder_has_the_plant`]) or for the trace sink and the recorder
+    /// ([`Run::outputs_before_outage_in`]).
+    fault_wait: Option<FaultWait>,
+}
+
+/// A process fault waiting to be issued ([`Run::fault_wait`]).
+struct FaultWait {
+    since: Instant,
+    /// What the sink held of the node a planned kill waits for, taken when its outputs
+    /// before the outage were in: (its numbering, messages per key).
     kill_counts: Option<(u64, Vec<protocol::KeyCount>)>,
+}
+
+impl FaultWait {
+    fn now() -> FaultWait {
+        FaultWait {
+            since: Instant::now(),
+            kill_counts: None,
+        }
+    }
 }
 
 impl Run<'_> {
@@ -267,22 +281,23 @@ impl Run<'_> {
         let (Some(node), Some(k)) = (f.node, f.first_step.checked_sub(1)) else {
             return true;
         };
-        let since = *self.fault_waits_since.get_or_insert_with(Instant::now);
+        let wait = self.fault_wait.get_or_insert_with(FaultWait::now);
+        let since = wait.since;
         if !self.sink.has_outputs(node, k) && since.elapsed() < KILL_WAIT {
             return false;
         }
         if matches!(f.kind, scenario::FaultKind::Pause { .. }) {
             // A paused process keeps its cache: the repair gets the rest after it continues.
-            self.fault_waits_since = None;
+            self.fault_wait = None;
             return true;
         }
         // What the sink holds of it now: the process goes on publishing until it is killed,
         // and what it publishes from step K on is nobody's input.
-        if self.kill_counts.is_none() {
-            self.kill_counts = self.sink.published_by(node);
+        if wait.kill_counts.is_none() {
+            wait.kill_counts = self.sink.published_by(node);
         }
-        let Some((numbering, counts)) = self.kill_counts.clone() else {
-            self.fault_waits_since = None;
+        let Some((numbering, counts)) = wait.kill_counts.clone() else {
+            self.fault_wait = None;
             return true;
         };
         let req = protocol::RecordedRequest {
@@ -307,7 +322,7 @@ impl Run<'_> {
         let Some(env) = self.bus.newest_checkpoint_envelope() else {
             return !self.bus.is_alive(Node::Recorder);
         };
-        let since = *self.fault_waits_since.get_or_insert_with(Instant::now);
+        let since = self.fault_wait.get_or_insert_with(FaultWait::now).since;
         // The checkpoint's tally leaves the checkpoint itself out.
         let own = Topic::Checkpoint.key_suffix(Node::Plant);
         let mut counts: Vec<protocol::KeyCount> = env
@@ -342,8 +357,7 @@ impl Run<'_> {
         what: &str,
     ) -> bool {
         if !self.bus.is_alive(Node::Recorder) {
-            self.fault_waits_since = None;
-            self.kill_counts = None;
+            self.fault_wait = None;
             return true;
         }
         let missing = match self.bus.ask_recorded(req, HANDOVER_ASK) {
@@ -353,8 +367,7 @@ impl Run<'_> {
         if missing != Some(0) && since.elapsed() < self.handover_wait {
             return false;
         }
-        self.fault_waits_since = None;
-        self.kill_counts = None;
+        self.fault_wait = None;
         if missing != Some(0) {
             let lacks = missing.map_or("did not answer".to_string(), |n| {
                 format!("still lacks {n} of its messages")
@@ -596,8 +609,7 @@ pub fn collect(
         restarts: BTreeMap::new(),
         late_failure: None,
         handover_wait: Duration::from_secs_f64(scenario.peer_timeout / 2.0).min(HANDOVER_WAIT),
-        fault_waits_since: None,
-        kill_counts: None,
+        fault_wait: None,
     };
     run.sink.outages = scenario.faults.outages();
     let mut phase = Phase::Running;

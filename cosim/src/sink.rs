@@ -86,12 +86,19 @@ impl TraceSink {
         let suffix = topic.key_suffix(from);
         let next = data.header().1.saturating_add(1);
         let sender = data.sender();
-        let of = self.newest.entry(from).or_insert((sender, BTreeMap::new()));
+        let of = self
+            .newest
+            .entry(from)
+            .or_insert_with(|| (sender, BTreeMap::new()));
         if of.0 != sender {
             *of = (sender, BTreeMap::new());
         }
-        let n = of.1.entry(suffix.clone()).or_insert(0);
-        *n = (*n).max(next);
+        match of.1.get_mut(&suffix) {
+            Some(n) => *n = (*n).max(next),
+            None => {
+                of.1.insert(suffix.clone(), next);
+            }
+        }
         let seen = self.received.entry(suffix).or_insert(0);
         *seen = (*seen).max(next);
         match data {

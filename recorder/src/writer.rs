@@ -4,7 +4,7 @@
 
 use crate::mirror::{self, mirror_topic, topic_of_suffix};
 use crate::scene;
-use protocol::{Data, Envelope, Event, EventKind, Topic, WIRE_VERSION};
+use protocol::{Data, Envelope, Event, EventKind, RecordedWant, Topic, WIRE_VERSION};
 use scenario::Scenario;
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
@@ -803,23 +803,28 @@ impl McapRecorder {
         }
     }
 
-    /// What the recording holds of the first `counts` messages per key (suffixes after
-    /// `prefix` = `cosim/<run>/`) of the sender of numbering `sender`: each count is taken as
-    /// due (so the repair asks for what is missing), and the messages still missing are
-    /// returned. `floor_only`: the sender may publish more until it dies, so the counts are
-    /// a floor ([`TopicStats::raise_floor`]), not what is due.
-    pub fn expect(
-        &mut self,
-        prefix: &str,
-        sender: u64,
-        counts: &[protocol::KeyCount],
-        floor_only: bool,
-    ) -> u64 {
+    /// A [`protocol::RecordedRequest`]: of the first `counts` messages per key (suffixes
+    /// after `prefix` = `cosim/<run>/`) of the sender of numbering `numbering`, how many the
+    /// recording lacks. With [`RecordedWant::Due`] the counts become due, with
+    /// [`RecordedWant::AtLeast`] a floor ([`TopicStats::raise_floor`]: the sender may publish
+    /// more until it dies); either way the next repair asks for what is missing. With
+    /// [`RecordedWant::Count`] nothing changes: the sender is still publishing, and only what
+    /// has not arrived and may still is counted (what the repair gave up on is not coming).
+    pub fn answer(&mut self, prefix: &str, req: &protocol::RecordedRequest) -> u64 {
         let mut missing = 0;
-        for kc in counts {
-            let row = self.row(&format!("{prefix}{}", kc.key), sender);
+        for kc in &req.counts {
+            let key = format!("{prefix}{}", kc.key);
+            if req.want == RecordedWant::Count {
+                missing += self
+                    .rows
+                    .get(&(key, req.numbering))
+                    .and_then(|row| self.stats.get(row))
+                    .map_or(kc.messages, |st| st.pending_below(kc.messages));
+                continue;
+            }
+            let row = self.row(&key, req.numbering);
             let st = self.stats.entry(row).or_default();
-            if floor_only {
+            if req.want == RecordedWant::AtLeast {
                 st.raise_floor(kc.messages);
             } else {
                 st.raise_due(kc.messages);
@@ -827,22 +832,6 @@ impl McapRecorder {
             missing += st.missing_below(kc.messages);
         }
         missing
-    }
-
-    /// Of the first `counts` messages per key of the sender of numbering `sender`, how many
-    /// have not arrived yet and may still (as [`McapRecorder::expect`], but nothing becomes
-    /// due: the sender is still publishing, and what is in flight is not lost; what the
-    /// repair gave up on is not counted, it is not coming).
-    pub fn lacks(&self, prefix: &str, sender: u64, counts: &[protocol::KeyCount]) -> u64 {
-        counts
-            .iter()
-            .map(|kc| {
-                self.rows
-                    .get(&(format!("{prefix}{}", kc.key), sender))
-                    .and_then(|row| self.stats.get(row))
-                    .map_or(kc.messages, |st| st.pending_below(kc.messages))
-            })
-            .sum()
     }
 
     /// The stats row of `key` for `sender` ([`McapRecorder::rows`]).

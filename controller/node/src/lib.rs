@@ -301,19 +301,14 @@ pub fn run(
                     }
                     // From the step the scenario kills the observer on, its estimates are
                     // lost whether or not it is dead yet (what it still sends is not used).
-                    let killed = |k: u64| {
-                        scenario::Outage::any(&opts.outages, protocol::Node::Observer, k)
-                            || rejoin_at == Some(k)
-                    };
+                    let observer_out =
+                        |k: u64| scenario::Outage::any(&opts.outages, protocol::Node::Observer, k);
+                    let killed = |k: u64| observer_out(k) || rejoin_at == Some(k);
                     match &data {
                         Data::Estimate(e) if killed(e.step) => {
                             // An observer process the scenario killed is dead from here
                             // on, whatever it still sends.
-                            if scenario::Outage::any(
-                                &opts.outages,
-                                protocol::Node::Observer,
-                                e.step,
-                            ) {
+                            if observer_out(e.step) {
                                 dead_observers.insert(e.sender);
                             }
                             inputs.lost(Topic::Estimate, e.step, opts.follow.steps);

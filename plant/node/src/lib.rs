@@ -23,8 +23,12 @@ pub const RECORDER_CHECK_EVERY: u64 = 250;
 /// with the plant).
 pub const RECORDER_LAG_LIMIT: u64 = 2000;
 /// The longest the plant waits for the recorder at one check; then it goes on (an event
-/// says so) and asks again ten checks later.
+/// says so) and asks again [`RECORDER_BACKOFF_CHECKS`] checks later.
 pub const RECORDER_WAIT: Duration = Duration::from_secs(5);
+/// After a wait that hit [`RECORDER_WAIT`], or while the recorder has never answered, the
+/// plant asks again this many checks later (a recorder that cannot keep up at all must not
+/// stall the run).
+const RECORDER_BACKOFF_CHECKS: u64 = 10;
 /// How long one flow-control question waits for its answer (none: asked again, within
 /// [`RECORDER_WAIT`]).
 pub const RECORDER_ASK: Duration = Duration::from_millis(200);
@@ -592,14 +596,14 @@ impl Stepper<'_> {
         // No answer is no all-clear: the question queues behind the data towards a lagging
         // recorder, and is dropped with it when that queue is full. But a recorder that never
         // answered (access rules without `cosim/*/recorded`, an older recorder) is not waited
-        // for: asked again ten checks later.
+        // for.
         let lag = self.bus.recorder_lag(RECORDER_ASK);
         self.recorder_answered |= lag.is_some();
         if lag.is_some_and(|l| l <= RECORDER_LAG_LIMIT) {
             return Ok(());
         }
         if !self.recorder_answered {
-            self.recorder_check_at = k + 10 * RECORDER_CHECK_EVERY;
+            self.recorder_check_at = k + RECORDER_BACKOFF_CHECKS * RECORDER_CHECK_EVERY;
             return Ok(());
         }
         let since = Instant::now();
@@ -634,9 +638,7 @@ impl Stepper<'_> {
                         RECORDER_WAIT.as_secs_f64()
                     ),
                 )?;
-                // Not again at the next check: a recorder that cannot keep up at all would
-                // stall the run.
-                self.recorder_check_at = k + 10 * RECORDER_CHECK_EVERY;
+                self.recorder_check_at = k + RECORDER_BACKOFF_CHECKS * RECORDER_CHECK_EVERY;
                 return Ok(());
             }
             std::thread::sleep(Duration::from_millis(5));
@@ -1062,8 +1064,8 @@ mod tests {
         })
     }
 
-    /// Every event published on the run, decoded.
-    fn spy_events(net: &MemoryNetwork, run: &RunId) -> (Box<dyn Transport>, mpsc::Receiver<Frame>) {
+    /// Every frame published on `pattern` (keep the transport while listening).
+    fn spy(net: &MemoryNetwork, pattern: &str) -> (Box<dyn Transport>, mpsc::Receiver<Frame>) {
         let (tx, rx) = mpsc::channel();
         let mut t = net.transport();
         let deliver: Deliver = Arc::new(move |a| {
@@ -1071,8 +1073,13 @@ mod tests {
                 let _ = tx.send(f);
             }
         });
-        t.subscribe(&Topic::Event.pattern(run), deliver).unwrap();
+        t.subscribe(pattern, deliver).unwrap();
         (Box::new(t), rx)
+    }
+
+    /// Every event published on the run.
+    fn spy_events(net: &MemoryNetwork, run: &RunId) -> (Box<dyn Transport>, mpsc::Receiver<Frame>) {
+        spy(net, &Topic::Event.pattern(run))
     }
 
     #[test]
@@ -1212,17 +1219,7 @@ mod tests {
     fn a_completed_run_ends_with_its_tally() {
         let net = MemoryNetwork::new();
         let run = RunId::new("tally").unwrap();
-        let (tx, rx) = mpsc::channel();
-        let mut spy = net.transport();
-        spy.subscribe(
-            &Topic::Done.pattern(&run),
-            Arc::new(move |a| {
-                if let Arrival::Frame(f) = a {
-                    let _ = tx.send(f);
-                }
-            }),
-        )
-        .unwrap();
+        let (_spy, rx) = spy(&net, &Topic::Done.pattern(&run));
         let ctrl = fake_controller(&net, &run, 9, false);
         let mut bus = Bus::new(Box::new(net.transport()), run.clone(), Node::Plant);
         subscribe(&mut bus).unwrap();
@@ -1256,22 +1253,20 @@ mod tests {
     /// a step), without making anything due.
     #[test]
     fn a_lagging_recorder_holds_the_lockstep_plant_back() {
+        use protocol::RecordedWant;
         use std::sync::atomic::{AtomicU64, Ordering};
         use std::sync::Mutex;
         let net = MemoryNetwork::new();
         let run = RunId::new("flow").unwrap();
         let lag = Arc::new(AtomicU64::new(RECORDER_LAG_LIMIT + 1));
-        let asked = Arc::new(Mutex::new(Vec::<(bool, u64)>::new()));
+        let asked = Arc::new(Mutex::new(Vec::<(RecordedWant, u64)>::new()));
         let mut rec = Bus::new(Box::new(net.transport()), run.clone(), Node::Recorder);
         rec.watch_liveliness().unwrap();
         {
             let (lag, asked) = (lag.clone(), asked.clone());
             rec.serve_recorded(move |req| {
                 let sum = req.counts.iter().map(|c| c.messages).sum();
-                asked
-                    .lock()
-                    .unwrap()
-                    .push((req.want != protocol::RecordedWant::Count, sum));
+                asked.lock().unwrap().push((req.want, sum));
                 protocol::RecordedReply {
                     missing: lag.load(Ordering::SeqCst),
                 }
@@ -1279,17 +1274,12 @@ mod tests {
             .unwrap();
         }
         rec.declare_alive().unwrap();
-        let (tx, seen) = mpsc::channel();
-        let mut spy = net.transport();
-        spy.subscribe(
-            &Topic::Measurement.pattern(&run),
-            Arc::new(move |a| {
-                if let Arrival::Frame(f) = a {
-                    let _ = tx.send(f.header().map(|h| h.step).unwrap_or(0));
-                }
-            }),
-        )
-        .unwrap();
+        let (_spy, measurements) = spy(&net, &Topic::Measurement.pattern(&run));
+        // The step of the next measurement published, if one comes within `wait`.
+        let seen = |wait: Duration| -> Option<u64> {
+            let f = measurements.recv_timeout(wait).ok()?;
+            Some(f.header().map(|h| h.step).unwrap_or(0))
+        };
         let last = 2 * RECORDER_CHECK_EVERY + 10;
         let ctrl = fake_controller(&net, &run, last, true);
         let mut bus = Bus::new(Box::new(net.transport()), run.clone(), Node::Plant);
@@ -1299,30 +1289,33 @@ mod tests {
         // Held before measurement 250: 0 … 249 are out, and nothing more for a while.
         let mut newest = 0;
         while newest + 1 < RECORDER_CHECK_EVERY {
-            newest = seen.recv_timeout(Duration::from_secs(5)).unwrap();
+            newest = seen(Duration::from_secs(5)).unwrap();
         }
         assert!(
-            seen.recv_timeout(Duration::from_millis(300)).is_err(),
+            seen(Duration::from_millis(300)).is_none(),
             "the plant went on past step {newest} while the recorder lagged"
         );
         {
             let asked = asked.lock().unwrap();
             // Measurement and truth of steps 0 … 249, not due: only counted.
-            assert_eq!(asked.first(), Some(&(false, 2 * RECORDER_CHECK_EVERY)));
-            assert!(asked.iter().all(|&(repair, _)| !repair), "{asked:?}");
+            assert_eq!(
+                asked.first(),
+                Some(&(RecordedWant::Count, 2 * RECORDER_CHECK_EVERY))
+            );
+            assert!(
+                asked.iter().all(|&(want, _)| want == RecordedWant::Count),
+                "{asked:?}"
+            );
         }
         // Half the limit is not enough; at most half of it lets the plant go on.
         lag.store(RECORDER_LAG_LIMIT / 2 + 1, Ordering::SeqCst);
-        assert!(seen.recv_timeout(Duration::from_millis(200)).is_err());
+        assert!(seen(Duration::from_millis(200)).is_none());
         lag.store(RECORDER_LAG_LIMIT / 2, Ordering::SeqCst);
-        assert_eq!(
-            seen.recv_timeout(Duration::from_secs(2)),
-            Ok(RECORDER_CHECK_EVERY)
-        );
+        assert_eq!(seen(Duration::from_secs(2)), Some(RECORDER_CHECK_EVERY));
         // Below the limit at the next check (step 500): no wait there.
         lag.store(RECORDER_LAG_LIMIT, Ordering::SeqCst);
         while newest < last {
-            newest = seen.recv_timeout(Duration::from_secs(2)).unwrap();
+            newest = seen(Duration::from_secs(2)).unwrap();
         }
         rec.close();
         let end = plant.join().unwrap().unwrap();
@@ -1337,7 +1330,7 @@ mod tests {
         let asked = asked.lock().unwrap();
         assert_eq!(
             asked.last(),
-            Some(&(false, 4 * RECORDER_CHECK_EVERY)),
+            Some(&(RecordedWant::Count, 4 * RECORDER_CHECK_EVERY)),
             "the check at step 500: {asked:?}"
         );
     }

@@ -243,19 +243,15 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
     }
     {
         // What the recording holds of a sender. Asked before a planned plant restart or by a
-        // crashing process (`repair`): the counts become due, so the next repair asks the
-        // still-running process for the rest. Asked by the lockstep plant as it goes (flow
-        // control): only counted.
+        // crashing process (`Due`), or before a planned kill (`AtLeast`): the next repair asks
+        // the still-running process for the rest. Asked by the lockstep plant as it goes (flow
+        // control, `Count`): only counted.
         let shared = shared.clone();
         let prefix = run_id.prefix();
         bus.serve_recorded(move |req| {
             let mut g = lock(&shared);
             let missing = match g.rec.as_mut() {
-                Some(rec) => match req.want {
-                    RecordedWant::Due => rec.expect(&prefix, req.numbering, &req.counts, false),
-                    RecordedWant::AtLeast => rec.expect(&prefix, req.numbering, &req.counts, true),
-                    RecordedWant::Count => rec.lacks(&prefix, req.numbering, &req.counts),
-                },
+                Some(rec) => rec.answer(&prefix, req),
                 None => req.counts.iter().map(|c| c.messages).sum(),
             };
             g.repair_now |= req.want != RecordedWant::Count && missing > 0;
@@ -419,6 +415,27 @@ mod tests {
         scenario::Scenario::from_file(std::path::Path::new(path)).unwrap()
     }
 
+    /// The recorder of run `name` on its thread, recording the paper line into a temporary
+    /// file: (run id, file, scenario, the thread).
+    fn start(
+        net: &MemoryNetwork,
+        name: &str,
+    ) -> (
+        RunId,
+        std::path::PathBuf,
+        scenario::Scenario,
+        std::thread::JoinHandle<Result<Recorded, RecorderError>>,
+    ) {
+        let run_id = RunId::new(name).unwrap();
+        let out = std::env::temp_dir().join(format!("{name}-{}.mcap", std::process::id()));
+        let s = scenario();
+        let mut bus = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Recorder);
+        subscribe(&mut bus).unwrap();
+        let opts = options(&run_id, &s, &out);
+        let node = std::thread::spawn(move || run(bus, opts, Arc::new(AtomicBool::new(false))));
+        (run_id, out, s, node)
+    }
+
     fn options(run_id: &RunId, s: &scenario::Scenario, out: &std::path::Path) -> Options {
         Options {
             out: out.to_path_buf(),
@@ -443,13 +460,7 @@ mod tests {
     #[test]
     fn messages_lost_on_the_wire_are_recovered_from_the_publishers_cache() {
         let net = MemoryNetwork::new();
-        let run_id = RunId::new("rec-repair").unwrap();
-        let out = std::env::temp_dir().join(format!("rec-repair-{}.mcap", std::process::id()));
-        let s = scenario();
-        let mut bus = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Recorder);
-        subscribe(&mut bus).unwrap();
-        let opts = options(&run_id, &s, &out);
-        let node = std::thread::spawn(move || run(bus, opts, Arc::new(AtomicBool::new(false))));
+        let (run_id, out, s, node) = start(&net, "rec-repair");
         // The plant's measurements 10..20 and 50, and its last one (99), never arrive.
         let lost = |seq: u64| (10..20).contains(&seq) || seq == 50 || seq == 99;
         let wire = Intercept {
@@ -513,13 +524,7 @@ mod tests {
     #[test]
     fn messages_after_the_end_of_run_are_recorded_until_every_done() {
         let net = MemoryNetwork::new();
-        let run_id = RunId::new("rec-late").unwrap();
-        let out = std::env::temp_dir().join(format!("rec-late-{}.mcap", std::process::id()));
-        let s = scenario();
-        let mut bus = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Recorder);
-        subscribe(&mut bus).unwrap();
-        let opts = options(&run_id, &s, &out);
-        let node = std::thread::spawn(move || run(bus, opts, Arc::new(AtomicBool::new(false))));
+        let (run_id, out, _, node) = start(&net, "rec-late");
         let mut plant = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Plant);
         let mut ctrl = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Controller);
         plant.declare_alive().unwrap();
@@ -562,13 +567,7 @@ mod tests {
     #[test]
     fn a_flow_control_question_is_counted_and_makes_nothing_due() {
         let net = MemoryNetwork::new();
-        let run_id = RunId::new("rec-flow").unwrap();
-        let out = std::env::temp_dir().join(format!("rec-flow-{}.mcap", std::process::id()));
-        let s = scenario();
-        let mut bus = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Recorder);
-        subscribe(&mut bus).unwrap();
-        let opts = options(&run_id, &s, &out);
-        let node = std::thread::spawn(move || run(bus, opts, Arc::new(AtomicBool::new(false))));
+        let (run_id, out, s, node) = start(&net, "rec-flow");
         let mut plant = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Plant);
         plant.watch_liveliness().unwrap();
         plant.declare_alive().unwrap();
@@ -592,7 +591,7 @@ mod tests {
                 .unwrap()
                 .map(|r| r.missing)
         };
-        // Until the 100 are in (the memory transport delivers on its own thread).
+        // Until the 100 are in (the recorder subscribes on its own thread).
         let until = Instant::now() + Duration::from_secs(5);
         while ask(&mut plant, 100) != Some(0) {
             assert!(Instant::now() < until, "the recorder never held the 100");
