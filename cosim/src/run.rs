@@ -24,13 +24,16 @@ use std::time::{Duration, Instant};
 /// killed.
 pub const STOP_GRACE: Duration = Duration::from_secs(5);
 /// After a node failed, how long the others have to stop before they are killed (the sink
-/// leaves at once, so no node waits for it).
+/// leaves once it heard the last words, [`LAST_WORDS`]: nodes that end wait for it).
 /// It covers the recorder's waits for nodes that left without their `Done` (up to two
 /// `PlantWatch::GRACE` of 2 s one after the other: the plant, then the nodes that follow it)
 /// and the finishing of its file, so a failed run's recording is finished, not killed.
 pub const FAIL_GRACE: Duration = Duration::from_secs(8);
 /// After a failure, how long the launcher still listens for the nodes' last words.
 pub const LAST_WORDS: Duration = Duration::from_millis(500);
+
+/// How long a failing run still listens after the recorder's exit ([`LAST_WORDS`]).
+pub const LAST_WORDS_AFTER_EXIT: Duration = Duration::from_millis(300);
 /// After the end of run, how long the sink waits at most for every node's `Done` and for the
 /// rows still due (the recorder waits as long: `recorder_node::DRAIN_TIMEOUT`).
 pub const DRAIN_TIMEOUT: Duration = Duration::from_secs(10);
@@ -159,6 +162,8 @@ struct Run<'a> {
     /// ([`Run::recorder_has_the_plant`]) or for the trace sink and the recorder
     /// ([`Run::outputs_before_outage_in`]).
     fault_wait: Option<FaultWait>,
+    /// When a failing run saw the recorder's process exit ([`Run::listens_for_last_words`]).
+    recorder_exit_seen: Option<Instant>,
 }
 
 /// A process fault waiting to be issued ([`Run::fault_wait`]).
@@ -560,7 +565,7 @@ impl Run<'_> {
             Phase::Failing { reason, since } => {
                 // Ask the others to stop, then leave: nodes that end wait for the sinks.
                 self.request_stop();
-                if since.elapsed() < LAST_WORDS && !self.bus.is_closed() {
+                if !self.bus.is_closed() && self.listens_for_last_words(since) {
                     // The failed node's last words (an event: a recorder's full disk) may be
                     // behind the exit that got here first.
                     let _ = self.receive(Duration::from_millis(20));
@@ -578,6 +583,33 @@ impl Run<'_> {
             }
             Phase::Over(f) => Phase::Over(f),
         })
+    }
+}
+
+impl Run<'_> {
+    /// Whether a failing run still listens for last words, `since` it failed: for
+    /// [`LAST_WORDS`], and while the recorder it started is still finishing its file (it says
+    /// why it failed just before it exits, which under load may be seconds after another
+    /// node's exit made the run fail), until [`LAST_WORDS_AFTER_EXIT`] after the recorder
+    /// exited; never past [`FAIL_GRACE`].
+    fn listens_for_last_words(&mut self, since: Instant) -> bool {
+        let now = Instant::now();
+        if let Some((node, _)) = self.children.poll() {
+            if node == Node::Recorder {
+                self.recorder_exit_seen = Some(now);
+            }
+        }
+        let recorder_running = self
+            .children
+            .statuses()
+            .iter()
+            .any(|(n, s)| *n == Node::Recorder && s.is_none());
+        let recorder_recent = self
+            .recorder_exit_seen
+            .is_some_and(|at| now.duration_since(at) < LAST_WORDS_AFTER_EXIT);
+        let said = self.sink.last_words.contains_key(&Node::Recorder);
+        since.elapsed() < LAST_WORDS
+            || (!said && (recorder_running || recorder_recent) && since.elapsed() < FAIL_GRACE)
     }
 }
 
@@ -610,6 +642,7 @@ pub fn collect(
         late_failure: None,
         handover_wait: Duration::from_secs_f64(scenario.peer_timeout / 2.0).min(HANDOVER_WAIT),
         fault_wait: None,
+        recorder_exit_seen: None,
     };
     run.sink.outages = scenario.faults.outages();
     let mut phase = Phase::Running;
@@ -795,5 +828,108 @@ mod tests {
             status_report(&outcome.children),
             "recorder: signal: 9 (SIGKILL)"
         );
+    }
+
+    /// Children that exit at given times (only failures are reported, like the real ones).
+    struct Timed {
+        list: Vec<(Node, Instant, ChildStatus, bool)>,
+    }
+
+    impl Supervisor for Timed {
+        fn poll(&mut self) -> Option<(Node, ChildStatus)> {
+            let now = Instant::now();
+            for (node, at, status, seen) in &mut self.list {
+                if !*seen && now >= *at {
+                    *seen = true;
+                    if !status.success {
+                        return Some((*node, status.clone()));
+                    }
+                }
+            }
+            None
+        }
+        fn all_exited(&self) -> bool {
+            self.list.iter().all(|(_, at, _, _)| Instant::now() >= *at)
+        }
+        fn is_empty(&self) -> bool {
+            false
+        }
+        fn kill_all(&mut self) {}
+        fn statuses(&self) -> Vec<(Node, Option<ChildStatus>)> {
+            self.list
+                .iter()
+                .map(|(n, at, s, _)| (*n, (Instant::now() >= *at).then(|| s.clone())))
+                .collect()
+        }
+        fn signal(&mut self, _: Node, _: ProcessSignal) -> Result<(), String> {
+            Ok(())
+        }
+        fn excuse(&mut self, _: Node, _: &str) {}
+    }
+
+    #[test]
+    fn a_failing_run_waits_for_the_last_words_of_a_recorder_still_finishing_its_file() {
+        // The plant fails first; the recorder says why it failed 1.5 s later (three times
+        // LAST_WORDS) and exits just after: the launcher's error still carries its words.
+        let text = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-line.toml"),
+        )
+        .unwrap();
+        let scenario = Scenario::from_toml(&text, "paper-line.toml").unwrap();
+        let net = MemoryNetwork::new();
+        let run = RunId::new("last-words").unwrap();
+        let mut sink = Bus::new(Box::new(net.transport()), run.clone(), Node::Trace);
+        crate::distributed::subscribe_sink(&mut sink, true).unwrap();
+        sink.declare_alive().unwrap();
+        let mut recorder = Bus::new(Box::new(net.transport()), run, Node::Recorder);
+        let start = Instant::now();
+        let words = LAST_WORDS * 3;
+        let speaker = std::thread::spawn(move || {
+            std::thread::sleep(words);
+            recorder
+                .event(
+                    EventKind::Degraded,
+                    3,
+                    0.3,
+                    "recorder: disk full writing x.mcap",
+                )
+                .unwrap();
+            recorder
+        });
+        let failed = ChildStatus {
+            success: false,
+            text: "exit status: 1".into(),
+        };
+        let mut children = Timed {
+            list: vec![
+                (
+                    Node::Plant,
+                    start + Duration::from_millis(100),
+                    failed.clone(),
+                    false,
+                ),
+                (
+                    Node::Recorder,
+                    start + words + Duration::from_millis(50),
+                    failed,
+                    false,
+                ),
+            ],
+        };
+        let stop = AtomicBool::new(false);
+        let err = collect(sink, &scenario, &mut children, &stop, true, true)
+            .unwrap_err()
+            .to_string();
+        let _recorder = speaker.join().unwrap();
+        assert!(
+            err.starts_with("plant exited with exit status: 1 before the run ended"),
+            "{err}"
+        );
+        assert!(
+            err.ends_with("; recorder: disk full writing x.mcap"),
+            "{err}"
+        );
+        // And it did not wait for nothing: well inside FAIL_GRACE.
+        assert!(start.elapsed() < FAIL_GRACE, "{:?}", start.elapsed());
     }
 }
