@@ -452,8 +452,8 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
     broken.extend(reap(&run_id));
     match code {
         Some(0) => {
-            match crate::report::build(&mcap) {
-                Ok((report, ..)) => broken.extend(check_recording(&report)),
+            match crate::report::open(&mcap) {
+                Ok(rec) => broken.extend(check_recording(&crate::report::build(&rec))),
                 Err(e) => broken.push((Invariant::RecordingComplete, e.to_string())),
             }
             // The trace again: in memory without process faults, else between processes.

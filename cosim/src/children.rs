@@ -13,6 +13,9 @@ pub struct ChildStatus {
     pub success: bool,
     /// `exit status: 0`, `signal: 9 (SIGKILL)`, or a thread's error.
     pub text: String,
+    /// It ended by itself, on an error: a node that does says why first (its last words, a
+    /// `degraded` event). Not so for a signal, a panic or a success.
+    pub ended_on_error: bool,
 }
 
 impl ChildStatus {
@@ -20,6 +23,7 @@ impl ChildStatus {
         ChildStatus {
             success: s.success(),
             text: s.to_string(),
+            ended_on_error: s.code().is_some_and(|c| c != 0),
         }
     }
 }
@@ -166,6 +170,7 @@ impl Supervisor for Processes {
                         s = ChildStatus {
                             success: true,
                             text: format!("killed by the scenario ({})", s.text),
+                            ended_on_error: false,
                         };
                     }
                     if !s.success && failed.is_none() {
@@ -295,13 +300,16 @@ impl Threads {
             Ok(Ok(())) => ChildStatus {
                 success: true,
                 text: "ended".into(),
+                ended_on_error: false,
             },
             Ok(Err(e)) => ChildStatus {
                 success: false,
                 text: format!("failed: {e}"),
+                ended_on_error: true,
             },
             Err(payload) => ChildStatus {
                 success: false,
+                ended_on_error: false,
                 text: format!(
                     "panicked: {}",
                     payload

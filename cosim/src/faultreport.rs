@@ -15,6 +15,7 @@ use recorder::RecordedRun;
 use scenario::Scenario;
 use serde::Serialize;
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 use vessel::Path;
 
 /// The threshold of "on the path", m.
@@ -182,19 +183,23 @@ pub fn build(s: &Scenario, run: &RecordedRun, records: &[StepRecord]) -> Option<
     Some(rep)
 }
 
-/// Print the fault section.
-pub fn print(r: &FaultReport) {
-    println!("  faults injected (by kind and link):");
+/// The fault section of the human-readable report, appended to `out`.
+pub fn render(r: &FaultReport, out: &mut String) {
+    let _ = writeln!(out, "  faults injected (by kind and link):");
     if r.injected.is_empty() {
-        println!("    none");
+        let _ = writeln!(out, "    none");
     }
     for (what, n) in &r.injected {
-        println!("    {what:<56} {n:>7}");
+        let _ = writeln!(out, "    {what:<56} {n:>7}");
     }
-    println!("  per node (fault events / applied by its layer; detected; time degraded):");
+    let _ = writeln!(
+        out,
+        "  per node (fault events / applied by its layer; detected; time degraded):"
+    );
     for (node, n) in &r.nodes {
         let detected: Vec<String> = n.detected.iter().map(|(k, v)| format!("{k} {v}")).collect();
-        println!(
+        let _ = writeln!(
+            out,
             "    {node:<10} {} / {}; {}; degraded {:.2} s",
             n.fault_events,
             n.applied_reported
@@ -207,9 +212,10 @@ pub fn print(r: &FaultReport) {
             n.degraded_s
         );
     }
-    println!("  fault windows (true |y_b/f|: worst during / worst after; recovery to < 1 m after the end):");
+    let _ = writeln!(out, "  fault windows (true |y_b/f|: worst during / worst after; recovery to < 1 m after the end):");
     for w in &r.windows {
-        println!(
+        let _ = writeln!(
+            out,
             "    {} {} [{:.2}, {:.2}) s: {} applied; worst {:.3} m / {:.3} m; recovery {}",
             w.kind,
             w.link,

@@ -7,6 +7,7 @@ use recorder::{RecordedRun, TopicStats};
 use scenario::Scenario;
 use serde::Serialize;
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 
 /// Per key expression: what arrived, what is missing, what came twice, what came late, and
 /// what the sender said it published.
@@ -84,10 +85,35 @@ pub enum ReportError {
     },
 }
 
-/// Read a log and build its report; also returns the scenario and the records.
-pub fn build(
-    path: &std::path::Path,
-) -> Result<(Report, Scenario, Vec<StepRecord>, RecordedRun), ReportError> {
+/// A recorded run, read once: its scenario (the attachment), its trace rows and the log.
+#[derive(Debug)]
+pub struct Recorded {
+    /// The file it was read from.
+    pub file: String,
+    pub scenario: Scenario,
+    /// The trace rows, as `cosim run --trace` writes them.
+    pub records: Vec<StepRecord>,
+    pub log: RecordedRun,
+}
+
+impl Recorded {
+    /// The plant's true position at each trace row that has one, m.
+    pub fn true_positions(&self) -> Vec<(f64, f64)> {
+        let by_step: BTreeMap<u64, (f64, f64)> = self
+            .log
+            .truths
+            .iter()
+            .map(|t| (t.step, (t.body.x, t.body.y)))
+            .collect();
+        self.records
+            .iter()
+            .filter_map(|r| by_step.get(&r.step).copied())
+            .collect()
+    }
+}
+
+/// Read a recorded run (every segment of it) with its scenario and trace rows.
+pub fn open(path: &std::path::Path) -> Result<Recorded, ReportError> {
     let run = RecordedRun::open(path)?;
     let file = path.display().to_string();
     let text = match (&run.scenario_toml, &run.truncated_at) {
@@ -119,13 +145,29 @@ pub fn build(
             }
         })?;
     let records = records_from_log(&run, &scenario.faults.outages());
+    Ok(Recorded {
+        file,
+        scenario,
+        records,
+        log: run,
+    })
+}
+
+/// The report of a recorded run.
+pub fn build(rec: &Recorded) -> Report {
+    let Recorded {
+        file,
+        scenario,
+        records,
+        log: run,
+    } = rec;
     let mut sb = SummaryBuilder::new(&scenario, "recorded");
     sb.true_current(
         run.truths
             .last()
             .map(|t| (t.body.current_x, t.body.current_y)),
     );
-    for r in &records {
+    for r in records {
         sb.add(r);
     }
     let wall = match (run.measurements.first(), run.measurements.last()) {
@@ -149,15 +191,15 @@ pub fn build(
     let summary = sb.finish(wall, misses);
     // Counts: the recorder's own (finished file) or recomputed from what was read.
     let topics = if run.stats.is_empty() {
-        recount(&run)
+        recount(run)
     } else {
         run.stats
             .iter()
             .map(|(k, s)| TopicReport::new(k, s))
             .collect()
     };
-    let report = Report {
-        file,
+    Report {
+        file: file.clone(),
         segments: run
             .segments
             .iter()
@@ -175,9 +217,8 @@ pub fn build(
             .count() as u64,
         topics,
         events,
-        faults: crate::faultreport::build(&scenario, &run, &records),
-    };
-    Ok((report, scenario, records, run))
+        faults: crate::faultreport::build(scenario, run, records),
+    }
 }
 
 /// Counts from the envelopes read (for a file the recorder did not finish).
@@ -206,10 +247,12 @@ fn recount(run: &RecordedRun) -> Vec<TopicReport> {
     ]
 }
 
-/// Human-readable report.
-pub fn print(r: &Report) {
+/// The human-readable report (what `cosim report` prints).
+pub fn render(r: &Report) -> String {
+    let mut out = String::new();
     if !r.finished {
-        println!(
+        let _ = writeln!(
+            out,
             "warning: {} was not finished (the recorder was killed?): read every complete chunk{}",
             r.file,
             r.truncated
@@ -219,39 +262,50 @@ pub fn print(r: &Report) {
         );
     }
     let s = &r.summary;
-    println!("run {} — scenario {} ({})", r.run_id, s.scenario, r.file);
+    let _ = writeln!(
+        out,
+        "run {} — scenario {} ({})",
+        r.run_id, s.scenario, r.file
+    );
     if r.segments.len() > 1 {
-        println!(
+        let _ = writeln!(
+            out,
             "  {} segments (the recorder restarted), read as one run: {}",
             r.segments.len(),
             r.segments.join(", ")
         );
     }
-    println!(
+    let _ = writeln!(
+        out,
         "  steps {}, simulated {:.2} s, wall {:.2} s",
         s.steps, s.sim_time_s, r.wall_time_s
     );
-    println!(
+    let _ = writeln!(
+        out,
         "  cross-track y_b/f: final {:.4} m, RMS over the last 100 s {:.4} m; along-track x_b/f final {:.4} m",
         s.final_y_bf, s.rms_y_bf_last_100s, s.final_x_bf
     );
-    println!(
+    let _ = writeln!(
+        out,
         "  on the path (|y_b/f| < 1 m and staying) from {}",
         s.time_to_path_s
             .map(|t| format!("{t:.2} s"))
             .unwrap_or_else(|| "never".into())
     );
-    println!(
+    let _ = writeln!(
+        out,
         "  current estimate: V̂ = ({:.4}, {:.4}) m/s, |V̂ − V_c| = {:.4} m/s at the end",
         s.final_vx_hat, s.final_vy_hat, s.final_current_error
     );
-    println!(
+    let _ = writeln!(
+        out,
         "  saturated steps: {} commanded, {} applied by the plant; deadline misses {}",
         s.saturated_steps, r.plant_saturated_steps, s.deadline_misses
     );
-    println!("  messages per key expression (received / due / missing / duplicates / reordered / recovered):");
+    let _ = writeln!(out, "  messages per key expression (received / due / missing / duplicates / reordered / recovered):");
     for t in &r.topics {
-        println!(
+        let _ = writeln!(
+            out,
             "    {:<48} {:>7} / {} / {}{} / {} / {} / {}",
             t.key,
             t.received,
@@ -268,14 +322,15 @@ pub fn print(r: &Report) {
         );
     }
     if r.events.is_empty() {
-        println!("  events: none");
+        let _ = writeln!(out, "  events: none");
     } else {
         let ev: Vec<String> = r.events.iter().map(|(k, n)| format!("{k} {n}")).collect();
-        println!("  events: {}", ev.join(", "));
+        let _ = writeln!(out, "  events: {}", ev.join(", "));
     }
     if let Some(f) = &r.faults {
-        crate::faultreport::print(f);
+        crate::faultreport::render(f, &mut out);
     }
+    out
 }
 
 #[cfg(test)]
@@ -303,7 +358,7 @@ mod tests {
         let whole = std::fs::read(&path).unwrap();
         for cut in [8, 20, 60] {
             std::fs::write(&path, &whole[..cut]).unwrap();
-            let err = build(&path).unwrap_err().to_string();
+            let err = open(&path).unwrap_err().to_string();
             assert!(
                 err.contains("is truncated: the recording stopped before its first complete chunk"),
                 "{cut}: {err}"

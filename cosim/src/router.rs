@@ -8,6 +8,7 @@
 
 use anyhow::{Context, Result};
 use bus::ZenohArgs;
+use std::io::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -36,7 +37,11 @@ pub fn serve(zenoh: &ZenohArgs, stop: Arc<AtomicBool>) -> Result<()> {
     } else {
         opts.listen.join(", ")
     };
-    println!("cosim router {} listening on {listening}", session.zid());
+    let _ = writeln!(
+        std::io::stdout(),
+        "cosim router {} listening on {listening}",
+        session.zid()
+    );
     while !stop.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(100));
     }

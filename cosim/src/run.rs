@@ -588,10 +588,12 @@ impl Run<'_> {
 
 impl Run<'_> {
     /// Whether a failing run still listens for last words, `since` it failed: for
-    /// [`LAST_WORDS`], and while the recorder it started is still finishing its file (it says
-    /// why it failed just before it exits, which under load may be seconds after another
-    /// node's exit made the run fail), until [`LAST_WORDS_AFTER_EXIT`] after the recorder
-    /// exited; never past [`FAIL_GRACE`].
+    /// [`LAST_WORDS`], and, never past [`FAIL_GRACE`], for the recorder's until they are in
+    /// while the recorder it started is still finishing its file (under load that may be
+    /// seconds after another node's exit made the run fail) or once it ended on an error after
+    /// it had joined the run (it says why just before it exits; its event may still be behind
+    /// the rest of the traffic of a busy machine). A recorder that never joined, or died of a
+    /// signal, says nothing: then until [`LAST_WORDS_AFTER_EXIT`] after its exit.
     fn listens_for_last_words(&mut self, since: Instant) -> bool {
         let now = Instant::now();
         if let Some((node, _)) = self.children.poll() {
@@ -599,17 +601,28 @@ impl Run<'_> {
                 self.recorder_exit_seen = Some(now);
             }
         }
-        let recorder_running = self
+        if since.elapsed() < LAST_WORDS {
+            return true;
+        }
+        if since.elapsed() >= FAIL_GRACE || self.sink.last_words.contains_key(&Node::Recorder) {
+            return false;
+        }
+        let recorder = self
             .children
             .statuses()
-            .iter()
-            .any(|(n, s)| *n == Node::Recorder && s.is_none());
-        let recorder_recent = self
-            .recorder_exit_seen
-            .is_some_and(|at| now.duration_since(at) < LAST_WORDS_AFTER_EXIT);
-        let said = self.sink.last_words.contains_key(&Node::Recorder);
-        since.elapsed() < LAST_WORDS
-            || (!said && (recorder_running || recorder_recent) && since.elapsed() < FAIL_GRACE)
+            .into_iter()
+            .find_map(|(n, s)| (n == Node::Recorder).then_some(s));
+        match recorder {
+            // Not started by this launcher.
+            None => false,
+            Some(None) => true,
+            Some(Some(status)) => {
+                (status.ended_on_error && self.bus.nodes_seen().any(|n| n == Node::Recorder))
+                    || self
+                        .recorder_exit_seen
+                        .is_some_and(|at| now.duration_since(at) < LAST_WORDS_AFTER_EXIT)
+            }
+        }
     }
 }
 
@@ -787,6 +800,7 @@ mod tests {
         ChildStatus {
             success: false,
             text: "signal: 9 (SIGKILL)".into(),
+            ended_on_error: false,
         }
     }
 
@@ -794,6 +808,7 @@ mod tests {
         ChildStatus {
             success: true,
             text: "exit status: 0".into(),
+            ended_on_error: false,
         }
     }
 
@@ -867,10 +882,10 @@ mod tests {
         fn excuse(&mut self, _: Node, _: &str) {}
     }
 
-    #[test]
-    fn a_failing_run_waits_for_the_last_words_of_a_recorder_still_finishing_its_file() {
-        // The plant fails first; the recorder says why it failed 1.5 s later (three times
-        // LAST_WORDS) and exits just after: the launcher's error still carries its words.
+    /// A failing run (the plant exits on an error at 100 ms) whose recorder, alive in the
+    /// run, exits on an error at `recorder_exit` and whose last words arrive at `words`: the
+    /// launcher's error, and how long the run took.
+    fn last_words_case(recorder_exit: Duration, words: Duration) -> (String, Duration) {
         let text = std::fs::read_to_string(
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-line.toml"),
         )
@@ -882,8 +897,8 @@ mod tests {
         crate::distributed::subscribe_sink(&mut sink, true).unwrap();
         sink.declare_alive().unwrap();
         let mut recorder = Bus::new(Box::new(net.transport()), run, Node::Recorder);
+        recorder.declare_alive().unwrap();
         let start = Instant::now();
-        let words = LAST_WORDS * 3;
         let speaker = std::thread::spawn(move || {
             std::thread::sleep(words);
             recorder
@@ -899,6 +914,7 @@ mod tests {
         let failed = ChildStatus {
             success: false,
             text: "exit status: 1".into(),
+            ended_on_error: true,
         };
         let mut children = Timed {
             list: vec![
@@ -908,28 +924,45 @@ mod tests {
                     failed.clone(),
                     false,
                 ),
-                (
-                    Node::Recorder,
-                    start + words + Duration::from_millis(50),
-                    failed,
-                    false,
-                ),
+                (Node::Recorder, start + recorder_exit, failed, false),
             ],
         };
         let stop = AtomicBool::new(false);
         let err = collect(sink, &scenario, &mut children, &stop, true, true)
             .unwrap_err()
             .to_string();
+        let took = start.elapsed();
         let _recorder = speaker.join().unwrap();
         assert!(
             err.starts_with("plant exited with exit status: 1 before the run ended"),
             "{err}"
         );
+        (err, took)
+    }
+
+    #[test]
+    fn a_failing_run_waits_for_the_last_words_of_a_recorder_still_finishing_its_file() {
+        // The recorder says why it failed 1.5 s after the plant's exit (three times
+        // LAST_WORDS) and exits just after: the launcher's error still carries its words.
+        let (err, took) =
+            last_words_case(LAST_WORDS * 3 + Duration::from_millis(50), LAST_WORDS * 3);
         assert!(
             err.ends_with("; recorder: disk full writing x.mcap"),
             "{err}"
         );
         // And it did not wait for nothing: well inside FAIL_GRACE.
-        assert!(start.elapsed() < FAIL_GRACE, "{:?}", start.elapsed());
+        assert!(took < FAIL_GRACE, "{took:?}");
+    }
+
+    #[test]
+    fn a_failing_run_waits_for_the_late_last_words_of_a_recorder_that_ended_on_an_error() {
+        // The recorder exited with the plant, but its words are behind the traffic of a busy
+        // machine (they arrive 1.5 s later).
+        let (err, took) = last_words_case(Duration::from_millis(100), LAST_WORDS * 3);
+        assert!(
+            err.ends_with("; recorder: disk full writing x.mcap"),
+            "{err}"
+        );
+        assert!(took < FAIL_GRACE, "{took:?}");
     }
 }

@@ -129,3 +129,40 @@ fn check_fails_on_a_violated_assumption() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `cosim … | head`: standard output closed by its reader. The command stops quietly with
+/// 141 (what a shell shows for a tool a closed pipe ended), panics not, and what it wrote to
+/// files before is complete.
+#[test]
+fn a_closed_standard_output_ends_the_command_quietly() {
+    let closed = || {
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        writer
+    };
+    let out = cosim()
+        .arg("check")
+        .arg(scenario("paper-line"))
+        .stdout(closed())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(141), "{err}");
+    assert_eq!(err, "");
+    let dir = temp_dir("closed-stdout");
+    let trace = dir.join("trace.csv");
+    let out = cosim()
+        .args(["run", "--in-process", "--quiet", "--trace"])
+        .arg(&trace)
+        .arg(scenario("paper-line"))
+        .stdout(closed())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(141), "{err}");
+    assert_eq!(err, "");
+    // The paper line: 800 s at h = 0.05 s, a header and one row per step 0 … 16 000.
+    let rows = std::fs::read_to_string(&trace).unwrap().lines().count();
+    assert_eq!(rows, 1 + 16_001);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -71,7 +71,7 @@ fn check_run(name: &str, s: &Scenario, out: &cosim::run::Outcome, log: &Path) ->
         out.without_done
     );
     // A complete recording: every key holds what its sender says it published.
-    let (report, _, _, _) = cosim::report::build(log).unwrap();
+    let report = cosim::report::build(&cosim::report::open(log).unwrap());
     assert!(report.finished, "{name}");
     for t in &report.topics {
         assert_eq!(t.missing, 0, "{name}: {t:?}");
@@ -188,7 +188,7 @@ fn corrupt_commands_are_all_rejected_counted_and_the_plant_holds_then_goes_safe_
     let plant = &f.nodes["plant"];
     assert_eq!(plant.fault_events, 200);
     assert_eq!(plant.detected.get("decode_error"), Some(&200));
-    let (_, _, _, recorded) = cosim::report::build(&log).unwrap();
+    let recorded = cosim::report::open(&log).unwrap().log;
     // The fault-state channel: one message per step of the plant's truth.
     assert_eq!(
         recorded.counts.get(recorder::FAULTS_TOPIC),

@@ -436,6 +436,16 @@ mod tests {
         (run_id, out, s, node)
     }
 
+    /// Until `bus` (watching liveliness) sees the recorder, which subscribes to the data
+    /// before it declares itself alive (a fixed sleep was too short on a loaded machine).
+    fn until_recorder(bus: &mut Bus) {
+        let until = Instant::now() + Duration::from_secs(30);
+        while !bus.is_alive(Node::Recorder) {
+            assert!(Instant::now() < until, "the recorder never came up");
+            let _ = bus.recv_timeout(Duration::from_millis(10)).unwrap();
+        }
+    }
+
     fn options(run_id: &RunId, s: &scenario::Scenario, out: &std::path::Path) -> Options {
         Options {
             out: out.to_path_buf(),
@@ -474,7 +484,7 @@ mod tests {
         // It watches the run, as every node does: its end waits for the recorder to leave.
         plant.watch_liveliness().unwrap();
         plant.declare_alive().unwrap();
-        std::thread::sleep(Duration::from_millis(100));
+        until_recorder(&mut plant);
         for k in 0..100u64 {
             let m = Measurement {
                 x: k as f64,
@@ -529,7 +539,8 @@ mod tests {
         let mut ctrl = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Controller);
         plant.declare_alive().unwrap();
         ctrl.declare_alive().unwrap();
-        std::thread::sleep(Duration::from_millis(100));
+        plant.watch_liveliness().unwrap();
+        until_recorder(&mut plant);
         plant.publish(0, 0.0, &Measurement::default()).unwrap();
         let end = EndOfRun {
             steps: 1,
@@ -571,7 +582,7 @@ mod tests {
         let mut plant = Bus::new(Box::new(net.transport()), run_id.clone(), Node::Plant);
         plant.watch_liveliness().unwrap();
         plant.declare_alive().unwrap();
-        std::thread::sleep(Duration::from_millis(100));
+        until_recorder(&mut plant);
         for k in 0..100u64 {
             plant
                 .publish(k, k as f64 * s.h, &Measurement::default())

@@ -1,0 +1,79 @@
+//! `cosim compare`: runs of one path side by side.
+
+use super::{load, write_out};
+use anyhow::{Context, Result};
+use scenario::Scenario;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub struct CompareArgs {
+    /// Scenario files (.toml, run in-process) or recorded runs (.mcap), on one path.
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// Write compare-track.png, compare-cross-track.png and compare-rudder.png here.
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
+    /// Print the metrics as JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// One input: a recorded run, or a scenario run in-process now.
+fn load_run(file: &Path) -> Result<(Scenario, cosim::compare::Run)> {
+    let name = file
+        .file_stem()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| file.display().to_string());
+    if file.extension().is_some_and(|e| e == "mcap") {
+        let rec = cosim::report::open(file)?;
+        let truth = rec.true_positions();
+        let run = cosim::compare::Run {
+            name,
+            rows: rec.records,
+            truth,
+        };
+        return Ok((rec.scenario, run));
+    }
+    let s = load(file)?;
+    let (mut rows, mut truth) = (Vec::new(), Vec::new());
+    cosim::inprocess::run(&s, |r, t| {
+        rows.push(*r);
+        truth.push((t.x, t.y));
+        true
+    })
+    .with_context(|| format!("run {}", file.display()))?;
+    Ok((s, cosim::compare::Run { name, rows, truth }))
+}
+
+pub fn run(args: &CompareArgs) -> Result<ExitCode> {
+    let mut runs = Vec::new();
+    let mut all = Vec::new();
+    let mut first: Option<Scenario> = None;
+    for file in &args.runs {
+        let (scenario, run) = load_run(file)?;
+        if let Some(f) = &first {
+            if f.path != scenario.path {
+                anyhow::bail!(
+                    "{}: another path than {} — compare runs on one path",
+                    file.display(),
+                    args.runs[0].display()
+                );
+            }
+        }
+        all.push(cosim::compare::metrics(&run, &scenario)?);
+        first.get_or_insert(scenario);
+        runs.push(run);
+    }
+    if args.json {
+        say!("{}", serde_json::to_string_pretty(&all)?)?;
+    } else {
+        write_out(&cosim::compare::table(&all))?;
+    }
+    if let (Some(dir), Some(s)) = (&args.plots, &first) {
+        for f in cosim::plots::write_compare(dir, s, &runs)? {
+            eprintln!("wrote {}", f.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
