@@ -128,6 +128,25 @@ enum Inbound {
     Fault { step: u64, detail: String },
 }
 
+/// Print `line` and a newline on standard error in one write (`eline!` formats): the nodes
+/// share the launcher's standard error, and `eprintln!` writes a line in pieces that
+/// interleave with another process's (`plantrecorder: error: …`).
+pub fn write_stderr_line(line: &str) {
+    use std::io::Write as _;
+    let mut text = String::with_capacity(line.len() + 1);
+    text.push_str(line);
+    text.push('\n');
+    let _ = std::io::stderr().lock().write_all(text.as_bytes());
+}
+
+/// `eprintln!` in one write ([`write_stderr_line`]).
+#[macro_export]
+macro_rules! eline {
+    ($($arg:tt)*) => {
+        $crate::write_stderr_line(&format!($($arg)*))
+    };
+}
+
 /// A node binary's exit code from its `run()`: on failure, one line `<node>: error: …`
 /// (the error and its causes) on stderr and exit code 1.
 pub fn exit_code(
@@ -137,7 +156,7 @@ pub fn exit_code(
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("{node}: error: {e:#}");
+            write_stderr_line(&format!("{node}: error: {e:#}"));
             std::process::ExitCode::from(1)
         }
     }
@@ -276,7 +295,7 @@ pub fn end_exit_code(end: &protocol::EndOfRun) -> std::process::ExitCode {
 pub fn warn_sinks_left(node: Node, left: &[Node]) {
     if !left.is_empty() {
         let names: Vec<&str> = left.iter().map(|n| n.name()).collect();
-        eprintln!(
+        crate::eline!(
             "{node}: warning: closed after {:.0} s while {} had not left",
             Bus::SINK_LINGER.as_secs_f64(),
             names.join(", ")

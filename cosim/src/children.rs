@@ -173,7 +173,15 @@ impl Supervisor for Processes {
                             ended_on_error: false,
                         };
                     }
-                    if !s.success && failed.is_none() {
+                    // Of the failures seen at once (a busy launcher polls late), a death by
+                    // a signal is named first: the others that ended on an error may well
+                    // have ended on its death (the plant on the recorder's).
+                    let by_signal = |s: &ChildStatus| !s.success && !s.ended_on_error;
+                    if !s.success
+                        && failed
+                            .as_ref()
+                            .is_none_or(|(_, f)| by_signal(&s) && !by_signal(f))
+                    {
                         failed = Some((*node, s.clone()));
                     }
                     *status = Some(s);
@@ -330,7 +338,15 @@ impl Supervisor for Threads {
             if handle.as_ref().is_some_and(JoinHandle::is_finished) {
                 if let Some(h) = handle.take() {
                     let s = Threads::join(h);
-                    if !s.success && failed.is_none() {
+                    // Of the failures seen at once (a busy launcher polls late), a death by
+                    // a signal is named first: the others that ended on an error may well
+                    // have ended on its death (the plant on the recorder's).
+                    let by_signal = |s: &ChildStatus| !s.success && !s.ended_on_error;
+                    if !s.success
+                        && failed
+                            .as_ref()
+                            .is_none_or(|(_, f)| by_signal(&s) && !by_signal(f))
+                    {
                         failed = Some((*node, s.clone()));
                     }
                     *status = Some(s);

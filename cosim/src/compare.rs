@@ -1,10 +1,12 @@
 //! `cosim compare`: runs side by side — the Moe et al. law against ILOS and ALOS, or any
 //! runs of the same path — as one table of metrics and overlay figures.
 //!
-//! Every metric is computed the same way for every law, from the measured position against
-//! the path: the cross-track error y_e is the signed distance to the path point closest to
-//! the vessel (not a law's own y_b/f, which for the Moe law is taken at its s).
+//! Every metric is computed the same way for every law, from the true position against the
+//! path, with the definitions of [`crate::metrics`]: the cross-track error y_e is the signed
+//! distance to the path point closest to the vessel (not a law's own y_b/f, which for the Moe
+//! law is taken at its s), and the current error is against the true current at the end.
 
+use crate::metrics::{current_error, rms, TimeToPath};
 use crate::record::StepRecord;
 use scenario::Scenario;
 use serde::Serialize;
@@ -15,6 +17,9 @@ pub struct Run {
     pub name: String,
     pub rows: Vec<StepRecord>,
     pub truth: Vec<(f64, f64)>,
+    /// The true current at the last row (the plant's truth), m/s; `None`: not known, the
+    /// scenario's initial current stands in (right only for a constant current).
+    pub final_current: Option<(f64, f64)>,
 }
 
 impl Run {
@@ -47,7 +52,8 @@ pub struct Metrics {
     /// 100 s if the run never converged), m.
     pub rms_after_m: f64,
     pub max_after_m: f64,
-    /// |V̂ − V_c| at the end (the observer runs under every law), m/s.
+    /// |V̂ − V_c| at the end, against the true current (the observer runs under every law),
+    /// m/s.
     pub final_current_error_m_s: f64,
     /// ∫|δ̇| dt: the rudder's total variation, rad.
     pub rudder_travel_rad: f64,
@@ -57,14 +63,11 @@ pub struct Metrics {
     pub saturated_steps: u64,
 }
 
-/// y_e at each position: the signed distance to the nearest path point, m.
+/// y_e at each position ([`crate::metrics::y_e`]), m.
 pub fn cross_track_at(path: &vessel::Path, positions: &[(f64, f64)]) -> Vec<f64> {
     positions
         .iter()
-        .map(|&(x, y)| {
-            let p = path.at(path.project(x, y));
-            -(x - p.x_f) * p.psi_f.sin() + (y - p.y_f) * p.psi_f.cos()
-        })
+        .map(|&p| crate::metrics::y_e(path, p))
         .collect()
 }
 
@@ -82,12 +85,7 @@ pub fn metrics(run: &Run, s: &Scenario) -> Result<Metrics, vessel::PathError> {
     let path = vessel::Path::new(&s.path)?;
     let rows = &run.rows;
     let y_e = cross_track_at(&path, &run.positions());
-    let last_off = y_e.iter().rposition(|y| y.abs() >= 1.0);
-    let time_to_path_s = match last_off {
-        None => rows.first().map(|r| r.t),
-        Some(i) if i + 1 < rows.len() => Some(rows[i + 1].t),
-        Some(_) => None,
-    };
+    let time_to_path_s = TimeToPath::of(rows.iter().zip(&y_e).map(|(r, y)| (r.t, *y)));
     let side = y_e.first().copied().unwrap_or(0.0).signum();
     let overshoot_m = y_e.iter().map(|y| -side * y).fold(0.0, f64::max);
     let end_t = rows.last().map(|r| r.t).unwrap_or(0.0);
@@ -98,15 +96,12 @@ pub fn metrics(run: &Run, s: &Scenario) -> Result<Metrics, vessel::PathError> {
         .filter(|(r, _)| r.t >= from)
         .map(|(_, y)| *y)
         .collect();
-    let rms_after_m = if after.is_empty() {
-        0.0
-    } else {
-        (after.iter().map(|y| y * y).sum::<f64>() / after.len() as f64).sqrt()
-    };
+    let rms_after_m = rms(&after);
     let max_after_m = after.iter().map(|y| y.abs()).fold(0.0, f64::max);
+    let current = run.final_current.unwrap_or((s.current_x, s.current_y));
     let final_current_error_m_s = rows
         .last()
-        .map(|r| (r.estimate.vx_hat - s.current_x).hypot(r.estimate.vy_hat - s.current_y))
+        .map(|r| current_error((r.estimate.vx_hat, r.estimate.vy_hat), current))
         .unwrap_or(0.0);
     let rudder_travel_rad = rows
         .windows(2)
@@ -210,6 +205,7 @@ mod tests {
             name: "hand".into(),
             rows: rows.clone(),
             truth: Vec::new(),
+            final_current: None,
         };
         let m = metrics(&run, &s).unwrap();
         assert_eq!(m.time_to_path_s, Some(0.15));

@@ -64,12 +64,11 @@ pub struct FaultReport {
     pub windows: Vec<WindowReport>,
 }
 
-/// The true cross-track error of a step: the plant's position against the path at the
-/// controller's s.
+/// The cross-track error of a step as the plant published it: its measured position against
+/// the path at the controller's s ([`crate::metrics::y_bf`]); the faults between the nodes
+/// do not change it, unlike the y_b/f the controller computed from what it received.
 pub fn true_y_bf(path: &Path, r: &StepRecord) -> f64 {
-    let p = path.at(r.guidance.s);
-    let (sin, cos) = p.psi_f.sin_cos();
-    -sin * (r.measurement.x - p.x_f) + cos * (r.measurement.y - p.y_f)
+    crate::metrics::y_bf(path, r.guidance.s, (r.measurement.x, r.measurement.y))
 }
 
 /// Build the fault section; `None` for a run without faults and without fault events.

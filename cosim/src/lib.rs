@@ -3,10 +3,11 @@
 //! Owns: the three ways to run a scenario — in one loop ([`inprocess`]), as processes over
 //! zenoh ([`distributed`]) and as threads over the in-memory transport ([`memory`]) — with the
 //! run's state machine ([`run`]), child supervision ([`children`]) and the trace sink
-//! ([`sink`]) the last two share; the trace records and CSV ([`record`]), the run summary
-//! ([`metrics`]), the terminal progress line ([`progress`]), the offline report of a recorded
-//! run ([`report`]) and its figures ([`plots`]); certificates for mutual TLS ([`certs`]) and a
-//! zenoh router ([`router`]) for runs across hosts.
+//! ([`sink`]) the last two share; the trace records and CSV ([`record`]), the metric
+//! definitions ([`metrics`]) and the run summary ([`summary`]), the terminal progress line
+//! ([`progress`]), the offline report of a recorded run ([`report`]) and its figures
+//! ([`plots`]); certificates for mutual TLS ([`certs`]) and a zenoh router ([`router`]) for
+//! runs across hosts.
 //! Must not: contain equations (they live in the node libraries and `vessel`).
 
 pub mod campaign;
@@ -26,4 +27,5 @@ pub mod report;
 pub mod router;
 pub mod run;
 pub mod sink;
+pub mod summary;
 pub mod sweep;

@@ -1,123 +1,124 @@
-//! Run summary: what the acceptance numbers of the paper scenarios are measured on.
+//! The metric definitions, once: the run summary ([`crate::summary`]), `cosim report`,
+//! `cosim compare`, the sweeps and the fault report all measure with these.
+//!
+//! Two cross-track errors, named as what they are:
+//! - [`y_e`]: the signed distance of a position to the nearest path point, the same for
+//!   every guidance law (what `cosim compare` and the sweeps rank laws by);
+//! - [`y_bf`]: the cross-track error in the path frame at the controller's path variable s
+//!   (the paper's y_b/f, eq. (12), which the Moe et al. law drives to 0; the summary's).
 
-use crate::record::StepRecord;
-use serde::Serialize;
+use vessel::Path;
 
-/// Summary of a run, written by `--summary-json`.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
-pub struct Summary {
-    pub scenario: String,
-    pub mode: String,
-    /// Control steps recorded (rows of the trace).
-    pub steps: u64,
-    pub sim_time_s: f64,
-    pub wall_time_s: f64,
-    pub steps_per_s: f64,
-    pub final_x_bf: f64,
-    pub final_y_bf: f64,
-    pub final_u_r: f64,
-    pub final_vx_hat: f64,
-    pub final_vy_hat: f64,
-    /// |V̂ − V_c| at the end, m/s.
-    pub final_current_error: f64,
-    /// Steps whose command was clipped (T or δ).
-    pub saturated_steps: u64,
-    /// First time after which |y_b/f| < 1 m for the rest of the run, s (null if never).
-    pub time_to_path_s: Option<f64>,
-    /// RMS of y_b/f over the last 100 s, m.
-    pub rms_y_bf_last_100s: f64,
-    /// max |u_r − U_rd| after t = 100 s, m/s.
-    pub max_u_r_error_after_100s: f64,
-    /// Commands the plant held because they missed their deadline.
-    pub deadline_misses: u64,
+/// On the path: |error| below this, m.
+pub const ON_PATH_M: f64 = 1.0;
+
+/// y_e of position (x, y): its signed distance to the nearest point of `path` (positive to
+/// the left of the path's direction), m.
+pub fn y_e(path: &Path, (x, y): (f64, f64)) -> f64 {
+    let p = path.at(path.project(x, y));
+    -(x - p.x_f) * p.psi_f.sin() + (y - p.y_f) * p.psi_f.cos()
 }
 
-/// Accumulates a summary step by step (no trace kept in memory).
-#[derive(Debug, Clone)]
-pub struct SummaryBuilder {
-    s: Summary,
-    u_rd: f64,
-    current: (f64, f64),
-    duration: f64,
-    last_off_path: Option<f64>,
-    sum_sq_last: f64,
-    n_last: u64,
-    last: Option<StepRecord>,
+/// y_b/f of position (x, y) in the path frame at path variable `s` (eq. (12)), m.
+pub fn y_bf(path: &Path, s: f64, (x, y): (f64, f64)) -> f64 {
+    let p = path.at(s);
+    let (sin, cos) = p.psi_f.sin_cos();
+    -sin * (x - p.x_f) + cos * (y - p.y_f)
 }
 
-impl SummaryBuilder {
-    pub fn new(scenario: &scenario::Scenario, mode: &str) -> SummaryBuilder {
-        SummaryBuilder {
-            s: Summary {
-                scenario: scenario.name.clone(),
-                mode: mode.to_string(),
-                ..Summary::default()
-            },
-            u_rd: scenario.u_rd,
-            current: (scenario.current_x, scenario.current_y),
-            duration: scenario.duration,
-            last_off_path: Some(0.0),
-            sum_sq_last: 0.0,
-            n_last: 0,
-            last: None,
+/// |V̂ − V_c|: the observer's current estimate against the true current, m/s.
+pub fn current_error((vx_hat, vy_hat): (f64, f64), (vc_x, vc_y): (f64, f64)) -> f64 {
+    (vx_hat - vc_x).hypot(vy_hat - vc_y)
+}
+
+/// Time to the path, fed step by step: the first time after which |error| <
+/// [`ON_PATH_M`] for the rest of the run — the time of the first step of the last stretch
+/// on the path, the first step's if the run never left it, `None` if it ends off the path. A
+/// non-finite error is off the path.
+#[derive(Debug, Clone, Default)]
+pub struct TimeToPath {
+    on_since: Option<f64>,
+}
+
+impl TimeToPath {
+    pub fn add(&mut self, t: f64, error: f64) {
+        if !(error.abs() < ON_PATH_M) {
+            self.on_since = None;
+        } else if self.on_since.is_none() {
+            self.on_since = Some(t);
         }
     }
 
-    pub fn add(&mut self, r: &StepRecord) {
-        self.s.steps += 1;
-        if r.command.thrust_saturated || r.command.rudder_saturated {
-            self.s.saturated_steps += 1;
-        }
-        let y = r.guidance.y_bf;
-        if y.abs() >= 1.0 || !y.is_finite() {
-            self.last_off_path = Some(r.t);
-        }
-        if r.t >= self.duration - 100.0 - 1e-9 {
-            self.sum_sq_last += y * y;
-            self.n_last += 1;
-        }
-        if r.t > 100.0 {
-            let e = (r.measurement.u_r - self.u_rd).abs();
-            self.s.max_u_r_error_after_100s = self.s.max_u_r_error_after_100s.max(e);
-        }
-        self.last = Some(*r);
+    /// The time to the path of the steps so far, s.
+    pub fn value(&self) -> Option<f64> {
+        self.on_since
     }
 
-    /// The true current to compare the final estimate with, when it varies (`[current] kind`):
-    /// the plant's truth at the end.
-    pub fn true_current(&mut self, current: Option<(f64, f64)>) {
-        if let Some(c) = current {
-            self.current = c;
+    /// The time to the path of a whole series of (t, error).
+    pub fn of(series: impl IntoIterator<Item = (f64, f64)>) -> Option<f64> {
+        let mut t = TimeToPath::default();
+        for (time, e) in series {
+            t.add(time, e);
+        }
+        t.value()
+    }
+}
+
+/// Root mean square, 0 for no values.
+pub fn rms(values: &[f64]) -> f64 {
+    if values.is_empty() {
+        0.0
+    } else {
+        (values.iter().map(|v| v * v).sum::<f64>() / values.len() as f64).sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line() -> Path {
+        // The paper line: through the origin at ψ_f = 40°.
+        Path::new(&protocol::PathSpec::Line {
+            psi_f: 40f64.to_radians(),
+            origin_x: 0.0,
+            origin_y: 0.0,
+        })
+        .unwrap()
+    }
+
+    /// On a straight line the two cross-track errors are one: y_b/f at any s equals y_e, the
+    /// distance d of a point placed at d · (−sin ψ_f, cos ψ_f) from a path point.
+    #[test]
+    fn on_a_line_y_e_and_y_bf_are_the_distance_to_it() {
+        let path = line();
+        let psi = 40f64.to_radians();
+        for (along, d) in [(0.0, 5.0), (30.0, -2.5), (100.0, 0.25)] {
+            let p = (
+                along * psi.cos() - d * psi.sin(),
+                along * psi.sin() + d * psi.cos(),
+            );
+            assert!((y_e(&path, p) - d).abs() < 1e-9, "{p:?}");
+            for s in [0.0, along, along + 50.0] {
+                assert!((y_bf(&path, s, p) - d).abs() < 1e-9, "s = {s}");
+            }
         }
     }
 
-    pub fn finish(mut self, wall_time_s: f64, deadline_misses: u64) -> Summary {
-        if let Some(r) = self.last {
-            self.s.sim_time_s = r.t;
-            self.s.final_x_bf = r.guidance.x_bf;
-            self.s.final_y_bf = r.guidance.y_bf;
-            self.s.final_u_r = r.measurement.u_r;
-            self.s.final_vx_hat = r.estimate.vx_hat;
-            self.s.final_vy_hat = r.estimate.vy_hat;
-            self.s.final_current_error =
-                (r.estimate.vx_hat - self.current.0).hypot(r.estimate.vy_hat - self.current.1);
-            // On the path from the step after the last one off it (if that is not the end).
-            self.s.time_to_path_s = match self.last_off_path {
-                Some(t) if t >= r.t => None,
-                Some(t) => Some(t),
-                None => Some(0.0),
-            };
-        }
-        if self.n_last > 0 {
-            self.s.rms_y_bf_last_100s = (self.sum_sq_last / self.n_last as f64).sqrt();
-        }
-        self.s.wall_time_s = wall_time_s;
-        self.s.steps_per_s = if wall_time_s > 0.0 {
-            self.s.steps as f64 / wall_time_s
-        } else {
-            0.0
-        };
-        self.s.deadline_misses = deadline_misses;
-        self.s
+    #[test]
+    fn time_to_path_is_the_start_of_the_last_stretch_on_it() {
+        let t = |e: &[f64]| TimeToPath::of(e.iter().enumerate().map(|(k, e)| (k as f64 * 0.5, *e)));
+        assert_eq!(t(&[5.0, 2.0, 0.5, 1.5, 0.9, 0.2]), Some(2.0));
+        assert_eq!(t(&[0.1, -0.2]), Some(0.0));
+        assert_eq!(t(&[0.1, 1.0]), None);
+        assert_eq!(t(&[0.1, f64::NAN, 0.3]), Some(1.0));
+        assert_eq!(t(&[]), None);
+    }
+
+    #[test]
+    fn current_error_and_rms_by_hand() {
+        assert!((current_error((0.3, 0.4), (0.0, 0.0)) - 0.5).abs() < 1e-15);
+        assert!((rms(&[3.0, -4.0]) - 12.5f64.sqrt()).abs() < 1e-15);
+        assert_eq!(rms(&[]), 0.0);
     }
 }

@@ -1,7 +1,7 @@
 //! `cosim report`: what a recorded run did, read from its MCAP file alone.
 
-use crate::metrics::{Summary, SummaryBuilder};
 use crate::record::{records_from_log, StepRecord};
+use crate::summary::{Summary, SummaryBuilder};
 use protocol::EventKind;
 use recorder::{RecordedRun, TopicStats};
 use scenario::Scenario;
@@ -112,6 +112,17 @@ impl Recorded {
     }
 }
 
+impl Recorded {
+    /// The plant's true current at the last trace row (else at its last truth), m/s.
+    pub fn final_true_current(&self) -> Option<(f64, f64)> {
+        let last = self.records.last()?.step;
+        let at_last = self.log.truths.iter().rev().find(|t| t.step == last);
+        at_last
+            .or(self.log.truths.last())
+            .map(|t| (t.body.current_x, t.body.current_y))
+    }
+}
+
 /// Read a recorded run (every segment of it) with its scenario and trace rows.
 pub fn open(path: &std::path::Path) -> Result<Recorded, ReportError> {
     let run = RecordedRun::open(path)?;
@@ -161,12 +172,8 @@ pub fn build(rec: &Recorded) -> Report {
         records,
         log: run,
     } = rec;
-    let mut sb = SummaryBuilder::new(&scenario, "recorded");
-    sb.true_current(
-        run.truths
-            .last()
-            .map(|t| (t.body.current_x, t.body.current_y)),
-    );
+    let mut sb = SummaryBuilder::new(scenario, "recorded");
+    sb.true_current(rec.final_true_current());
     for r in records {
         sb.add(r);
     }

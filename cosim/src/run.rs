@@ -428,7 +428,7 @@ impl Run<'_> {
                     restarted.as_ref().err().map(|e| format!(": {e}")).unwrap_or_default()
                 );
                 let _ = self.bus.event(EventKind::NodeLeft, step, t, what.clone());
-                eprintln!("cosim: {what}");
+                bus::eline!("cosim: {what}");
                 return restarted.err();
             }
             if self.supervision.tolerates(node) {
@@ -537,7 +537,15 @@ impl Run<'_> {
                 self.note_late_failure();
                 let done = self.sink.end.is_some() && self.all_due_in();
                 let stopped_long_ago = self.stop_at.is_some_and(|t| t.elapsed() > STOP_GRACE);
-                if done || since.elapsed() > DRAIN_TIMEOUT || stopped_long_ago {
+                // A failed end (the plant on a recorder that left with a full disk): the
+                // recorder's last words, which name the cause, may still be on their way.
+                let failed_end = self
+                    .sink
+                    .end
+                    .as_ref()
+                    .is_some_and(|e| e.reason == EndReason::Failed);
+                let words = failed_end && self.listens_for_last_words(since);
+                if (done || since.elapsed() > DRAIN_TIMEOUT || stopped_long_ago) && !words {
                     // Leave: the nodes, which wait for the sinks, may close now.
                     self.bus.close();
                     Phase::Leaving {
@@ -882,10 +890,15 @@ mod tests {
         fn excuse(&mut self, _: Node, _: &str) {}
     }
 
-    /// A failing run (the plant exits on an error at 100 ms) whose recorder, alive in the
-    /// run, exits on an error at `recorder_exit` and whose last words arrive at `words`: the
-    /// launcher's error, and how long the run took.
-    fn last_words_case(recorder_exit: Duration, words: Duration) -> (String, Duration) {
+    /// A failing run (the plant exits on an error at 100 ms, after it published a failed end
+    /// of run if `failed_end`) whose recorder, alive in the run, exits on an error at
+    /// `recorder_exit` and whose last words arrive at `words`: the launcher's error, and how
+    /// long the run took.
+    fn last_words_case(
+        recorder_exit: Duration,
+        words: Duration,
+        failed_end: bool,
+    ) -> (String, Duration) {
         let text = std::fs::read_to_string(
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-line.toml"),
         )
@@ -896,11 +909,24 @@ mod tests {
         let mut sink = Bus::new(Box::new(net.transport()), run.clone(), Node::Trace);
         crate::distributed::subscribe_sink(&mut sink, true).unwrap();
         sink.declare_alive().unwrap();
-        let mut recorder = Bus::new(Box::new(net.transport()), run, Node::Recorder);
+        let mut recorder = Bus::new(Box::new(net.transport()), run.clone(), Node::Recorder);
         recorder.declare_alive().unwrap();
+        let mut plant = Bus::new(Box::new(net.transport()), run, Node::Plant);
         let start = Instant::now();
         let speaker = std::thread::spawn(move || {
-            std::thread::sleep(words);
+            if failed_end {
+                std::thread::sleep(Duration::from_millis(50));
+                let end = EndOfRun {
+                    steps: 3,
+                    deadline_misses: 0,
+                    recorder_wait_ms: 0,
+                    reason: EndReason::Failed,
+                };
+                plant.publish(3, 0.3, &end).unwrap();
+                let done = plant.tally();
+                plant.publish(3, 0.3, &done).unwrap();
+            }
+            std::thread::sleep(words.saturating_sub(start.elapsed()));
             recorder
                 .event(
                     EventKind::Degraded,
@@ -944,8 +970,11 @@ mod tests {
     fn a_failing_run_waits_for_the_last_words_of_a_recorder_still_finishing_its_file() {
         // The recorder says why it failed 1.5 s after the plant's exit (three times
         // LAST_WORDS) and exits just after: the launcher's error still carries its words.
-        let (err, took) =
-            last_words_case(LAST_WORDS * 3 + Duration::from_millis(50), LAST_WORDS * 3);
+        let (err, took) = last_words_case(
+            LAST_WORDS * 3 + Duration::from_millis(50),
+            LAST_WORDS * 3,
+            false,
+        );
         assert!(
             err.ends_with("; recorder: disk full writing x.mcap"),
             "{err}"
@@ -958,7 +987,23 @@ mod tests {
     fn a_failing_run_waits_for_the_late_last_words_of_a_recorder_that_ended_on_an_error() {
         // The recorder exited with the plant, but its words are behind the traffic of a busy
         // machine (they arrive 1.5 s later).
-        let (err, took) = last_words_case(Duration::from_millis(100), LAST_WORDS * 3);
+        let (err, took) = last_words_case(Duration::from_millis(100), LAST_WORDS * 3, false);
+        assert!(
+            err.ends_with("; recorder: disk full writing x.mcap"),
+            "{err}"
+        );
+        assert!(took < FAIL_GRACE, "{took:?}");
+    }
+
+    #[test]
+    fn a_failed_end_waits_for_the_last_words_of_a_recorder_still_finishing_its_file() {
+        // The plant ended the run as failed (the recorder it requires left) before it exited:
+        // the launcher drains, and does not leave before the recorder's words are in.
+        let (err, took) = last_words_case(
+            LAST_WORDS * 3 + Duration::from_millis(50),
+            LAST_WORDS * 3,
+            true,
+        );
         assert!(
             err.ends_with("; recorder: disk full writing x.mcap"),
             "{err}"

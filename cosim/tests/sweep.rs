@@ -353,10 +353,11 @@ fn metrics_agree_with_an_independent_computation() {
     assert_eq!(row.status, "ok");
     let s = scenario::Scenario::from_toml(&sweep.scenario_text(0, 0).unwrap(), "one").unwrap();
     assert!((s.current_x - 2.0 * 100f64.to_radians().cos()).abs() < 1e-9);
-    let (mut rows, mut pos) = (Vec::new(), Vec::new());
+    let (mut rows, mut pos, mut current) = (Vec::new(), Vec::new(), None);
     cosim::inprocess::run(&s, |r, t| {
         rows.push(*r);
         pos.push((t.x, t.y));
+        current = Some((t.current_x, t.current_y));
         true
     })
     .unwrap();
@@ -381,6 +382,7 @@ fn metrics_agree_with_an_independent_computation() {
             name: "one".into(),
             rows: rows.clone(),
             truth: pos.clone(),
+            final_current: current,
         },
         &s,
     )

@@ -385,9 +385,6 @@ struct Watched {
     server_info: bool,
     channels: BTreeMap<u64, String>,
     times: BTreeMap<String, Vec<u64>>,
-    /// Per /events message, in the order of `times["/events"]`: who sent it, the recorder
-    /// for the liveliness changes it notes itself (`node_joined`, `node_left`).
-    event_sources: Vec<String>,
 }
 
 /// Open a Foxglove WebSocket client on the live view, offering `protocol`.
@@ -419,7 +416,6 @@ fn watch(mut ws: tungstenite::WebSocket<std::net::TcpStream>) -> Watched {
         server_info: false,
         channels: BTreeMap::new(),
         times: BTreeMap::new(),
-        event_sources: Vec::new(),
     };
     let deadline = Instant::now() + Duration::from_secs(40);
     while Instant::now() < deadline {
@@ -451,15 +447,6 @@ fn watch(mut ws: tungstenite::WebSocket<std::net::TcpStream>) -> Watched {
                 let sub = u32::from_le_bytes(b[1..5].try_into().unwrap()) as u64;
                 let time = u64::from_le_bytes(b[5..13].try_into().unwrap());
                 let topic = w.channels.get(&sub).cloned().unwrap_or_default();
-                if topic == "/events" {
-                    let v: serde_json::Value = serde_json::from_slice(&b[13..]).unwrap();
-                    let kind = v["kind"].as_str().unwrap_or_default();
-                    w.event_sources.push(if kind.starts_with("node_") {
-                        "recorder".to_string()
-                    } else {
-                        v["node"].as_str().unwrap_or_default().to_string()
-                    });
-                }
                 w.times.entry(topic).or_default().push(time);
             }
             _ => {}
@@ -549,28 +536,15 @@ fn live_view_serves_every_channel() {
             "{who}: {:?}",
             w.times.get("/events")
         );
-        // The scene has one source (the recorder): in order. Events come from every node over
-        // links of their own, in order per link: in real time one node's event of step k may
-        // arrive long after another's of step k + 10 (a busy core delays one process), so the
-        // order holds per source (the recorder notes the liveliness changes, at its newest
-        // step).
+        // The scene has one source (the recorder): in order. The events are not: an event's
+        // time is the step it is about, and in real time a node may say something of step k
+        // after it spoke of step k + 1 (the plant's held command of a step after the miss of
+        // the next), and a busy core delays one process's events behind another's.
         let v = &w.times["/scene"];
         assert!(
             v.windows(2).all(|p| p[0] <= p[1]),
             "{who}: /scene out of order {v:?}"
         );
-        let events = &w.times["/events"];
-        assert_eq!(events.len(), w.event_sources.len(), "{who}");
-        let mut by_source: BTreeMap<&str, Vec<u64>> = BTreeMap::new();
-        for (t, src) in events.iter().zip(&w.event_sources) {
-            by_source.entry(src.as_str()).or_default().push(*t);
-        }
-        for (src, v) in &by_source {
-            assert!(
-                v.windows(2).all(|p| p[0] <= p[1]),
-                "{who}: /events of {src} out of order {v:?}"
-            );
-        }
         assert_eq!(w.times["/scene"][0], 0, "{who}: the path first");
     }
     // The late client joined late: its first live /tf is seconds of simulated time in, yet it

@@ -34,7 +34,7 @@ pub fn run(path: &Path) -> Result<ExitCode> {
         )?;
     }
     if let Some(c) = r.first_violation() {
-        eprintln!("error: {}", c.violation());
+        bus::eline!("error: {}", c.violation());
     }
     if r.checks.iter().any(|c| !c.applies) {
         say!(

@@ -27,23 +27,30 @@ fn load_run(file: &Path) -> Result<(Scenario, cosim::compare::Run)> {
         .unwrap_or_else(|| file.display().to_string());
     if file.extension().is_some_and(|e| e == "mcap") {
         let rec = cosim::report::open(file)?;
-        let truth = rec.true_positions();
         let run = cosim::compare::Run {
             name,
+            truth: rec.true_positions(),
+            final_current: rec.final_true_current(),
             rows: rec.records,
-            truth,
         };
         return Ok((rec.scenario, run));
     }
     let s = load(file)?;
-    let (mut rows, mut truth) = (Vec::new(), Vec::new());
+    let (mut rows, mut truth, mut final_current) = (Vec::new(), Vec::new(), None);
     cosim::inprocess::run(&s, |r, t| {
         rows.push(*r);
         truth.push((t.x, t.y));
+        final_current = Some((t.current_x, t.current_y));
         true
     })
     .with_context(|| format!("run {}", file.display()))?;
-    Ok((s, cosim::compare::Run { name, rows, truth }))
+    let run = cosim::compare::Run {
+        name,
+        rows,
+        truth,
+        final_current,
+    };
+    Ok((s, run))
 }
 
 pub fn run(args: &CompareArgs) -> Result<ExitCode> {
@@ -72,7 +79,7 @@ pub fn run(args: &CompareArgs) -> Result<ExitCode> {
     }
     if let (Some(dir), Some(s)) = (&args.plots, &first) {
         for f in cosim::plots::write_compare(dir, s, &runs)? {
-            eprintln!("wrote {}", f.display());
+            bus::eline!("wrote {}", f.display());
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -3,8 +3,8 @@
 //! and the run summary's outputs.
 
 use anyhow::{Context, Result};
-use cosim::metrics::{Summary, SummaryBuilder};
 use cosim::record::{write_atomic, StepRecord, TraceWriter};
+use cosim::summary::{Summary, SummaryBuilder};
 use scenario::Scenario;
 use std::io::Write as _;
 use std::path::Path;
@@ -54,7 +54,7 @@ pub fn exit_code(result: Result<ExitCode>) -> ExitCode {
         Err(e) if e.is::<StdoutClosed>() => ExitCode::from(141),
         Err(e) => {
             // One line: the outermost context and its causes.
-            eprintln!("error: {e:#}");
+            bus::eline!("error: {e:#}");
             if e.is::<cosim::run::RunFailed>() {
                 ExitCode::from(1)
             } else {

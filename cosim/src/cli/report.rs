@@ -2,7 +2,7 @@
 
 use super::{add_records, open_trace, write_out};
 use anyhow::{Context, Result};
-use cosim::metrics::SummaryBuilder;
+use cosim::summary::SummaryBuilder;
 use std::path::PathBuf;
 use std::process::ExitCode;
 

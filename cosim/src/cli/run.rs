@@ -2,9 +2,9 @@
 
 use super::{add_records, finish_outputs, load, open_trace};
 use anyhow::{Context, Result};
-use cosim::metrics::SummaryBuilder;
 use cosim::progress::Progress;
 use cosim::record::TraceWriter;
+use cosim::summary::SummaryBuilder;
 use cosim::{children, distributed};
 use scenario::{assumptions, Scenario};
 use std::path::PathBuf;
@@ -333,7 +333,7 @@ fn conclude(
     let misses = outcome.end.as_ref().map(|e| e.deadline_misses).unwrap_or(0);
     summary.true_current(outcome.final_current);
     let summary = add_records(summary, &outcome.records, &mut trace, wall, misses)?;
-    eprintln!(
+    bus::eline!(
         "run {}: {}",
         opts.run_id,
         children::status_report(&outcome.children)
@@ -344,7 +344,7 @@ fn conclude(
             .iter()
             .map(|(k, n)| format!("{} {n}", k.name()))
             .collect();
-        eprintln!("events: {}", ev.join(", "));
+        bus::eline!("events: {}", ev.join(", "));
     }
     finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
     if let Some(r) = &opts.record {
@@ -356,7 +356,7 @@ fn conclude(
     }
     if !outcome.without_done.is_empty() {
         let names: Vec<&str> = outcome.without_done.iter().map(|n| n.name()).collect();
-        eprintln!(
+        bus::eline!(
             "warning: no final tally (Done) from {}: their last messages may be missing",
             names.join(", ")
         );

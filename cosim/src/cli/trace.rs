@@ -2,7 +2,7 @@
 
 use super::{add_records, finish_outputs, load, open_trace};
 use anyhow::Result;
-use cosim::metrics::SummaryBuilder;
+use cosim::summary::SummaryBuilder;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;

@@ -5,6 +5,7 @@
 
 use super::table::{Row, METRICS};
 use super::Sweep;
+use crate::metrics::{current_error, y_e, TimeToPath};
 use crate::record::StepRecord;
 use protocol::{EventKind, RunId, ScenarioText};
 use scenario::{assumptions, Scenario};
@@ -14,15 +15,15 @@ use std::sync::Mutex;
 
 /// The metrics of one run, accumulated step by step (no trace kept).
 ///
-/// y_e is the signed distance of the plant's true position to the nearest path point, the
-/// same for every guidance law (as `cosim compare`).
+/// With the definitions of [`crate::metrics`]: y_e is the signed distance of the plant's true
+/// position to the nearest path point, the same for every guidance law (as `cosim compare`).
 pub struct Accumulator {
     path: vessel::Path,
     /// Start of the last 100 s, s.
     last_from: f64,
     max_cross_track_m: f64,
     steps: u64,
-    on_since: Option<f64>,
+    to_path: TimeToPath,
     sum_sq_last: f64,
     n_last: u64,
     max_last: f64,
@@ -46,7 +47,7 @@ impl Accumulator {
             last_from: s.duration - 100.0 - 1e-9,
             max_cross_track_m,
             steps: 0,
-            on_since: None,
+            to_path: TimeToPath::default(),
             sum_sq_last: 0.0,
             n_last: 0,
             max_last: 0.0,
@@ -79,8 +80,7 @@ impl Accumulator {
             self.diverged = Some(format!("non-finite state at t = {:.2} s", r.t));
             return false;
         }
-        let p = self.path.at(self.path.project(x, y));
-        let y_e = -(x - p.x_f) * p.psi_f.sin() + (y - p.y_f) * p.psi_f.cos();
+        let y_e = y_e(&self.path, (x, y));
         if y_e.is_nan() || y_e.abs() > self.max_cross_track_m {
             self.diverged = Some(format!(
                 "|y_e| = {:.1} m at t = {:.2} s is past limits.max_cross_track_m = {} m",
@@ -90,15 +90,12 @@ impl Accumulator {
             ));
             return false;
         }
-        if y_e.abs() >= 1.0 {
-            self.on_since = None;
-        } else if self.on_since.is_none() {
-            self.on_since = Some(r.t);
-        }
+        self.to_path.add(r.t, y_e);
         if let (Some((px, py, pt)), true) = (self.prev_pos, r.t >= self.last_from) {
             // The ground velocity's component along the path's tangent, m/s.
             let dt = r.t - pt;
             if dt > 0.0 {
+                let p = self.path.at(self.path.project(x, y));
                 self.along_sum += ((x - px) * p.psi_f.cos() + (y - py) * p.psi_f.sin()) / dt;
                 self.n_along += 1;
             }
@@ -116,8 +113,10 @@ impl Accumulator {
             self.rudder_travel += (r.command.rudder - prev).abs();
         }
         self.prev_rudder = Some(r.command.rudder);
-        self.current_error =
-            Some((r.estimate.vx_hat - current.0).hypot(r.estimate.vy_hat - current.1));
+        self.current_error = Some(current_error(
+            (r.estimate.vx_hat, r.estimate.vy_hat),
+            current,
+        ));
         true
     }
 
@@ -127,7 +126,7 @@ impl Accumulator {
         let max = (self.n_last > 0).then_some(self.max_last);
         let v = vec![
             Some(self.steps as f64),
-            self.on_since,
+            self.to_path.value(),
             rms,
             max,
             self.current_error,

@@ -79,9 +79,11 @@ fn run(args: Args) -> Result<ExitCode> {
     } else {
         String::new()
     };
-    eprintln!(
+    bus::eline!(
         "plant: {} measurements, {} deadline misses{waited}, {:?}",
-        end.steps, end.deadline_misses, end.reason
+        end.steps,
+        end.deadline_misses,
+        end.reason
     );
     Ok(ExitCode::SUCCESS)
 }

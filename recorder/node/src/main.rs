@@ -46,7 +46,7 @@ fn run(args: Args) -> Result<ExitCode> {
     let live = match args.live {
         Some(port) => {
             let l = LiveServer::start(&args.live_host, port, "cosim")?;
-            eprintln!("recorder: live view on ws://{}:{} (Foxglove: open connection → Foxglove WebSocket)", args.live_host, l.port());
+            bus::eline!("recorder: live view on ws://{}:{} (Foxglove: open connection → Foxglove WebSocket)", args.live_host, l.port());
             Some(Box::new(l) as Box<dyn recorder::LiveSink>)
         }
         None => None,
@@ -58,7 +58,7 @@ fn run(args: Args) -> Result<ExitCode> {
         n if rejoined && n > 0 => {
             let earlier = recorder::RecordedRun::open(&args.out)?;
             let out = recorder::segment_path(&args.out, n as u32 + 1);
-            eprintln!(
+            bus::eline!(
                 "recorder: restarted: {} segment(s) so far; writing {}",
                 n,
                 out.display()
@@ -77,7 +77,7 @@ fn run(args: Args) -> Result<ExitCode> {
     opts.earlier = earlier;
     let recorded = recorder_node::run(bus, opts, stop)?;
     if recorded.stopped {
-        eprintln!("recorder: stopped by signal; finished {}", out.display());
+        bus::eline!("recorder: stopped by signal; finished {}", out.display());
     }
     let stats = &recorded.stats;
     let missing: u64 = stats.values().map(|s| s.missing).sum();
@@ -93,7 +93,7 @@ fn run(args: Args) -> Result<ExitCode> {
             })
         });
     let without: Vec<&str> = recorded.without_done.iter().map(|n| n.name()).collect();
-    eprintln!(
+    bus::eline!(
         "recorder: {} messages on {} key expressions into {} ({missing} missing, {dups} duplicates, {} recovered from the publishers' caches){}{}",
         received,
         stats.len(),
