@@ -11,7 +11,9 @@
 //! incoming ones are sender → R, where [`Frame::route`] reads the topic and the sender from
 //! the key and [`Frame::header`] the step (and sequence number) from the envelope, without
 //! decoding the body. That wrapper is where faults are injected (drop, delay by steps,
-//! duplicate, corrupt, partition); the node loops cannot tell it is there.
+//! duplicate, corrupt, partition, and the value faults — bias, stuck, spikes, dropout of a field —
+//! which decode the body, change it and encode it again); the node loops cannot tell it is
+//! there.
 
 use protocol::{decode_header, CodecError, Header, Node, RunId, Topic};
 use std::sync::Arc;

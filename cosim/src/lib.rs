@@ -1,13 +1,19 @@
-//! The launcher library behind the `cosim` binary.
+//! The launcher library behind the `cosim` binary (whose subcommands live in `src/cli/`).
 //!
-//! Owns: the three ways to run a scenario — in one loop ([`inprocess`]), as processes over
-//! zenoh ([`distributed`]) and as threads over the in-memory transport ([`memory`]) — with the
-//! run's state machine ([`run`]), child supervision ([`children`]) and the trace sink
-//! ([`sink`]) the last two share; the trace records and CSV ([`record`]), the metric
-//! definitions ([`metrics`]) and the run summary ([`summary`]), the terminal progress line
-//! ([`progress`]), the offline report of a recorded run ([`report`]) and its figures
-//! ([`plots`]); certificates for mutual TLS ([`certs`]) and a zenoh router ([`router`]) for
-//! runs across hosts.
+//! Owns three products:
+//! - **the online launcher**: the three ways to run a scenario — in one loop
+//!   ([`inprocess`]), as processes over zenoh ([`distributed`]) and as threads over the
+//!   in-memory transport ([`memory`]) — with the run's state machine ([`run`]), child
+//!   supervision ([`children`]) and the trace sink ([`sink`]) the last two share; the
+//!   terminal progress line ([`progress`]); certificates for mutual TLS ([`certs`]) and a
+//!   zenoh router ([`router`]) for runs across hosts;
+//! - **offline analysis**: the trace records and CSV ([`record`]), the metric definitions
+//!   ([`metrics`]), the run summary ([`summary`]), the report of a recorded run ([`report`])
+//!   with its fault section ([`faultreport`]) and figures ([`plots`]), runs side by side
+//!   ([`compare`]) and a node's replay from its recorded inputs ([`replay`]);
+//! - **experiments**: sweeps over a scenario's keys ([`sweep`]) and generated fault
+//!   campaigns ([`campaign`]).
+//!
 //! Must not: contain equations (they live in the node libraries and `vessel`).
 
 pub mod campaign;

@@ -68,9 +68,9 @@ fn main() -> ExitCode {
         Cmd::Run(args) => run::run(&args),
         Cmd::Trace(args) => trace::run(&args),
         Cmd::Report(args) => report::run(&args),
-        Cmd::Router { zenoh } => cosim::router::serve(&zenoh, bus::stop_flag())
-            .map(|()| ExitCode::SUCCESS)
-            .map_err(Into::into),
+        Cmd::Router { zenoh } => {
+            cosim::router::serve(&zenoh, bus::stop_flag()).map(|()| ExitCode::SUCCESS)
+        }
         Cmd::Compare(args) => compare::run(&args),
         Cmd::Sweep(args) => sweep::run(&args),
         Cmd::Campaign(args) => campaign::run(&args),

@@ -42,7 +42,8 @@ pub struct TimeToPath {
 
 impl TimeToPath {
     pub fn add(&mut self, t: f64, error: f64) {
-        if !(error.abs() < ON_PATH_M) {
+        let on = error.abs() < ON_PATH_M;
+        if !on {
             self.on_since = None;
         } else if self.on_since.is_none() {
             self.on_since = Some(t);

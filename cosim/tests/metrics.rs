@@ -131,7 +131,7 @@ fn summary_report_compare_and_sweep_measure_one_recorded_run_alike() {
     let by_hand = after(
         rec.records
             .iter()
-            .rposition(|row| !(row.guidance.y_bf.abs() < 1.0)),
+            .rposition(|row| row.guidance.y_bf.abs() >= 1.0 || row.guidance.y_bf.is_nan()),
     );
     assert_eq!(summary.time_to_path_s, by_hand);
 }

@@ -67,7 +67,12 @@
 //!   controller re-acquires s by projecting the measured position onto the path and, having no
 //!   estimate of step K, takes V̂ = 0 for that step. So kill-and-restart is byte-identical run
 //!   to run.
-//! - **A node that leaves unplanned** ends the run with an error naming it (`node_left`).
+//! - **A node that leaves unplanned** (`node_left`) ends the run with an error naming it,
+//!   unless the scenario says otherwise: with `[runtime] reconnect_timeout` the plant treats
+//!   it as lost for that long (it holds the last command for `[fault_layer] hold_steps`, then
+//!   applies the safe command) and goes on once it is back; `[supervisor]` restarts a crashed
+//!   process (`restart = { <node> = "on-failure" }`, the plant from its checkpoint) or lets the
+//!   run go on without it (`on_node_loss = "degrade"`).
 //!
 //! The in-process runner calls the same node libraries in exactly this order, so a lockstep
 //! distributed run and an in-process run produce identical numbers.

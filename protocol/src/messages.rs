@@ -55,7 +55,9 @@ pub struct Truth {
     pub thrust_saturated: bool,
     /// The plant clipped the commanded δ.
     pub rudder_saturated: bool,
-    /// The command applied over [t_{k-1}, t_k] was held from an earlier step (deadline miss).
+    /// The command applied over [t_{k-1}, t_k] was not the controller's of step k−1: held
+    /// from an earlier step, or the safe command (a deadline miss in real time, a command
+    /// lost or rejected, a controller gone; `[fault_layer] hold_steps`).
     pub command_held: bool,
     /// The environmental disturbance (`[disturbance]`: wind and waves) on the ship over
     /// [t_k, t_k+1]: surge force X, N; sway force Y, N; yaw moment N, N·m.

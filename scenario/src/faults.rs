@@ -531,7 +531,7 @@ pub(crate) fn resolve(
 impl FaultEntry {
     fn resolve(self, index: usize, h: f64, duration: f64) -> Result<Fault, Bad> {
         let key = |k: &str| format!("faults.{index}.{k}");
-        let kinds = "drop, burst_drop, delay, duplicate, reorder, corrupt, freeze, partition, bias, stuck, spikes, dropout, kill, pause";
+        let kinds = "drop, burst_drop, delay, duplicate, reorder, corrupt, freeze, partition, bias, stuck, spikes, dropout, kill, restart, pause";
         // Which optional fields each kind takes; any other one given is an error.
         let allowed: &[&str] = match self.kind.as_str() {
             "drop" => &["probability"],
