@@ -135,32 +135,29 @@ fn check_fails_on_a_violated_assumption() {
 /// files before is complete.
 #[test]
 fn a_closed_standard_output_ends_the_command_quietly() {
-    let closed = || {
+    // The exit code and standard error of `cosim ARGS` writing into a pipe without reader.
+    let closed = |args: &[&std::ffi::OsStr]| {
         let (reader, writer) = std::io::pipe().unwrap();
         drop(reader);
-        writer
+        let out = cosim().args(args).stdout(writer).output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
     };
-    let out = cosim()
-        .arg("check")
-        .arg(scenario("paper-line"))
-        .stdout(closed())
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(141), "{err}");
-    assert_eq!(err, "");
+    let line = scenario("paper-line");
+    assert_eq!(
+        closed(&["check".as_ref(), line.as_os_str()]),
+        (Some(141), String::new())
+    );
     let dir = temp_dir("closed-stdout");
     let trace = dir.join("trace.csv");
-    let out = cosim()
-        .args(["run", "--in-process", "--quiet", "--trace"])
-        .arg(&trace)
-        .arg(scenario("paper-line"))
-        .stdout(closed())
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(141), "{err}");
-    assert_eq!(err, "");
+    let run = ["run", "--in-process", "--quiet", "--trace"].map(std::ffi::OsStr::new);
+    let args: Vec<&std::ffi::OsStr> = run
+        .into_iter()
+        .chain([trace.as_os_str(), line.as_os_str()])
+        .collect();
+    assert_eq!(closed(&args), (Some(141), String::new()));
     // The paper line: 800 s at h = 0.05 s, a header and one row per step 0 … 16 000.
     let rows = std::fs::read_to_string(&trace).unwrap().lines().count();
     assert_eq!(rows, 1 + 16_001);

@@ -7,7 +7,7 @@ use cosim::record::{write_atomic, StepRecord, TraceWriter};
 use cosim::summary::{Summary, SummaryBuilder};
 use scenario::Scenario;
 use std::io::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// `println!` that returns an error instead of panicking when standard output is closed:
@@ -62,6 +62,20 @@ pub fn exit_code(result: Result<ExitCode>) -> ExitCode {
             }
         }
     }
+}
+
+/// What a run writes besides its recording (`cosim run`, `cosim trace`).
+#[derive(clap::Args)]
+pub struct Outputs {
+    /// Write one CSV row per control step.
+    #[arg(long, value_name = "FILE.csv")]
+    pub trace: Option<PathBuf>,
+    /// Write the run summary as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    pub summary_json: Option<PathBuf>,
+    /// No progress line.
+    #[arg(long, short)]
+    pub quiet: bool,
 }
 
 pub fn load(path: &Path) -> Result<Scenario> {

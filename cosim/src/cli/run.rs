@@ -23,15 +23,8 @@ pub struct RunArgs {
     /// code as the separate processes, without zenoh).
     #[arg(long)]
     in_memory: bool,
-    /// Write one CSV row per control step.
-    #[arg(long, value_name = "FILE.csv")]
-    trace: Option<PathBuf>,
-    /// Write the run summary as JSON.
-    #[arg(long, value_name = "FILE.json")]
-    summary_json: Option<PathBuf>,
-    /// No progress line.
-    #[arg(long, short)]
-    quiet: bool,
+    #[command(flatten)]
+    outputs: super::Outputs,
     /// Run id (default: derived from the scenario name, process id and time).
     #[arg(long)]
     run_id: Option<String>,
@@ -167,9 +160,9 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
 
 fn in_process(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
     let start = Instant::now();
-    let mut trace = open_trace(args.trace.as_deref())?;
+    let mut trace = open_trace(args.outputs.trace.as_deref())?;
     let mut summary = SummaryBuilder::new(s, RunMode::InProcess.name());
-    let mut progress = Progress::new(s.duration, args.quiet);
+    let mut progress = Progress::new(s.duration, args.outputs.quiet);
     let mut io_error = None;
     cosim::inprocess::run(s, |rec, truth| {
         summary.add(rec);
@@ -191,7 +184,7 @@ fn in_process(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
         return Err(e).context("cannot write the trace");
     }
     let summary = summary.finish(start.elapsed().as_secs_f64(), 0);
-    finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
+    finish_outputs(args.outputs.summary_json.as_deref(), trace, &summary)?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -284,7 +277,7 @@ fn nodes(args: &RunArgs, s: &Scenario, mode: RunMode) -> Result<ExitCode> {
         plant_args: node_args.plant,
         record: record.clone(),
         live: args.live,
-        quiet: args.quiet,
+        quiet: args.outputs.quiet,
         trace_from_sink: args.trace_from_sink,
     };
     if mode != RunMode::InMemory {
@@ -294,13 +287,13 @@ fn nodes(args: &RunArgs, s: &Scenario, mode: RunMode) -> Result<ExitCode> {
             children::node_binary(&opts.bin_dir, n)?;
         }
     }
-    let trace = open_trace(args.trace.as_deref())?;
+    let trace = open_trace(args.outputs.trace.as_deref())?;
     let start = Instant::now();
     let result = if mode == RunMode::InMemory {
         let mopts = cosim::memory::Options {
             run_id: opts.run_id.clone(),
             record: record.clone(),
-            quiet: args.quiet,
+            quiet: args.outputs.quiet,
         };
         cosim::memory::run(s, &text, &mopts)
     } else {
@@ -346,7 +339,7 @@ fn conclude(
             .collect();
         bus::eline!("events: {}", ev.join(", "));
     }
-    finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
+    finish_outputs(args.outputs.summary_json.as_deref(), trace, &summary)?;
     if let Some(r) = &opts.record {
         say!(
             "  recorded to {} (open it in Foxglove; `cosim report {}` summarises it)",

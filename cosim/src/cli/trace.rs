@@ -15,15 +15,8 @@ pub struct TraceArgs {
     /// Scenario file (default: fetched from the run's queryable).
     #[arg(long, value_name = "FILE.toml")]
     scenario: Option<PathBuf>,
-    /// Write one CSV row per control step.
-    #[arg(long, value_name = "FILE.csv")]
-    trace: Option<PathBuf>,
-    /// Write the run summary as JSON.
-    #[arg(long, value_name = "FILE.json")]
-    summary_json: Option<PathBuf>,
-    /// No progress line.
-    #[arg(long, short)]
-    quiet: bool,
+    #[command(flatten)]
+    outputs: super::Outputs,
     #[command(flatten)]
     zenoh: bus::ZenohArgs,
 }
@@ -36,13 +29,13 @@ pub fn run(args: &TraceArgs) -> Result<ExitCode> {
     };
     let start = Instant::now();
     let (s, outcome) =
-        cosim::distributed::sink_only(scenario.as_ref(), &run_id, &args.zenoh, args.quiet)?;
-    let mut trace = open_trace(args.trace.as_deref())?;
+        cosim::distributed::sink_only(scenario.as_ref(), &run_id, &args.zenoh, args.outputs.quiet)?;
+    let mut trace = open_trace(args.outputs.trace.as_deref())?;
     let mut summary = SummaryBuilder::new(&s, "distributed-trace-sink");
     summary.true_current(outcome.final_current);
     let misses = outcome.end.as_ref().map(|e| e.deadline_misses).unwrap_or(0);
     let wall = start.elapsed().as_secs_f64();
     let summary = add_records(summary, &outcome.records, &mut trace, wall, misses)?;
-    finish_outputs(args.summary_json.as_deref(), trace, &summary)?;
+    finish_outputs(args.outputs.summary_json.as_deref(), trace, &summary)?;
     Ok(ExitCode::SUCCESS)
 }
