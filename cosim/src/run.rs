@@ -162,7 +162,8 @@ struct Run<'a> {
     /// ([`Run::recorder_has_the_plant`]) or for the trace sink and the recorder
     /// ([`Run::outputs_before_outage_in`]).
     fault_wait: Option<FaultWait>,
-    /// When a failing run saw the recorder's process exit ([`Run::listens_for_last_words`]).
+    /// When the launcher saw the recorder's process fail, once the run was failing or its end
+    /// was in ([`Run::listens_for_last_words`]).
     recorder_exit_seen: Option<Instant>,
 }
 
@@ -449,6 +450,9 @@ impl Run<'_> {
     /// tolerated node is excused as before the end).
     fn note_late_failure(&mut self) {
         if let Some((node, status)) = self.children.poll() {
+            if node == Node::Recorder {
+                self.recorder_exit_seen = Some(Instant::now());
+            }
             if self.supervision.tolerates(node) {
                 self.children.excuse(node, TOLERATED);
                 return;
@@ -604,11 +608,9 @@ impl Run<'_> {
     /// signal, says nothing: then until [`LAST_WORDS_AFTER_EXIT`] after its exit.
     fn listens_for_last_words(&mut self, since: Instant) -> bool {
         let now = Instant::now();
-        if let Some((node, _)) = self.children.poll() {
-            if node == Node::Recorder {
-                self.recorder_exit_seen = Some(now);
-            }
-        }
+        // Through the one place that keeps what a poll says (a failure seen while draining
+        // is the failed end's cause).
+        self.note_late_failure();
         if since.elapsed() < LAST_WORDS {
             return true;
         }
