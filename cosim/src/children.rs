@@ -18,6 +18,20 @@ pub struct ChildStatus {
     pub ended_on_error: bool,
 }
 
+/// Of the failures one poll sees at once (a busy launcher polls late), the one to name: the
+/// first, unless a later one died of a signal and it did not — the others that ended on an
+/// error may well have ended on its death (the plant on the recorder's).
+fn name_first(failed: &mut Option<(Node, ChildStatus)>, node: Node, s: &ChildStatus) {
+    let by_signal = |s: &ChildStatus| !s.success && !s.ended_on_error;
+    if !s.success
+        && failed
+            .as_ref()
+            .is_none_or(|(_, f)| by_signal(s) && !by_signal(f))
+    {
+        *failed = Some((node, s.clone()));
+    }
+}
+
 impl ChildStatus {
     fn of_process(s: ExitStatus) -> ChildStatus {
         ChildStatus {
@@ -173,17 +187,7 @@ impl Supervisor for Processes {
                             ended_on_error: false,
                         };
                     }
-                    // Of the failures seen at once (a busy launcher polls late), a death by
-                    // a signal is named first: the others that ended on an error may well
-                    // have ended on its death (the plant on the recorder's).
-                    let by_signal = |s: &ChildStatus| !s.success && !s.ended_on_error;
-                    if !s.success
-                        && failed
-                            .as_ref()
-                            .is_none_or(|(_, f)| by_signal(&s) && !by_signal(f))
-                    {
-                        failed = Some((*node, s.clone()));
-                    }
+                    name_first(&mut failed, *node, &s);
                     *status = Some(s);
                 }
             }
@@ -338,17 +342,7 @@ impl Supervisor for Threads {
             if handle.as_ref().is_some_and(JoinHandle::is_finished) {
                 if let Some(h) = handle.take() {
                     let s = Threads::join(h);
-                    // Of the failures seen at once (a busy launcher polls late), a death by
-                    // a signal is named first: the others that ended on an error may well
-                    // have ended on its death (the plant on the recorder's).
-                    let by_signal = |s: &ChildStatus| !s.success && !s.ended_on_error;
-                    if !s.success
-                        && failed
-                            .as_ref()
-                            .is_none_or(|(_, f)| by_signal(&s) && !by_signal(f))
-                    {
-                        failed = Some((*node, s.clone()));
-                    }
+                    name_first(&mut failed, *node, &s);
                     *status = Some(s);
                 }
             }

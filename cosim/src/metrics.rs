@@ -13,10 +13,9 @@ use vessel::Path;
 pub const ON_PATH_M: f64 = 1.0;
 
 /// y_e of position (x, y): its signed distance to the nearest point of `path` (positive to
-/// the left of the path's direction), m.
+/// the left of the path's direction) — y_b/f at the s of that point, m.
 pub fn y_e(path: &Path, (x, y): (f64, f64)) -> f64 {
-    let p = path.at(path.project(x, y));
-    -(x - p.x_f) * p.psi_f.sin() + (y - p.y_f) * p.psi_f.cos()
+    y_bf(path, path.project(x, y), (x, y))
 }
 
 /// y_b/f of position (x, y) in the path frame at path variable `s` (eq. (12)), m.

@@ -110,9 +110,7 @@ impl Recorded {
             .filter_map(|r| by_step.get(&r.step).copied())
             .collect()
     }
-}
 
-impl Recorded {
     /// The plant's true current at the last trace row (else at its last truth), m/s.
     pub fn final_true_current(&self) -> Option<(f64, f64)> {
         let last = self.records.last()?.step;

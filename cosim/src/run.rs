@@ -31,7 +31,6 @@ pub const STOP_GRACE: Duration = Duration::from_secs(5);
 pub const FAIL_GRACE: Duration = Duration::from_secs(8);
 /// After a failure, how long the launcher still listens for the nodes' last words.
 pub const LAST_WORDS: Duration = Duration::from_millis(500);
-
 /// How long a failing run still listens after the recorder's exit ([`LAST_WORDS`]).
 pub const LAST_WORDS_AFTER_EXIT: Duration = Duration::from_millis(300);
 /// After the end of run, how long the sink waits at most for every node's `Done` and for the
@@ -467,11 +466,19 @@ impl Run<'_> {
         }
     }
 
+    /// The plant's end of run is in and says the run failed.
+    fn end_failed(&self) -> bool {
+        self.sink
+            .end
+            .as_ref()
+            .is_some_and(|e| e.reason == EndReason::Failed)
+    }
+
     /// The plant ended the run as failed: why, as the launcher saw it (the node that failed
     /// first, else the plant's word).
     fn failed_end(&self) -> Option<String> {
         let end = self.sink.end.as_ref()?;
-        (end.reason == EndReason::Failed).then(|| {
+        self.end_failed().then(|| {
             self.late_failure.clone().unwrap_or_else(|| {
                 format!(
                     "the plant ended the run as failed after {} steps (its error and the run's events say why)",
@@ -543,12 +550,7 @@ impl Run<'_> {
                 let stopped_long_ago = self.stop_at.is_some_and(|t| t.elapsed() > STOP_GRACE);
                 // A failed end (the plant on a recorder that left with a full disk): the
                 // recorder's last words, which name the cause, may still be on their way.
-                let failed_end = self
-                    .sink
-                    .end
-                    .as_ref()
-                    .is_some_and(|e| e.reason == EndReason::Failed);
-                let words = failed_end && self.listens_for_last_words(since);
+                let words = self.end_failed() && self.listens_for_last_words(since);
                 if (done || since.elapsed() > DRAIN_TIMEOUT || stopped_long_ago) && !words {
                     // Leave: the nodes, which wait for the sinks, may close now.
                     self.bus.close();
@@ -596,9 +598,7 @@ impl Run<'_> {
             Phase::Over(f) => Phase::Over(f),
         })
     }
-}
 
-impl Run<'_> {
     /// Whether a failing run still listens for last words, `since` it failed: for
     /// [`LAST_WORDS`], and, never past [`FAIL_GRACE`], for the recorder's until they are in
     /// while the recorder it started is still finishing its file (under load that may be
@@ -763,19 +763,25 @@ mod tests {
         fn excuse(&mut self, _: Node, _: &str) {}
     }
 
-    /// A sink collecting a run in which the plant publishes `reason` as its end of run and
-    /// its tally, and the recorder then exits with `recorder`.
-    fn collect_with(reason: EndReason, recorder: ChildStatus) -> Result<Outcome> {
+    /// The paper line, a network, run `name` on it and a trace sink subscribed and alive.
+    fn paper_line_sink(name: &str) -> (Scenario, MemoryNetwork, RunId, Bus) {
         let text = std::fs::read_to_string(
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-line.toml"),
         )
         .unwrap();
         let scenario = Scenario::from_toml(&text, "paper-line.toml").unwrap();
         let net = MemoryNetwork::new();
-        let run = RunId::new("late-failure").unwrap();
+        let run = RunId::new(name).unwrap();
         let mut sink = Bus::new(Box::new(net.transport()), run.clone(), Node::Trace);
         crate::distributed::subscribe_sink(&mut sink, true).unwrap();
         sink.declare_alive().unwrap();
+        (scenario, net, run, sink)
+    }
+
+    /// A sink collecting a run in which the plant publishes `reason` as its end of run and
+    /// its tally, and the recorder then exits with `recorder`.
+    fn collect_with(reason: EndReason, recorder: ChildStatus) -> Result<Outcome> {
+        let (scenario, net, run, sink) = paper_line_sink("late-failure");
         let mut plant = Bus::new(Box::new(net.transport()), run, Node::Plant);
         let end_sent = Arc::new(AtomicBool::new(false));
         let flag = end_sent.clone();
@@ -894,23 +900,11 @@ mod tests {
 
     /// A failing run (the plant exits on an error at 100 ms, after it published a failed end
     /// of run if `failed_end`) whose recorder, alive in the run, exits on an error at
-    /// `recorder_exit` and whose last words arrive at `words`: the launcher's error, and how
-    /// long the run took.
-    fn last_words_case(
-        recorder_exit: Duration,
-        words: Duration,
-        failed_end: bool,
-    ) -> (String, Duration) {
-        let text = std::fs::read_to_string(
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-line.toml"),
-        )
-        .unwrap();
-        let scenario = Scenario::from_toml(&text, "paper-line.toml").unwrap();
-        let net = MemoryNetwork::new();
-        let run = RunId::new("last-words").unwrap();
-        let mut sink = Bus::new(Box::new(net.transport()), run.clone(), Node::Trace);
-        crate::distributed::subscribe_sink(&mut sink, true).unwrap();
-        sink.declare_alive().unwrap();
+    /// `recorder_exit` and whose last words arrive at `words`: the launcher's error names the
+    /// plant and ends with the recorder's words, and the run ends well inside FAIL_GRACE (it
+    /// did not wait for nothing).
+    fn assert_last_words_heard(recorder_exit: Duration, words: Duration, failed_end: bool) {
+        let (scenario, net, run, sink) = paper_line_sink("last-words");
         let mut recorder = Bus::new(Box::new(net.transport()), run.clone(), Node::Recorder);
         recorder.declare_alive().unwrap();
         let mut plant = Bus::new(Box::new(net.transport()), run, Node::Plant);
@@ -965,51 +959,39 @@ mod tests {
             err.starts_with("plant exited with exit status: 1 before the run ended"),
             "{err}"
         );
-        (err, took)
+        assert!(
+            err.ends_with("; recorder: disk full writing x.mcap"),
+            "{err}"
+        );
+        assert!(took < FAIL_GRACE, "{took:?}");
     }
 
     #[test]
     fn a_failing_run_waits_for_the_last_words_of_a_recorder_still_finishing_its_file() {
         // The recorder says why it failed 1.5 s after the plant's exit (three times
-        // LAST_WORDS) and exits just after: the launcher's error still carries its words.
-        let (err, took) = last_words_case(
+        // LAST_WORDS) and exits just after.
+        assert_last_words_heard(
             LAST_WORDS * 3 + Duration::from_millis(50),
             LAST_WORDS * 3,
             false,
         );
-        assert!(
-            err.ends_with("; recorder: disk full writing x.mcap"),
-            "{err}"
-        );
-        // And it did not wait for nothing: well inside FAIL_GRACE.
-        assert!(took < FAIL_GRACE, "{took:?}");
     }
 
     #[test]
     fn a_failing_run_waits_for_the_late_last_words_of_a_recorder_that_ended_on_an_error() {
         // The recorder exited with the plant, but its words are behind the traffic of a busy
         // machine (they arrive 1.5 s later).
-        let (err, took) = last_words_case(Duration::from_millis(100), LAST_WORDS * 3, false);
-        assert!(
-            err.ends_with("; recorder: disk full writing x.mcap"),
-            "{err}"
-        );
-        assert!(took < FAIL_GRACE, "{took:?}");
+        assert_last_words_heard(Duration::from_millis(100), LAST_WORDS * 3, false);
     }
 
     #[test]
     fn a_failed_end_waits_for_the_last_words_of_a_recorder_still_finishing_its_file() {
         // The plant ended the run as failed (the recorder it requires left) before it exited:
         // the launcher drains, and does not leave before the recorder's words are in.
-        let (err, took) = last_words_case(
+        assert_last_words_heard(
             LAST_WORDS * 3 + Duration::from_millis(50),
             LAST_WORDS * 3,
             true,
         );
-        assert!(
-            err.ends_with("; recorder: disk full writing x.mcap"),
-            "{err}"
-        );
-        assert!(took < FAIL_GRACE, "{took:?}");
     }
 }

@@ -5,7 +5,7 @@
 
 use super::table::{Row, METRICS};
 use super::Sweep;
-use crate::metrics::{current_error, y_e, TimeToPath};
+use crate::metrics::{current_error, y_bf, TimeToPath};
 use crate::record::StepRecord;
 use protocol::{EventKind, RunId, ScenarioText};
 use scenario::{assumptions, Scenario};
@@ -80,7 +80,9 @@ impl Accumulator {
             self.diverged = Some(format!("non-finite state at t = {:.2} s", r.t));
             return false;
         }
-        let y_e = y_e(&self.path, (x, y));
+        // y_e ([`crate::metrics::y_e`]), with the nearest point kept for the along-track speed.
+        let s_near = self.path.project(x, y);
+        let y_e = y_bf(&self.path, s_near, (x, y));
         if y_e.is_nan() || y_e.abs() > self.max_cross_track_m {
             self.diverged = Some(format!(
                 "|y_e| = {:.1} m at t = {:.2} s is past limits.max_cross_track_m = {} m",
@@ -95,7 +97,7 @@ impl Accumulator {
             // The ground velocity's component along the path's tangent, m/s.
             let dt = r.t - pt;
             if dt > 0.0 {
-                let p = self.path.at(self.path.project(x, y));
+                let p = self.path.at(s_near);
                 self.along_sum += ((x - px) * p.psi_f.cos() + (y - py) * p.psi_f.sin()) / dt;
                 self.n_along += 1;
             }
