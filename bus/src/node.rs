@@ -64,15 +64,11 @@ impl NodeArgs {
     pub fn scenario_text(&self, bus: &mut Bus) -> Result<ScenarioText, StartError> {
         match &self.scenario {
             Some(path) => {
-                let toml = std::fs::read_to_string(path).map_err(|e| scenario::ScenarioError {
-                    origin: path.display().to_string(),
-                    line: 0,
-                    key: String::new(),
-                    message: format!("cannot read the scenario file: {e}"),
-                })?;
+                // With its `extends` chain resolved: the text stands alone.
+                let source = scenario::Source::read(path)?;
                 Ok(ScenarioText {
-                    origin: path.display().to_string(),
-                    toml,
+                    origin: source.origin,
+                    toml: source.toml,
                 })
             }
             None => Ok(bus.fetch_scenario(Duration::from_secs_f64(self.scenario_timeout))?),

@@ -15,7 +15,7 @@ use scenario::Scenario;
 
 fn load(rel: &str, extra: &str) -> Result<(Scenario, ScenarioText)> {
     let path = format!("{}/../scenarios/{rel}", env!("CARGO_MANIFEST_DIR"));
-    let toml = std::fs::read_to_string(&path)? + extra;
+    let toml = scenario::Source::read(std::path::Path::new(&path))?.toml + extra;
     let s = Scenario::from_toml(&toml, &path)?;
     Ok((s, ScenarioText { origin: path, toml }))
 }

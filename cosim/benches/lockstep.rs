@@ -101,10 +101,11 @@ fn circle() -> Result<(Scenario, ScenarioText)> {
         env!("CARGO_MANIFEST_DIR"),
         "/../scenarios/paper-circle.toml"
     );
-    let scenario = Scenario::from_file(std::path::Path::new(path))?;
+    let source = scenario::Source::read(std::path::Path::new(path))?;
+    let scenario = source.parse()?;
     let text = ScenarioText {
-        origin: path.into(),
-        toml: std::fs::read_to_string(path)?,
+        origin: source.origin,
+        toml: source.toml,
     };
     Ok((scenario, text))
 }

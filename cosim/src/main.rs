@@ -26,6 +26,10 @@ enum Cmd {
     Check {
         /// Scenario file (TOML).
         scenario: PathBuf,
+        /// Print the scenario with its `extends` chain merged (what the nodes run and the
+        /// recorder keeps), after checking it parses.
+        #[arg(long)]
+        resolved: bool,
     },
     /// Run a scenario.
     Run(run::RunArgs),
@@ -64,7 +68,7 @@ enum Cmd {
 
 fn main() -> ExitCode {
     let result = match Cli::parse().command {
-        Cmd::Check { scenario } => check::run(&scenario),
+        Cmd::Check { scenario, resolved } => check::run(&scenario, resolved),
         Cmd::Run(args) => run::run(&args),
         Cmd::Trace(args) => trace::run(&args),
         Cmd::Report(args) => report::run(&args),

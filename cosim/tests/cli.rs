@@ -37,6 +37,75 @@ fn check_reports_x_and_y_of_the_paper() {
     assert_eq!(text.matches("ok   Assumption").count(), 6, "{text}");
 }
 
+/// Every scenario of a subfolder extends one of the paper's and writes only what differs;
+/// `cosim check --resolved` prints a text that stands alone and reads as the same scenario
+/// as the file; a bad value in a file of the chain is named at its own file and line.
+#[test]
+fn check_resolved_prints_the_merged_scenario_of_every_extending_file() {
+    let root = scenario("x").parent().unwrap().to_path_buf();
+    let mut extending = 0;
+    for dir in std::fs::read_dir(&root).unwrap() {
+        let dir = dir.unwrap().path();
+        if !dir.is_dir() {
+            continue;
+        }
+        for f in std::fs::read_dir(&dir).unwrap() {
+            let f = f.unwrap().path();
+            if f.extension().is_none_or(|e| e != "toml") {
+                continue;
+            }
+            let own = std::fs::read_to_string(&f).unwrap();
+            assert!(
+                own.contains("extends = \"../paper-"),
+                "{} does not extend a paper scenario",
+                f.display()
+            );
+            extending += 1;
+            let out = cosim()
+                .args(["check", "--resolved"])
+                .arg(&f)
+                .output()
+                .unwrap();
+            assert_eq!(
+                out.status.code(),
+                Some(0),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let text = String::from_utf8(out.stdout).unwrap();
+            assert!(!text.contains("extends ="), "{text}");
+            let resolved = scenario::Scenario::from_toml(&text, "resolved").unwrap();
+            let file = scenario::Scenario::from_file(&f).unwrap();
+            assert_eq!(resolved, file, "{}", f.display());
+            assert_eq!(resolved.faults, file.faults, "{}", f.display());
+        }
+    }
+    assert!(extending >= 40, "{extending} extending scenarios");
+    // A bad inherited value is named where it is written.
+    let dir = temp_dir("resolved");
+    let base = std::fs::read_to_string(scenario("paper-line"))
+        .unwrap()
+        .replace("k_r = 0.1", "k_r = -0.1");
+    std::fs::write(dir.join("base.toml"), &base).unwrap();
+    std::fs::create_dir_all(dir.join("sub")).unwrap();
+    let child = dir.join("sub/child.toml");
+    std::fs::write(&child, "extends = \"../base.toml\"\nname = \"child\"\n").unwrap();
+    let out = cosim()
+        .args(["check", "--resolved"])
+        .arg(&child)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8(out.stderr).unwrap();
+    let line = base.lines().position(|l| l.starts_with("k_r")).unwrap() + 1;
+    assert!(
+        err.contains(&format!("base.toml:{line}: key `controller.k_r`: must be")),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// Run `cosim run` on a modified paper scenario; return (exit code, stderr, files left).
 fn run_broken(
     tag: &str,

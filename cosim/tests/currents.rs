@@ -84,14 +84,16 @@ fn assumption_5_bounds_the_largest_current_of_the_run() {
         "{}/../scenarios/currents/tidal.toml",
         env!("CARGO_MANIFEST_DIR")
     );
-    let text = std::fs::read_to_string(&p)
+    let text = scenario::Source::read(std::path::Path::new(&p))
         .unwrap()
+        .toml
         .replace("amplitude = 0.5 ", "amplitude = 3.0 ");
     let s = Scenario::from_toml(&text, "tidal.toml").unwrap();
     let e = scenario::assumptions::require(&s).unwrap_err().to_string();
     assert!(e.contains("violates Assumption 5"), "{e}");
-    let bad = std::fs::read_to_string(&p)
+    let bad = scenario::Source::read(std::path::Path::new(&p))
         .unwrap()
+        .toml
         .replace("period = 600.0", "period = 600.0\nmu = 0.1");
     let e = Scenario::from_toml(&bad, "tidal.toml")
         .unwrap_err()

@@ -9,7 +9,9 @@ fn load(extra: Option<(&str, &str)>) -> Scenario {
         "{}/../scenarios/disturbance/wind-waves.toml",
         env!("CARGO_MANIFEST_DIR")
     );
-    let mut text = std::fs::read_to_string(&p).unwrap();
+    let mut text = scenario::Source::read(std::path::Path::new(&p))
+        .unwrap()
+        .toml;
     if let Some((from, to)) = extra {
         assert!(text.contains(from));
         text = text.replacen(from, to, 1);

@@ -21,7 +21,7 @@ fn faults_dir() -> PathBuf {
 /// A catalogue scenario, its duration cut to `duration` s (if given).
 fn load(name: &str, duration: Option<f64>) -> (Scenario, ScenarioText) {
     let path = faults_dir().join(format!("{name}.toml"));
-    let mut toml = std::fs::read_to_string(&path).unwrap();
+    let mut toml = scenario::Source::read(&path).unwrap().toml;
     if let Some(d) = duration {
         assert!(toml.contains("duration = 800.0"));
         toml = toml.replacen("duration = 800.0", &format!("duration = {d:.1}"), 1);

@@ -11,7 +11,9 @@ fn load(name: &str) -> (Scenario, ScenarioText) {
     let path = format!("{}/../scenarios/{name}.toml", env!("CARGO_MANIFEST_DIR"));
     let text = ScenarioText {
         origin: path.clone(),
-        toml: std::fs::read_to_string(&path).unwrap(),
+        toml: scenario::Source::read(std::path::Path::new(&path))
+            .unwrap()
+            .toml,
     };
     (
         Scenario::from_file(std::path::Path::new(&path)).unwrap(),

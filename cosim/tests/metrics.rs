@@ -9,8 +9,9 @@ use cosim::summary::SummaryBuilder;
 fn summary_report_compare_and_sweep_measure_one_recorded_run_alike() {
     // The noisy circle (a Gauss–Markov current, noisy sensors), 300 s, recorded in memory.
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/compare");
-    let text = std::fs::read_to_string(dir.join("noisy-circle-moe2014.toml"))
+    let text = scenario::Source::read(&dir.join("noisy-circle-moe2014.toml"))
         .unwrap()
+        .toml
         .replace("duration = 800.0", "duration = 300.0");
     let s = scenario::Scenario::from_toml(&text, "noisy-circle").unwrap();
     let mcap = std::env::temp_dir().join(format!("metrics-{}.mcap", std::process::id()));

@@ -57,8 +57,9 @@ fn a_surge_damping_error_moves_the_steady_surge_speed_where_the_law_predicts() {
             "{}/../scenarios/mismatch/d11-plus-30.toml",
             env!("CARGO_MANIFEST_DIR")
         );
-        let t = std::fs::read_to_string(&p)
+        let t = scenario::Source::read(std::path::Path::new(&p))
             .unwrap()
+            .toml
             .replace("d11 = 0.3", "d11 = -1.5");
         Scenario::from_toml(&t, "x.toml").unwrap_err().to_string()
     };

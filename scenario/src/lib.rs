@@ -11,8 +11,10 @@
 
 pub mod assumptions;
 pub mod faults;
+pub mod source;
 
 pub use faults::{CorruptMode, Fault, FaultKind, FaultPlan, Outage, Quantity};
+pub use source::Source;
 
 pub use protocol::config::{
     ControllerConfig, Current, InitialState, ObserverConfig, PathSpec, PlantConfig, VesselParams,
@@ -191,16 +193,9 @@ impl Scenario {
         })
     }
 
-    /// Read and check a scenario file.
+    /// Read and check a scenario file, with its `extends` chain ([`Source`]).
     pub fn from_file(path: &std::path::Path) -> Result<Scenario, ScenarioError> {
-        let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
-            origin: origin.clone(),
-            line: 0,
-            key: String::new(),
-            message: format!("cannot read the scenario file: {e}"),
-        })?;
-        Scenario::from_toml(&text, &origin)
+        Source::read(path)?.parse()
     }
 }
 
@@ -244,27 +239,8 @@ fn key_on_line(text: &str, line: usize) -> String {
 
 /// Line of a dotted key (`guidance.u_rd`) in the document, or of its nearest present parent.
 fn line_of_key(text: &str, dotted: &str) -> usize {
-    let Ok(doc) = text.parse::<toml_edit::ImDocument<String>>() else {
-        return 0;
-    };
-    let mut item: &toml_edit::Item = doc.as_item();
-    let mut line = 0;
-    for part in dotted.split('.') {
-        let next = match part.parse::<usize>() {
-            Ok(i) => item.get(i),
-            Err(_) => item.get(part),
-        };
-        let Some(next) = next else { break };
-        let span = match next {
-            toml_edit::Item::Table(t) => t.span(),
-            other => other.span(),
-        };
-        if let Some(span) = span {
-            line = line_of(text, span.start);
-        }
-        item = next;
-    }
-    line
+    let path: Vec<String> = dotted.split('.').map(str::to_string).collect();
+    source::find_key(text, &path).1
 }
 
 // ------------------------------------------------------------------------------------ the file
@@ -272,6 +248,8 @@ fn line_of_key(text: &str, dotted: &str) -> usize {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ScenarioFile {
+    /// Resolved by [`Source::read`]; a text that still names a base cannot be read alone.
+    extends: Option<toml::Value>,
     name: String,
     time: TimeSection,
     #[serde(default)]
@@ -860,6 +838,12 @@ impl VesselSection {
 
 impl ScenarioFile {
     fn resolve(self) -> Result<Scenario, Bad> {
+        if self.extends.is_some() {
+            return Err(bad(
+                source::EXTENDS,
+                "a scenario that extends a base must be read from its file (`extends` is relative to the file's folder): use Scenario::from_file or Source::read",
+            ));
+        }
         if self.name.trim().is_empty() {
             return Err(bad("name", "must not be empty"));
         }

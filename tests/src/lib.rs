@@ -79,9 +79,12 @@ impl Scratch {
         self.0.join(name)
     }
 
-    /// Write a copy of a scenario with text replacements.
+    /// Write a copy of a scenario, its `extends` chain resolved, with text replacements (of
+    /// the resolved text, which keeps each line of the files as written).
     pub fn scenario(&self, name: &str, edits: &[(&str, &str)]) -> PathBuf {
-        let mut text = std::fs::read_to_string(scenario(name)).expect("scenario");
+        let mut text = scenario::Source::read(&scenario(name))
+            .unwrap_or_else(|e| panic!("{e}"))
+            .toml;
         for (from, to) in edits {
             assert!(text.contains(from), "{from:?} not in {name}");
             text = text.replacen(from, to, 1);

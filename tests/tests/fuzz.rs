@@ -28,7 +28,11 @@ fn arbitrary_text_never_panics_the_scenario_parser() {
         "faults/restart-controller",
     ]
     .iter()
-    .map(|n| std::fs::read_to_string(format!("{dir}/{n}.toml")).unwrap())
+    .map(|n| {
+        scenario::Source::read(std::path::Path::new(&format!("{dir}/{n}.toml")))
+            .unwrap()
+            .toml
+    })
     .collect();
     let t = fuzz::scenarios(7, 5_000, &files);
     assert_eq!((t.panics, t.bad_errors), (0, 0), "{:?}", t.first_panic);

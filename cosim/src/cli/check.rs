@@ -1,4 +1,5 @@
-//! `cosim check`: the scenario's assumptions with their margins.
+//! `cosim check`: the scenario's assumptions with their margins, or (`--resolved`) the
+//! scenario with its `extends` chain merged.
 
 use super::load;
 use anyhow::Result;
@@ -6,7 +7,13 @@ use scenario::assumptions;
 use std::path::Path;
 use std::process::ExitCode;
 
-pub fn run(path: &Path) -> Result<ExitCode> {
+pub fn run(path: &Path, resolved: bool) -> Result<ExitCode> {
+    if resolved {
+        let source = scenario::Source::read(path)?;
+        source.parse()?;
+        super::write_out(&source.toml)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     let s = load(path)?;
     let r = assumptions::evaluate(&s)?;
     say!("scenario {} ({})", s.name, path.display())?;

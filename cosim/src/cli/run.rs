@@ -254,10 +254,11 @@ fn record_path(args: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>> {
 /// The node loops as processes (lockstep or real time) or as threads in memory.
 fn nodes(args: &RunArgs, s: &Scenario, mode: RunMode) -> Result<ExitCode> {
     let run_id = protocol::RunId::new(&args.run_id.clone().unwrap_or_else(|| default_run_id(s)))?;
+    // Resolved (`extends`): what the nodes fetch and the recorder keeps stands alone.
+    let source = scenario::Source::read(&args.scenario)?;
     let text = protocol::ScenarioText {
-        origin: args.scenario.display().to_string(),
-        toml: std::fs::read_to_string(&args.scenario)
-            .with_context(|| format!("cannot read {}", args.scenario.display()))?,
+        origin: source.origin,
+        toml: source.toml,
     };
     let node_args = NodeArgs::of(args)?;
     let record = record_path(args, s)?;

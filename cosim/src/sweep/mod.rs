@@ -225,13 +225,16 @@ impl Sweep {
     pub fn from_toml(text: &str, origin: &str, dir: &Path) -> Result<Sweep, SweepError> {
         Sweep::build(text, origin, |base| {
             let base_path = dir.join(base);
-            std::fs::read_to_string(&base_path)
-                .map(|t| (base_path.clone(), t))
+            // With its `extends` chain resolved: the runs' texts stand alone.
+            scenario::Source::read(&base_path)
+                .map(|s| (base_path.clone(), s.toml))
                 .map_err(|e| {
-                    format!(
-                        "base = \"{base}\": cannot read {}: {e} (base is relative to the sweep file's folder)",
-                        base_path.display()
-                    )
+                    let whose = if e.origin == base_path.display().to_string() && e.line == 0 {
+                        " (base is relative to the sweep file's folder)"
+                    } else {
+                        ""
+                    };
+                    format!("base = \"{base}\": {e}{whose}")
                 })
         })
     }
