@@ -8,7 +8,7 @@ the measurements' postcard envelopes by hand.
 Prints one JSON object at the end: message counts per key and the last measurement.
 Postcard layout of Envelope<Measurement> (see protocol/src/wire.rs): wire_version u16
 varint, run_id (varint length + UTF-8), seq u64 varint, step u64 varint, t f64 (8 bytes LE),
-wall_ns u64 varint, sender u64 varint (wire version 4), then the body: x, y, psi, u_r, v_r, r as f64 (8 bytes LE each), then a
+wall_ns u64 varint, sender u64 varint (wire version 5; the header is that of version 4), then the body: x, y, psi, u_r, v_r, r as f64 (8 bytes LE each), then a
 CRC-32 of all those bytes (4 bytes LE).
 """
 import argparse

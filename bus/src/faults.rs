@@ -120,12 +120,26 @@ impl Shared {
         unit(&self.words(f, link, step, salt))
     }
 
-    fn notice(&self, o: &mut Outcome, f: &Fault, frame: &Frame, step: u64, detail: String) {
+    fn notice(
+        &self,
+        o: &mut Outcome,
+        f: &Fault,
+        link: Link,
+        frame: &Frame,
+        step: u64,
+        detail: String,
+    ) {
         self.applied.fetch_add(1, Ordering::Relaxed);
         o.now(Arrival::Fault {
             key: frame.key.clone(),
             step,
-            kind: f.kind.name(),
+            note: protocol::FaultNote {
+                index: f.index as u32,
+                kind: f.kind.name().to_string(),
+                topic: link.0,
+                from: link.1,
+                to: self.node,
+            },
             detail: format!("{}: {detail}", f.label()),
         });
     }
@@ -163,13 +177,27 @@ impl Shared {
             match &f.kind {
                 FaultKind::Drop { p } => {
                     if self.u(f, link, step, salt::FATE) < *p {
-                        self.notice(&mut o, f, &frame, step, format!("step {step} dropped"));
+                        self.notice(
+                            &mut o,
+                            f,
+                            link,
+                            &frame,
+                            step,
+                            format!("step {step} dropped"),
+                        );
                         self.lost(&mut o, &frame, step);
                         fate_taken = true;
                     }
                 }
                 FaultKind::Partition => {
-                    self.notice(&mut o, f, &frame, step, format!("step {step} cut off"));
+                    self.notice(
+                        &mut o,
+                        f,
+                        link,
+                        &frame,
+                        step,
+                        format!("step {step} cut off"),
+                    );
                     self.lost(&mut o, &frame, step);
                     fate_taken = true;
                 }
@@ -197,6 +225,7 @@ impl Shared {
                         self.notice(
                             &mut o,
                             f,
+                            link,
                             &frame,
                             step,
                             format!("step {step} dropped in the {state} state"),
@@ -212,6 +241,7 @@ impl Shared {
                     self.notice(
                         &mut o,
                         f,
+                        link,
                         &frame,
                         step,
                         format!("step {step} held until step {at}"),
@@ -229,6 +259,7 @@ impl Shared {
                     self.notice(
                         &mut o,
                         f,
+                        link,
                         &frame,
                         step,
                         format!("step {step} delayed {d:.1} ms"),
@@ -244,6 +275,7 @@ impl Shared {
                         self.notice(
                             &mut o,
                             f,
+                            link,
                             &frame,
                             step,
                             format!("step {step} held behind the next message"),
@@ -263,6 +295,7 @@ impl Shared {
                         self.notice(
                             &mut o,
                             f,
+                            link,
                             &frame,
                             step,
                             format!(
@@ -284,6 +317,7 @@ impl Shared {
                         self.notice(
                             &mut o,
                             f,
+                            link,
                             &frame,
                             step,
                             format!("step {step} delivered {} times", n + 1),
@@ -297,6 +331,7 @@ impl Shared {
                             self.notice(
                                 &mut o,
                                 f,
+                                link,
                                 &frame,
                                 step,
                                 format!("step {step} carries the value of an earlier step"),
@@ -315,7 +350,7 @@ impl Shared {
                     if let Some((p, detail)) =
                         self.value_fault(&mut st, f, link, step, &frame.payload)
                     {
-                        self.notice(&mut o, f, &frame, step, detail);
+                        self.notice(&mut o, f, link, &frame, step, detail);
                         frame.payload = p;
                         faulted = true;
                     }

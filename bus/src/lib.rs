@@ -123,9 +123,19 @@ pub enum Incoming {
 /// What the transport callbacks put into the inbox.
 enum Inbound {
     Data(Frame),
-    Token { key: String, alive: bool },
-    Lost { key: String, step: u64 },
-    Fault { step: u64, detail: String },
+    Token {
+        key: String,
+        alive: bool,
+    },
+    Lost {
+        key: String,
+        step: u64,
+    },
+    Fault {
+        step: u64,
+        note: protocol::FaultNote,
+        detail: String,
+    },
 }
 
 /// Print `line` and a newline on standard error in one write (`eline!` formats): the nodes
@@ -444,7 +454,9 @@ impl Bus {
             let _ = match a {
                 Arrival::Frame(f) => tx.send(Inbound::Data(f)),
                 Arrival::Lost { key, step } => tx.send(Inbound::Lost { key, step }),
-                Arrival::Fault { step, detail, .. } => tx.send(Inbound::Fault { step, detail }),
+                Arrival::Fault {
+                    step, note, detail, ..
+                } => tx.send(Inbound::Fault { step, note, detail }),
                 Arrival::Token { .. } => Ok(()),
             };
         });
@@ -729,9 +741,9 @@ impl Bus {
                         return Ok(Some(Incoming::Lost { topic, from, step }));
                     }
                 }
-                Inbound::Fault { step, detail } => {
+                Inbound::Fault { step, note, detail } => {
                     let t = step as f64 * self.h;
-                    self.event(EventKind::Fault, step, t, detail)?;
+                    self.publish_event(step, t, EventKind::Fault, detail, Some(note))?;
                 }
             }
             // Bytes that did not decode were skipped: look again, unless the time is up
@@ -832,10 +844,22 @@ impl Bus {
         t: f64,
         detail: impl Into<String>,
     ) -> Result<(), BusError> {
+        self.publish_event(step, t, kind, detail.into(), None)
+    }
+
+    fn publish_event(
+        &mut self,
+        step: u64,
+        t: f64,
+        kind: EventKind,
+        detail: String,
+        fault: Option<protocol::FaultNote>,
+    ) -> Result<(), BusError> {
         let ev = Event {
             kind,
-            node: self.node.name().to_string(),
-            detail: detail.into(),
+            node: self.node,
+            detail,
+            fault,
         };
         self.publish(step, t, &ev)
     }

@@ -52,11 +52,12 @@ pub enum Arrival {
     /// The fault layer took the message of step `step` on `key` away (dropped, cut off,
     /// held back or corrupted): the receiver will not get it in time and goes on without it.
     Lost { key: String, step: u64 },
-    /// The fault layer applied a fault to a message on `key` (published as a `fault` event).
+    /// The fault layer applied a fault to a message on `key` (published as a `fault` event):
+    /// which fault on which link, typed, and the same for people.
     Fault {
         key: String,
         step: u64,
-        kind: &'static str,
+        note: protocol::FaultNote,
         detail: String,
     },
 }

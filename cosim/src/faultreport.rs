@@ -71,6 +71,10 @@ pub fn true_y_bf(path: &Path, r: &StepRecord) -> f64 {
     crate::metrics::y_bf(path, r.guidance.s, (r.measurement.x, r.measurement.y))
 }
 
+/// Where a `fault` event that names no fault of the scenario is counted (a recording of
+/// another scenario's run, or a foreign publisher's event).
+pub const UNATTRIBUTED: &str = "(no fault of this scenario)";
+
 /// Build the fault section; `None` for a run without faults and without fault events.
 pub fn build(s: &Scenario, run: &RecordedRun, records: &[StepRecord]) -> Option<FaultReport> {
     let has_events = run
@@ -85,20 +89,26 @@ pub fn build(s: &Scenario, run: &RecordedRun, records: &[StepRecord]) -> Option<
     let mut degraded_at: BTreeMap<String, u64> = BTreeMap::new();
     let h = s.h;
     for e in &run.node_events {
-        let node = rep.nodes.entry(e.body.node.clone()).or_default();
+        let name = e.body.node.name().to_string();
+        let node = rep.nodes.entry(name.clone()).or_default();
         match e.body.kind {
             EventKind::Fault => {
                 node.fault_events += 1;
-                // "drop (controller/command *→plant): step 12 dropped" → "drop (…)"
-                let what = e.body.detail.split(": ").next().unwrap_or("").to_string();
+                // By the fault it names: "drop (controller/command *→plant)".
+                let what = e
+                    .body
+                    .fault
+                    .as_ref()
+                    .and_then(|n| s.faults.faults.get(n.index as usize))
+                    .map_or_else(|| UNATTRIBUTED.to_string(), |f| f.label());
                 *rep.injected.entry(what).or_insert(0) += 1;
             }
             EventKind::Degraded => {
                 *node.detected.entry("degraded".into()).or_insert(0) += 1;
-                degraded_at.entry(e.body.node.clone()).or_insert(e.step);
+                degraded_at.entry(name).or_insert(e.step);
             }
             EventKind::Recovered => {
-                if let Some(k) = degraded_at.remove(&e.body.node) {
+                if let Some(k) = degraded_at.remove(&name) {
                     node.degraded_s += e.step.saturating_sub(k) as f64 * h;
                 }
             }
@@ -124,7 +134,7 @@ pub fn build(s: &Scenario, run: &RecordedRun, records: &[StepRecord]) -> Option<
                 .iter()
                 .filter(|e| {
                     e.body.kind == EventKind::Fault
-                        && &e.body.node == node
+                        && e.body.node.name() == node
                         && sender.is_none_or(|s| *s == e.sender)
                 })
                 .count() as u64;
@@ -144,8 +154,12 @@ pub fn build(s: &Scenario, run: &RecordedRun, records: &[StepRecord]) -> Option<
             .node_events
             .iter()
             .filter(|e| e.body.kind == EventKind::Fault)
-            .filter(|e| e.t >= f.start - 1e-9 && e.t < f.end + 1e-9)
-            .filter(|e| e.body.detail.starts_with(&f.label()))
+            .filter(|e| {
+                e.body
+                    .fault
+                    .as_ref()
+                    .is_some_and(|n| n.index as usize == f.index)
+            })
             .count() as u64;
         let max_in = |a: f64, b: f64| {
             y.iter()

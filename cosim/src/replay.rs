@@ -224,8 +224,9 @@ impl Outputs {
                 self.estimates.insert(e.step, e.body);
             }
             Data::Event(e) if e.body.kind == EventKind::Fault => {
-                let kind = e.body.detail.split_whitespace().next().unwrap_or("");
-                self.reconstructed.count(kind);
+                if let Some(note) = &e.body.fault {
+                    self.reconstructed.count(&note.kind);
+                }
             }
             _ => {}
         }
@@ -247,7 +248,7 @@ pub fn exact_until(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Option<
                 e.step,
                 format!("the log says: {d} (a failure: no plan decided it)"),
             )),
-            EventKind::StaleMessage if e.body.node == me.name() && d.contains("skipped steps") => {
+            EventKind::StaleMessage if e.body.node == me && d.contains("skipped steps") => {
                 Some((e.step, format!("the log says: {d} (real time)")))
             }
             _ => None,

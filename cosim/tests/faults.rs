@@ -99,7 +99,81 @@ fn check_run(name: &str, s: &Scenario, out: &cosim::run::Outcome, log: &Path) ->
         "{name}"
     );
     assert_eq!(f.injected.values().sum::<u64>(), total, "{name}");
+    // Each window counts the events of its own fault: together, every event once.
+    assert_eq!(
+        f.windows.iter().map(|w| w.applied).sum::<u64>(),
+        total,
+        "{name}"
+    );
     f
+}
+
+/// Two faults of one kind on one link with overlapping windows are two windows: each counts
+/// the events of its own fault (the event names it by its index), so the windows add up to
+/// what was applied. Told apart by their label and time, as the report once did, the events
+/// of the overlap count twice.
+#[test]
+fn two_overlapping_faults_of_one_kind_on_one_link_are_counted_apart() {
+    let circle = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-circle.toml");
+    let mut toml = scenario::Source::read(&circle).unwrap().toml.replacen(
+        "duration = 800.0",
+        "duration = 200.0",
+        1,
+    );
+    toml.push_str("\n[fault_layer]\nseed = 3\n");
+    for (start, end) in [(100.0, 150.0), (120.0, 170.0)] {
+        toml.push_str(&format!(
+            "\n[[faults]]\nkind = \"drop\"\nstart = {start:.1}\nend = {end:.1}\ntopic = \"controller/command\"\nprobability = 0.3\n"
+        ));
+    }
+    let s = Scenario::from_toml(&toml, "overlap.toml").unwrap();
+    let text = ScenarioText {
+        origin: "overlap.toml".into(),
+        toml,
+    };
+    let log = std::env::temp_dir().join(format!("faults-overlap-{}.mcap", std::process::id()));
+    let out = run(&s, &text, "overlap", Some(log.clone()));
+    let f = check_run("overlap", &s, &out, &log);
+    assert_eq!(f.windows.len(), 2);
+    let events: Vec<_> = cosim::report::open(&log)
+        .unwrap()
+        .log
+        .node_events
+        .into_iter()
+        .filter(|e| e.body.kind == EventKind::Fault)
+        .collect();
+    let mut by_label_and_time = 0;
+    for (i, (w, fault)) in f.windows.iter().zip(&s.faults.faults).enumerate() {
+        let own: Vec<_> = events
+            .iter()
+            .filter(|e| e.body.fault.as_ref().unwrap().index as usize == i)
+            .collect();
+        assert!(w.applied > 10, "{w:?}");
+        assert_eq!(w.applied, own.len() as u64, "{w:?}");
+        // Each event of a fault is of its window, its kind, its link.
+        for e in &own {
+            let note = e.body.fault.as_ref().unwrap();
+            assert!(e.t >= fault.start - 1e-9 && e.t < fault.end + 1e-9, "{e:?}");
+            assert_eq!(
+                (note.kind.as_str(), note.topic, note.from, note.to),
+                (
+                    "drop",
+                    protocol::Topic::Command,
+                    protocol::Node::Controller,
+                    protocol::Node::Plant
+                )
+            );
+            assert_eq!(e.body.node, protocol::Node::Plant);
+        }
+        by_label_and_time += events
+            .iter()
+            .filter(|e| e.t >= fault.start - 1e-9 && e.t < fault.end + 1e-9)
+            .filter(|e| e.body.detail.starts_with(&fault.label()))
+            .count();
+    }
+    let total = events.len();
+    assert!(by_label_and_time > total, "{by_label_and_time} vs {total}");
+    let _ = std::fs::remove_file(&log);
 }
 
 #[test]

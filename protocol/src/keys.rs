@@ -25,8 +25,21 @@ use std::fmt;
 /// First chunk of every key expression.
 pub const ROOT: &str = "cosim";
 
-/// The nodes of a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// The nodes of a run (on the wire and in JSON by [`Node::name`]).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
 pub enum Node {
     Plant,
     Observer,

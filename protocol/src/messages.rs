@@ -193,10 +193,28 @@ impl EventKind {
 pub struct Event {
     /// What happened.
     pub kind: EventKind,
-    /// Name of the node reporting it.
-    pub node: String,
-    /// Human-readable detail.
+    /// The node reporting it.
+    pub node: crate::Node,
+    /// Human-readable detail (for people: tools read the typed fields).
     pub detail: String,
+    /// For a `fault` event: which fault of the scenario acted on which link.
+    pub fault: Option<FaultNote>,
+}
+
+/// The typed account of one fault the fault layer applied to one message: what the fault
+/// report counts by (a window by `index`, so two faults of one kind on one link stay apart).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct FaultNote {
+    /// The fault's position in the scenario's `[[faults]]` (0-based).
+    pub index: u32,
+    /// Its kind, as the scenario names it (`drop`, `delay`, `bias`, …).
+    pub kind: String,
+    /// The topic of the message it acted on.
+    pub topic: crate::Topic,
+    /// The node that published the message.
+    pub from: crate::Node,
+    /// The node that was to receive it (the one reporting the event).
+    pub to: crate::Node,
 }
 
 // ---------------------------------------------------------------- plant → everyone

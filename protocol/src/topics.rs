@@ -35,10 +35,22 @@ pub trait EnvelopeVisitor {
 
 macro_rules! topics {
     ($( $(#[$doc:meta])* $variant:ident : $body:ty => $suffix:literal, $publisher:expr; )*) => {
-        /// A data topic of a run.
-        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        /// A data topic of a run (in JSON by its key suffix, `controller/command`).
+        #[derive(
+            Debug,
+            Clone,
+            Copy,
+            PartialEq,
+            Eq,
+            Hash,
+            PartialOrd,
+            Ord,
+            serde::Serialize,
+            serde::Deserialize,
+            schemars::JsonSchema,
+        )]
         pub enum Topic {
-            $( $(#[$doc])* $variant, )*
+            $( $(#[$doc])* #[serde(rename = $suffix)] $variant, )*
         }
 
         impl Topic {

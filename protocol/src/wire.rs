@@ -14,7 +14,8 @@
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 /// Version of the wire format carried in every envelope. Bump on any layout change.
-pub const WIRE_VERSION: u16 = 4;
+/// 5: `Event.node` is a `Node`, and a `fault` event carries a typed `FaultNote`.
+pub const WIRE_VERSION: u16 = 5;
 
 /// Bytes of the CRC-32 trailer after the postcard envelope.
 pub const CHECKSUM_LEN: usize = 4;

@@ -744,7 +744,11 @@ impl McapRecorder {
                 st.decode_errors += 1;
                 let t = self.last_t;
                 self.write_channel(raw_id, ns(t), received_wall_ns, payload)?;
-                self.note_event(EventKind::DecodeError, "recorder", &format!("{key}: {e}"))?;
+                self.note_event(
+                    EventKind::DecodeError,
+                    protocol::Node::Recorder,
+                    &format!("{key}: {e}"),
+                )?;
             }
         }
         Ok(true)
@@ -854,7 +858,7 @@ impl McapRecorder {
     pub fn note_event(
         &mut self,
         kind: EventKind,
-        node: &str,
+        node: protocol::Node,
         detail: &str,
     ) -> Result<(), RecordError> {
         let ev = crate::mirror::Stamped {
@@ -862,8 +866,9 @@ impl McapRecorder {
             t: self.last_t,
             body: Event {
                 kind,
-                node: node.to_string(),
+                node,
                 detail: detail.to_string(),
+                fault: None,
             },
         };
         let json = serde_json::to_vec(&ev).unwrap_or_default();

@@ -104,8 +104,15 @@ fn valid(rng: &mut Rng) -> Vec<u8> {
         7 => {
             let body = Event {
                 kind: EventKind::Fault,
-                node: "plant".into(),
+                node: protocol::Node::Plant,
                 detail: "x".repeat(rng.below(64)),
+                fault: Some(protocol::FaultNote {
+                    index: rng.next_u64() as u32,
+                    kind: "drop".into(),
+                    topic: protocol::Topic::Command,
+                    from: protocol::Node::Controller,
+                    to: protocol::Node::Plant,
+                }),
             };
             envelope(rng, body)
         }

@@ -266,7 +266,9 @@ fn miss_steps(run: &recorder::RecordedRun) -> Vec<u64> {
     let mut steps: Vec<u64> = run
         .node_events
         .iter()
-        .filter(|e| e.body.kind == protocol::EventKind::DeadlineMiss && e.body.node == "plant")
+        .filter(|e| {
+            e.body.kind == protocol::EventKind::DeadlineMiss && e.body.node == protocol::Node::Plant
+        })
         .map(|e| e.step)
         .collect();
     steps.sort_unstable();

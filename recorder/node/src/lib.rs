@@ -366,8 +366,7 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
             let mut g = lock(&shared);
             if let Some(rec) = g.rec.as_mut() {
                 let key = run_id.alive(node);
-                if let Err(e) = rec.note_event(kind, node.name(), &format!("{node} {what} ({key})"))
-                {
+                if let Err(e) = rec.note_event(kind, node, &format!("{node} {what} ({key})")) {
                     // Picked up at the top of the loop, which then finishes the file.
                     g.error.get_or_insert(e);
                 }
