@@ -144,9 +144,10 @@ impl Shared {
         });
     }
 
-    fn lost(&self, o: &mut Outcome, frame: &Frame, step: u64) {
+    fn lost(&self, o: &mut Outcome, link: Link, step: u64) {
         o.now(Arrival::Lost {
-            key: frame.key.clone(),
+            topic: link.0,
+            from: link.1,
             step,
         });
     }
@@ -185,7 +186,7 @@ impl Shared {
                             step,
                             format!("step {step} dropped"),
                         );
-                        self.lost(&mut o, &frame, step);
+                        self.lost(&mut o, link, step);
                         fate_taken = true;
                     }
                 }
@@ -198,7 +199,7 @@ impl Shared {
                         step,
                         format!("step {step} cut off"),
                     );
-                    self.lost(&mut o, &frame, step);
+                    self.lost(&mut o, link, step);
                     fate_taken = true;
                 }
                 FaultKind::BurstDrop {
@@ -230,7 +231,7 @@ impl Shared {
                             step,
                             format!("step {step} dropped in the {state} state"),
                         );
-                        self.lost(&mut o, &frame, step);
+                        self.lost(&mut o, link, step);
                         fate_taken = true;
                     }
                 }
@@ -246,7 +247,7 @@ impl Shared {
                         step,
                         format!("step {step} held until step {at}"),
                     );
-                    self.lost(&mut o, &frame, step);
+                    self.lost(&mut o, link, step);
                     st.delayed
                         .entry(link)
                         .or_default()
@@ -280,7 +281,7 @@ impl Shared {
                             step,
                             format!("step {step} held behind the next message"),
                         );
-                        self.lost(&mut o, &frame, step);
+                        self.lost(&mut o, link, step);
                         st.reordered.insert(link, frame.clone());
                         fate_taken = true;
                     }
@@ -308,7 +309,7 @@ impl Shared {
                             key: frame.key.clone(),
                             payload: bytes,
                         }));
-                        self.lost(&mut o, &frame, step);
+                        self.lost(&mut o, link, step);
                         fate_taken = true;
                     }
                 }

@@ -128,7 +128,8 @@ enum Inbound {
         alive: bool,
     },
     Lost {
-        key: String,
+        topic: Topic,
+        from: Node,
         step: u64,
     },
     Fault {
@@ -453,7 +454,7 @@ impl Bus {
         let deliver: Deliver = Arc::new(move |a| {
             let _ = match a {
                 Arrival::Frame(f) => tx.send(Inbound::Data(f)),
-                Arrival::Lost { key, step } => tx.send(Inbound::Lost { key, step }),
+                Arrival::Lost { topic, from, step } => tx.send(Inbound::Lost { topic, from, step }),
                 Arrival::Fault {
                     step, note, detail, ..
                 } => tx.send(Inbound::Fault { step, note, detail }),
@@ -736,10 +737,8 @@ impl Bus {
                         return Ok(Some(item));
                     }
                 }
-                Inbound::Lost { key, step } => {
-                    if let Some((topic, from)) = Topic::parse(&self.run, &key) {
-                        return Ok(Some(Incoming::Lost { topic, from, step }));
-                    }
+                Inbound::Lost { topic, from, step } => {
+                    return Ok(Some(Incoming::Lost { topic, from, step }));
                 }
                 Inbound::Fault { step, note, detail } => {
                     let t = step as f64 * self.h;

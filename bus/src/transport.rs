@@ -49,9 +49,13 @@ pub enum Arrival {
     Frame(Frame),
     /// A liveliness token appeared (`alive`) or disappeared.
     Token { key: String, alive: bool },
-    /// The fault layer took the message of step `step` on `key` away (dropped, cut off,
+    /// The fault layer took the message of step `step` on `topic` from `from` away (dropped, cut off,
     /// held back or corrupted): the receiver will not get it in time and goes on without it.
-    Lost { key: String, step: u64 },
+    Lost {
+        topic: protocol::Topic,
+        from: protocol::Node,
+        step: u64,
+    },
     /// The fault layer applied a fault to a message on `key` (published as a `fault` event):
     /// which fault on which link, typed, and the same for people.
     Fault {
