@@ -6,6 +6,7 @@
 //! Must not: do I/O (the node package `plant/node` does), know about guidance, or depend on
 //! another node library or the runtime (zenoh, tokio, clap).
 
+pub mod hold;
 pub mod rk4;
 
 pub use vessel::VesselModel;

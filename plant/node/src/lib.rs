@@ -9,6 +9,7 @@
 //! this loop over the in-memory transport.
 
 use bus::{Bus, BusError, Incoming};
+use plant::hold::{Hold, Late};
 use plant::Plant;
 use protocol::{Checkpoint, Command, Data, EndOfRun, EndReason, EventKind, Node, Topic};
 use std::time::{Duration, Instant};
@@ -217,13 +218,8 @@ struct Stepper<'a> {
     bus: Bus,
     opts: &'a Options,
     plant: Plant,
-    last: Command,
-    /// Step of `last` (None: no command yet, `last` is the safe command).
-    last_step: Option<u64>,
-    /// Steps in a row without a fresh command.
-    holding: u64,
-    /// The safe command is applied (the newest command is older than `hold_steps`).
-    safe: bool,
+    /// What to apply at a step without its command (`plant::hold`).
+    hold: Hold,
     /// Nodes of an outage whose old process has left.
     departed: std::collections::BTreeSet<Node>,
     /// Tolerated nodes that left unplanned and are not back.
@@ -301,13 +297,9 @@ impl Stepper<'_> {
                     }
                     if env.step < k {
                         // Late (a delay): newer than the command held, it is held instead.
-                        let newer = self.last_step.is_none_or(|j| env.step > j);
-                        let what = if newer {
-                            self.last = env.body;
-                            self.last_step = Some(env.step);
-                            "is held from now on"
-                        } else {
-                            "was discarded"
+                        let what = match self.hold.late(env.step, env.body) {
+                            Late::Held => "is held from now on",
+                            Late::Discarded => "was discarded",
                         };
                         self.bus.event(
                             EventKind::StaleMessage,
@@ -544,9 +536,9 @@ impl Stepper<'_> {
                     t,
                     format!("command {k} missed its deadline; holding command of an earlier step"),
                 )?;
-                (self.hold(k, t)?, true)
+                (self.without_command(k, t)?, true)
             }
-            Wait::Lost => (self.hold(k, t)?, true),
+            Wait::Lost => (self.without_command(k, t)?, true),
             Wait::Stop => {
                 return Ok(Phase::Ending {
                     reason: EndReason::Stopped,
@@ -555,21 +547,15 @@ impl Stepper<'_> {
             }
         };
         if !held {
-            if self.holding > 0 {
+            let without = self.hold.fresh(k, command);
+            if without > 0 {
                 self.bus.event(
                     EventKind::Recovered,
                     k,
                     t,
-                    format!(
-                        "command {k} arrived after {} steps without one",
-                        self.holding
-                    ),
+                    format!("command {k} arrived after {without} steps without one"),
                 )?;
             }
-            self.holding = 0;
-            self.safe = false;
-            self.last = command;
-            self.last_step = Some(k);
         }
         self.plant.advance(&command, held);
         if let Some(d) = deadline {
@@ -659,12 +645,13 @@ impl Stepper<'_> {
                 messages: 1,
             }),
         }
+        let (last_command, last_command_step, holding, safe) = self.hold.state();
         Checkpoint {
             ship: self.plant.snapshot(),
-            last_command: self.last,
-            last_command_step: self.last_step,
-            holding: self.holding,
-            safe: self.safe,
+            last_command,
+            last_command_step,
+            holding,
+            safe,
             deadline_misses: self.misses,
             published: self.published,
             sent,
@@ -675,10 +662,8 @@ impl Stepper<'_> {
     /// Go on from checkpoint `c` of step k.
     fn restore(&mut self, k: u64, c: &Checkpoint) {
         self.plant.restore(k, &c.ship);
-        self.last = c.last_command;
-        self.last_step = c.last_command_step;
-        self.holding = c.holding;
-        self.safe = c.safe;
+        self.hold
+            .restore(c.last_command, c.last_command_step, c.holding, c.safe);
         self.misses = c.deadline_misses;
         self.published = c.published;
         self.bus.continue_numbering(&c.sent);
@@ -824,10 +809,7 @@ impl Stepper<'_> {
         let mut k = c;
         let mut sent = self.bus.tally().published;
         while let Some(command) = commands.get(&k) {
-            self.holding = 0;
-            self.safe = false;
-            self.last = *command;
-            self.last_step = Some(k);
+            self.hold.fresh(k, *command);
             self.plant.advance(command, false);
             self.published = k + 1;
             k += 1;
@@ -853,36 +835,31 @@ impl Stepper<'_> {
         Ok(k)
     }
 
-    /// Command k was lost or missed its deadline: the newest command received (zero-order
-    /// hold) while it is at most `hold_steps` old, then the safe command: zero thrust and the
-    /// rudder amidships (the ship slows down and drifts with the current instead of turning
-    /// on an old order). The newest command may be a late one (a delayed link): under a
-    /// constant delay of d ≤ `hold_steps` steps the plant applies the commands d steps late.
-    fn hold(&mut self, k: u64, t: f64) -> Result<Command, PlantError> {
-        self.holding += 1;
-        let age = self.last_step.map(|j| k.saturating_sub(j));
-        let safe = age.is_none_or(|a| a > self.opts.hold_steps);
-        if self.holding == 1 {
-            let what = match self.last_step {
+    /// Command k was lost or missed its deadline: what the hold applies (`plant::hold`: the
+    /// newest command while it is at most `hold_steps` old, then the safe command), its
+    /// changes reported as `degraded` events.
+    fn without_command(&mut self, k: u64, t: f64) -> Result<Command, PlantError> {
+        let (command, note) = self.hold.missing(k);
+        if let Some(held) = note.began {
+            let what = match held {
                 Some(j) => format!("holding command {j}"),
                 None => "no command yet: safe command".into(),
             };
             self.bus
                 .event(EventKind::Degraded, k, t, format!("no command {k}: {what}"))?;
         }
-        if safe && !self.safe && self.last_step.is_some() {
+        if note.went_safe {
             self.bus.event(
                 EventKind::Degraded,
                 k,
                 t,
                 format!(
                     "no command newer than {} steps: safe command (zero thrust, rudder amidships)",
-                    self.opts.hold_steps
+                    self.hold.hold_steps()
                 ),
             )?;
         }
-        self.safe = safe;
-        Ok(if safe { Command::default() } else { self.last })
+        Ok(command)
     }
 }
 
@@ -898,10 +875,7 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
         bus,
         opts,
         plant,
-        last: Command::default(),
-        last_step: None,
-        holding: 0,
-        safe: false,
+        hold: Hold::new(opts.hold_steps),
         departed: std::collections::BTreeSet::new(),
         lost_nodes: std::collections::BTreeSet::new(),
         back: std::collections::BTreeSet::new(),
