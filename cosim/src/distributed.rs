@@ -99,7 +99,7 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
 
     let mut outcome = collect(bus, scenario, &mut children, &stop, opts.quiet, full)?;
     if let Some(path) = &opts.record {
-        crate::record::take_log(
+        crate::recorded::take_log(
             &mut outcome,
             path,
             &scenario.faults.outages(),

@@ -109,7 +109,7 @@ pub fn run_with(
 
     let mut outcome = collect(sink, scenario, &mut threads, &stop, opts.quiet, full)?;
     if let Some(path) = &opts.record {
-        crate::record::take_log(&mut outcome, path, &scenario.faults.outages(), false)?;
+        crate::recorded::take_log(&mut outcome, path, &scenario.faults.outages(), false)?;
     }
     Ok(outcome)
 }

@@ -15,6 +15,7 @@ const PURE: &[&str] = &[
     "observer",
     "controller",
     "recorder",
+    "analysis",
 ];
 const NODE_LIBS: &[&str] = &["plant", "observer", "controller", "recorder"];
 const RUNTIME: &[&str] = &["zenoh", "tokio", "clap"];

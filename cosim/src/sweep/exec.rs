@@ -143,18 +143,7 @@ impl Accumulator {
     }
 }
 
-/// Statuses of a row.
-pub mod status {
-    pub const OK: &str = "ok";
-    /// The point makes the scenario invalid (a key, a value).
-    pub const INVALID: &str = "invalid";
-    /// The state left the limits or became non-finite; the run was stopped there.
-    pub const DIVERGED: &str = "diverged";
-    /// The run could not finish (a node failed, the in-memory run gave up).
-    pub const ERROR: &str = "error";
-    /// The code panicked; caught.
-    pub const PANIC: &str = "panic";
-}
+pub use analysis::sweep::status;
 
 /// Run one run of the sweep (never panics: a panic is caught into its row).
 pub fn run_one(sweep: &Sweep, run: u64) -> Row {

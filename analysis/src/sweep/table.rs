@@ -6,7 +6,7 @@
 //! merge are computed from the same numbers as those of a single run, and equal them byte
 //! for byte.
 
-use super::{exec::status, Sweep, SweepError};
+use super::{status, Sweep, SweepError};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
