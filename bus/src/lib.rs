@@ -6,8 +6,11 @@
 //! ([`Bus::publish`] over [`protocol::Message`]: envelope, sequence numbers); one inbox per
 //! node where everything arrives decoded once into [`protocol::Data`] ([`Bus::recv_timeout`],
 //! [`Incoming`]), with decode errors counted and published as events; the start barrier from
-//! liveliness tokens; the end of a node ([`Bus::finish`]: its [`protocol::Done`] tally, then
-//! waiting for the sinks); the command-line options every node takes ([`NodeArgs`]).
+//! liveliness tokens (what the node knows of them is the pure [`ledger`]; the token keys are
+//! `protocol::keys::Token`'s); the end of a node ([`Bus::finish`]: its [`protocol::Done`]
+//! tally, then waiting for the sinks); the command-line options every node takes
+//! ([`NodeArgs`]); a node's words on stderr (`stderr.rs`); and, beside the bus, the policy of
+//! the nodes that follow the plant (`follow.rs`: [`Follow`], [`PlantWatch`]).
 //! Must not: know what a node computes.
 //!
 //! # Start barrier
@@ -27,25 +30,32 @@
 
 pub mod cache;
 pub mod faults;
+mod follow;
+pub mod ledger;
 mod memory;
 mod node;
 mod session;
 mod signals;
+mod stderr;
 pub mod transport;
 mod zenoh_transport;
 
 pub use faults::{FaultHandle, FaultLayer};
+pub use follow::{end_exit_code, Follow, PlantWatch};
 pub use memory::{keyexpr_matches, MemoryNetwork, MemoryTransport};
 pub use node::{NodeArgs, StartError};
 pub use session::{
     ZenohArgs, QUEUE_BATCHES, SECURE_LINK, WAIT_BEFORE_CLOSE_US, WAIT_BEFORE_DROP_US,
 };
 pub use signals::stop_flag;
+pub use stderr::{exit_code, warn_sinks_left, write_stderr_line};
 pub use transport::{
     Arrival, Deliver, Frame, Intercept, OnPut, Responder, Transport, TransportError,
 };
 pub use zenoh_transport::ZenohTransport;
 
+use ledger::Ledger;
+use protocol::keys::Token;
 use protocol::{
     encode, wall_ns, CodecError, Data, Done, Envelope, Event, EventKind, KeyCount, Message, Node,
     RunId, Topic, WIRE_VERSION,
@@ -139,180 +149,8 @@ enum Inbound {
     },
 }
 
-/// Print `line` and a newline on standard error in one write (`eline!` formats): the nodes
-/// share the launcher's standard error, and `eprintln!` writes a line in pieces that
-/// interleave with another process's (`plantrecorder: error: …`).
-pub fn write_stderr_line(line: &str) {
-    use std::io::Write as _;
-    let mut text = String::with_capacity(line.len() + 1);
-    text.push_str(line);
-    text.push('\n');
-    let _ = std::io::stderr().lock().write_all(text.as_bytes());
-}
-
-/// `eprintln!` in one write ([`write_stderr_line`]).
-#[macro_export]
-macro_rules! eline {
-    ($($arg:tt)*) => {
-        $crate::write_stderr_line(&format!($($arg)*))
-    };
-}
-
-/// A node binary's exit code from its `run()`: on failure, one line `<node>: error: …`
-/// (the error and its causes) on stderr and exit code 1.
-pub fn exit_code(
-    node: &str,
-    result: anyhow::Result<std::process::ExitCode>,
-) -> std::process::ExitCode {
-    match result {
-        Ok(code) => code,
-        Err(e) => {
-            write_stderr_line(&format!("{node}: error: {e:#}"));
-            std::process::ExitCode::from(1)
-        }
-    }
-}
-
 /// The newest checkpoint a node keeps: (step, envelope as published).
 type CheckpointSlot = Arc<Mutex<Option<(u64, Vec<u8>)>>>;
-
-/// For the nodes that follow the plant (observer, controller): notices the plant's
-/// liveliness token disappearing and gives its end of run a grace period to arrive, since the
-/// token and the last data travel on different queues.
-#[derive(Debug)]
-pub struct PlantWatch {
-    gone: Option<Instant>,
-    grace: Duration,
-}
-
-impl Default for PlantWatch {
-    fn default() -> Self {
-        PlantWatch::new(PlantWatch::GRACE)
-    }
-}
-
-impl PlantWatch {
-    /// Grace period for the end of run after the plant's token disappeared.
-    pub const GRACE: Duration = Duration::from_secs(2);
-
-    /// A watch that waits `grace` (at least [`PlantWatch::GRACE`]) for a vanished plant: to
-    /// come back over a reconnected link, or for its end of run.
-    pub fn new(grace: Duration) -> PlantWatch {
-        PlantWatch {
-            gone: None,
-            grace: grace.max(PlantWatch::GRACE),
-        }
-    }
-
-    /// Note a liveliness change.
-    pub fn note(&mut self, node: Node, alive: bool) {
-        if node == Node::Plant {
-            if alive {
-                // Back (a reconnected link).
-                self.gone = None;
-            } else {
-                self.gone.get_or_insert_with(Instant::now);
-            }
-        }
-    }
-
-    /// Fail once the plant has been gone longer than the grace period.
-    pub fn check(&self, step: u64) -> Result<(), BusError> {
-        match self.gone {
-            Some(t) if t.elapsed() > self.grace => Err(BusError::PlantLeft { step }),
-            _ => Ok(()),
-        }
-    }
-}
-
-/// The run as a node that follows the plant (observer, controller) sees it.
-#[derive(Debug, Clone)]
-pub struct Follow {
-    /// N: the run has steps k = 0 … N (inputs for later steps are ignored).
-    pub steps: u64,
-    /// Control sample time h, s.
-    pub h: f64,
-    /// How long to wait for the first input (the plant may still wait for its peers).
-    pub start_timeout: Duration,
-    /// How long to wait for the next input.
-    pub step_timeout: Duration,
-    /// How long to wait for the sinks after the last message.
-    pub linger: Duration,
-    /// The first step this node takes part in: 0, or the step a restarted node rejoins at.
-    pub start_step: u64,
-    /// A node restarted after a failure: it joins at the first step it sees.
-    pub rejoin: bool,
-    /// Lockstep (not real time): at the step a restarted node rejoins at, the plant waits
-    /// until every peer has seen the new process, so everything published from that step on
-    /// is routed to it.
-    pub lockstep: bool,
-    /// Debug: fail at this step (not in a rejoined process).
-    pub crash_at: Option<u64>,
-    /// `[supervisor]`: the run goes on when the observer dies (the controller degrades).
-    pub tolerate_observer_loss: bool,
-    /// How long a vanished plant may take to come back (`[runtime] reconnect_timeout`).
-    pub reconnect: Duration,
-}
-
-impl Follow {
-    /// With a node's command-line options (rejoin, debug crash).
-    pub fn with_args(self, args: &NodeArgs) -> Follow {
-        Follow {
-            start_step: args.rejoin_step.unwrap_or(0),
-            rejoin: args.rejoin,
-            lockstep: args.realtime.is_none(),
-            crash_at: args
-                .debug_crash_at_step
-                .filter(|_| !args.rejoin && args.rejoin_step.is_none()),
-            ..self
-        }
-    }
-}
-
-impl Follow {
-    /// From a scenario: its steps, h and timeouts; the first input may take the peer
-    /// timeout on top of a step's.
-    pub fn of(s: &scenario::Scenario) -> Follow {
-        let reconnect = Duration::from_secs_f64(s.plant_grace());
-        // No input during a partition is not a dead plant while it may still come back.
-        let step_timeout = Duration::from_secs_f64(s.step_timeout).max(reconnect);
-        Follow {
-            steps: s.steps(),
-            h: s.h,
-            start_timeout: Duration::from_secs_f64(s.peer_timeout) + step_timeout,
-            step_timeout,
-            linger: Bus::SINK_LINGER,
-            start_step: 0,
-            rejoin: false,
-            lockstep: true,
-            crash_at: None,
-            tolerate_observer_loss: s.faults.supervision.tolerates(Node::Observer),
-            reconnect,
-        }
-    }
-}
-
-/// Exit code of a node when the plant ends the run: 1 if the run failed, else 0.
-pub fn end_exit_code(end: &protocol::EndOfRun) -> std::process::ExitCode {
-    if end.reason == protocol::EndReason::Failed {
-        std::process::ExitCode::from(1)
-    } else {
-        std::process::ExitCode::SUCCESS
-    }
-}
-
-/// Say on stderr that a node closed before these sinks left (their last messages may be
-/// missing from them).
-pub fn warn_sinks_left(node: Node, left: &[Node]) {
-    if !left.is_empty() {
-        let names: Vec<&str> = left.iter().map(|n| n.name()).collect();
-        crate::eline!(
-            "{node}: warning: closed after {:.0} s while {} had not left",
-            Bus::SINK_LINGER.as_secs_f64(),
-            names.join(", ")
-        );
-    }
-}
 
 /// A free TCP port on 127.0.0.1 (bound and released: another process could take it in
 /// between, which is unlikely on a test machine).
@@ -342,20 +180,13 @@ pub struct Bus {
     rx: Receiver<Inbound>,
     /// Own publication keys and their next sequence numbers.
     keys: BTreeMap<Topic, (String, u64)>,
-    /// Tokens seen alive under `cosim/<run>/`, as key suffixes ("alive/plant", "link/a/b").
-    seen: BTreeSet<String>,
-    /// Nodes seen alive at some point of this run (this one included).
-    ever_alive: BTreeSet<Node>,
-    /// When each node's `alive` token disappeared (while it stays away).
-    left_at: BTreeMap<Node, Instant>,
-    linked: BTreeSet<Node>,
-    /// This process's incarnation (a restarted node is a new one), and the incarnations of
-    /// others this node has declared it sees (`seen/<self>/<other>/<id>`).
+    /// What this node knows of the run's liveliness tokens ([`ledger`]).
+    ledger: Ledger,
+    /// This process's incarnation (a restarted node is a new one).
     incarnation: u64,
     /// Whose numbering this process's envelopes carry (`Envelope::sender`): its own
     /// incarnation, or a predecessor's it went on from ([`Bus::take_over`]).
     numbering: u64,
-    sees: BTreeSet<String>,
     /// Bytes that could not be decoded, or that belong to another run.
     pub decode_errors: u64,
     faults: FaultHandle,
@@ -405,14 +236,10 @@ impl Bus {
             tx,
             rx,
             keys: BTreeMap::new(),
-            seen: BTreeSet::new(),
-            ever_alive: BTreeSet::new(),
-            left_at: BTreeMap::new(),
-            linked: BTreeSet::new(),
+            ledger: Ledger::new(node, now),
             // Its start time: a restarted process has a larger one than its predecessor.
             incarnation: now,
             numbering: now,
-            sees: BTreeSet::new(),
             decode_errors: 0,
             closed: false,
         }
@@ -507,104 +334,55 @@ impl Bus {
         self.transport.serve(&self.run.cache(self.node), answer)?;
         let key = self.run.alive(self.node);
         self.transport.declare_token(&key)?;
-        let inc = format!(
-            "{}incarnation/{}/{}",
-            self.run.prefix(),
-            self.node,
-            self.incarnation
-        );
+        let inc = self
+            .run
+            .token(&Token::Incarnation(self.node, self.incarnation));
         Ok(self.transport.declare_token(&inc)?)
     }
 
     /// The incarnation id of `node`'s process alive now, as far as this node knows.
-    pub fn incarnation_of(&self, node: Node) -> Option<String> {
-        if node == self.node {
-            return Some(self.incarnation.to_string());
-        }
-        // The newest, should the predecessor's token not have gone yet.
-        let prefix = format!("incarnation/{node}/");
-        self.seen
-            .iter()
-            .filter_map(|k| k.strip_prefix(&prefix)?.parse::<u64>().ok())
-            .max()
-            .map(|id| id.to_string())
+    pub fn incarnation_of(&self, node: Node) -> Option<u64> {
+        self.ledger.incarnation_of(node)
     }
 
     /// Does `a` see the process of `b` alive now (not an earlier one)?
     pub fn sees_incarnation(&self, a: Node, b: Node) -> bool {
-        let Some(id) = self.incarnation_of(b) else {
-            return false;
-        };
-        let key = format!("seen/{a}/{b}/{id}");
-        if a == self.node {
-            self.sees.contains(&key)
-        } else {
-            self.seen.contains(&key)
-        }
+        self.ledger.sees_incarnation(a, b)
     }
 
-    /// Record a liveliness change. A node seen (again) gets this node's `link/<self>/<node>`
-    /// token and its incarnation a `seen/<self>/<node>/<id>` token; when it disappears (it
-    /// left, or the link to it broke) they are withdrawn, so that the tokens always say what
-    /// this node sees now: after a partition a peer's mesh wait ends only once the links are
-    /// back, not on the tokens of before. Returns the node whose `alive` token changed.
+    /// Record a liveliness change in the ledger and declare or withdraw this node's `link/`
+    /// and `seen/` tokens as it answers, so that the tokens always say what this node sees
+    /// now: after a partition a peer's mesh wait ends only once the links are back, not on
+    /// the tokens of before. Returns the node whose `alive` token changed.
     fn note_token(&mut self, key: &str, alive: bool) -> Result<Option<(Node, bool)>, BusError> {
-        let prefix = self.run.prefix();
-        let Some(rest) = key.strip_prefix(&prefix) else {
+        let Some(token) = self.run.parse_token(key) else {
             return Ok(None);
         };
-        if alive {
-            self.seen.insert(rest.to_string());
-        } else {
-            self.seen.remove(rest);
-        }
-        if let Some((other, id)) = rest
-            .strip_prefix("incarnation/")
-            .and_then(|r| r.split_once('/'))
-            .and_then(|(n, id)| Some((Node::from_name(n)?, id)))
-        {
-            let key = format!("seen/{}/{other}/{id}", self.node);
-            if other != self.node {
-                if alive && self.sees.insert(key.clone()) {
-                    self.transport.declare_token(&format!("{prefix}{key}"))?;
-                } else if !alive && self.sees.remove(&key) {
-                    self.transport.undeclare_token(&format!("{prefix}{key}"))?;
-                }
-            }
-        }
-        let node = rest.strip_prefix("alive/").and_then(Node::from_name);
-        if let Some(other) = node {
-            if alive {
-                self.ever_alive.insert(other);
-                self.left_at.remove(&other);
+        let (change, answers) = self.ledger.note(token, alive);
+        for (t, declare) in answers {
+            let key = self.run.token(&t);
+            if declare {
+                self.transport.declare_token(&key)?;
             } else {
-                self.left_at.entry(other).or_insert_with(Instant::now);
-            }
-            let link = format!("{prefix}link/{}/{other}", self.node);
-            if other != self.node {
-                if alive && self.linked.insert(other) {
-                    self.transport.declare_token(&link)?;
-                } else if !alive && self.linked.remove(&other) {
-                    self.transport.undeclare_token(&link)?;
-                }
+                self.transport.undeclare_token(&key)?;
             }
         }
-        Ok(node.map(|n| (n, alive)))
+        Ok(change)
     }
 
     /// Is `node` alive as far as this node knows?
     pub fn is_alive(&self, node: Node) -> bool {
-        self.seen.contains(&format!("alive/{node}"))
+        self.ledger.is_alive(node)
     }
 
     /// Nodes seen alive at some point of this run (this one included).
     pub fn nodes_seen(&self) -> impl Iterator<Item = Node> + '_ {
-        self.ever_alive.iter().copied()
+        self.ledger.nodes_seen()
     }
 
     /// How long `node` has been gone (its `alive` token disappeared and did not come back).
     pub fn gone_for(&self, node: Node) -> Option<Duration> {
-        self.left_at.get(&node).map(Instant::elapsed)
+        self.ledger.gone_for(node)
     }
 
     /// For a sink: the producing nodes seen in the run whose `Done` is not in `done`.
@@ -626,23 +404,7 @@ impl Bus {
 
     /// Links missing for a full mesh among `nodes` (pairs `a → b` where a has not seen b).
     pub fn missing_links(&self, nodes: &[Node]) -> Vec<(Node, Node)> {
-        let mut missing = Vec::new();
-        for &a in nodes {
-            for &b in nodes {
-                if a == b {
-                    continue;
-                }
-                let have = if a == self.node {
-                    self.linked.contains(&b)
-                } else {
-                    self.seen.contains(&format!("link/{a}/{b}"))
-                };
-                if !have {
-                    missing.push((a, b));
-                }
-            }
-        }
-        missing
+        self.ledger.missing_links(nodes)
     }
 
     /// `; <what the transport sees>` for a timeout's error, or nothing.
@@ -663,7 +425,7 @@ impl Bus {
             let pairs: Vec<String> = missing.iter().map(|(a, b)| format!("{a} → {b}")).collect();
             let keys: Vec<String> = missing
                 .iter()
-                .map(|(a, b)| format!("{}link/{a}/{b}", self.run.prefix()))
+                .map(|&(a, b)| self.run.token(&Token::Link(a, b)))
                 .collect();
             (
                 format!("nodes to see each other ({})", pairs.join(", ")),
@@ -1316,7 +1078,7 @@ mod tests {
         rec.close();
         ctrl.drain().unwrap();
         plant.drain().unwrap();
-        assert!(!plant.seen.contains("link/controller/recorder"));
+        assert!(!plant.ledger.linked(Node::Controller, Node::Recorder));
         assert!(!plant.sees_incarnation(Node::Controller, Node::Recorder));
         assert!(plant
             .missing_links(&all)

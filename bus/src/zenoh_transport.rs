@@ -238,7 +238,7 @@ impl Transport for ZenohTransport {
         if let Ok(replies) = self
             .session
             .liveliness()
-            .get("cosim/*/alive/*")
+            .get(protocol::keys::ALIVE_IN_ANY_RUN)
             .timeout(Duration::from_millis(500))
             .wait()
         {

@@ -14,7 +14,10 @@
 //! | `cosim/<run>/done/<node>` | [`Done`](crate::Done) | any node, last |
 //! | `cosim/<run>/launcher/stop` | [`StopRequest`](crate::StopRequest) | launcher |
 //! | `cosim/<run>/scenario` | queryable → [`ScenarioText`](crate::ScenarioText) | launcher or plant |
-//! | `cosim/<run>/alive/<node>` | liveliness token | every node |
+//! | `cosim/<run>/alive/<node>` | liveliness token ([`Token::Alive`]) | every node |
+//! | `cosim/<run>/incarnation/<node>/<id>` | liveliness token ([`Token::Incarnation`]) | every node |
+//! | `cosim/<run>/link/<a>/<b>` | liveliness token ([`Token::Link`]): a sees b alive | every node |
+//! | `cosim/<run>/seen/<a>/<b>/<id>` | liveliness token ([`Token::Seen`]): a sees b's process `id` | every node |
 //! | `cosim/<run>/cache/<node>` | queryable: [`CacheRequest`](crate::CacheRequest) → [`CacheReply`](crate::CacheReply) | every node |
 //!
 //! All payloads are `Envelope<Body>` in postcard (see [`crate::wire`]). The data keys are
@@ -85,6 +88,49 @@ impl fmt::Display for Node {
     }
 }
 
+/// `cosim/*/alive/*`: the nodes alive in any run (what a node that waits in vain can say is
+/// there instead).
+pub const ALIVE_IN_ANY_RUN: &str = "cosim/*/alive/*";
+
+/// A liveliness token of a run: the key after `cosim/<run>/`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Token {
+    /// `alive/<node>`: the node is up (declared after all its subscriptions).
+    Alive(Node),
+    /// `incarnation/<node>/<id>`: which process of the node it is (its start time).
+    Incarnation(Node, u64),
+    /// `link/<a>/<b>`: a sees b alive.
+    Link(Node, Node),
+    /// `seen/<a>/<b>/<id>`: a sees b's process `id` (so a holds its subscriptions).
+    Seen(Node, Node, u64),
+}
+
+impl Token {
+    /// The key after `cosim/<run>/`.
+    pub fn suffix(&self) -> String {
+        match self {
+            Token::Alive(n) => format!("alive/{n}"),
+            Token::Incarnation(n, id) => format!("incarnation/{n}/{id}"),
+            Token::Link(a, b) => format!("link/{a}/{b}"),
+            Token::Seen(a, b, id) => format!("seen/{a}/{b}/{id}"),
+        }
+    }
+
+    /// The token a key suffix names (`None`: not a token of ours).
+    pub fn parse_suffix(s: &str) -> Option<Token> {
+        let parts: Vec<&str> = s.split('/').collect();
+        let node = |i: usize| parts.get(i).and_then(|n| Node::from_name(n));
+        let id = |i: usize| parts.get(i).and_then(|n| n.parse::<u64>().ok());
+        match (parts.first().copied(), parts.len()) {
+            (Some("alive"), 2) => Some(Token::Alive(node(1)?)),
+            (Some("incarnation"), 3) => Some(Token::Incarnation(node(1)?, id(2)?)),
+            (Some("link"), 3) => Some(Token::Link(node(1)?, node(2)?)),
+            (Some("seen"), 4) => Some(Token::Seen(node(1)?, node(2)?, id(3)?)),
+            _ => None,
+        }
+    }
+}
+
 /// A validated run id: one key-expression chunk of `[A-Za-z0-9_-]`, 1 to 64 characters.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct RunId(String);
@@ -142,7 +188,17 @@ impl RunId {
 
     /// `cosim/<run>/alive/<node>` (liveliness token).
     pub fn alive(&self, node: Node) -> String {
-        format!("{ROOT}/{}/alive/{node}", self.0)
+        self.token(&Token::Alive(node))
+    }
+
+    /// The key of a liveliness token of this run.
+    pub fn token(&self, t: &Token) -> String {
+        format!("{}{}", self.prefix(), t.suffix())
+    }
+
+    /// The token of this run a key names, if it names one.
+    pub fn parse_token(&self, key: &str) -> Option<Token> {
+        Token::parse_suffix(key.strip_prefix(&self.prefix())?)
     }
 
     /// `cosim/<run>/` (prefix of every key of the run).
@@ -159,6 +215,42 @@ impl fmt::Display for RunId {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn tokens_round_trip_through_their_keys() {
+        let run = RunId::new("r1").unwrap();
+        let all = [
+            Token::Alive(Node::Plant),
+            Token::Incarnation(Node::Observer, 17),
+            Token::Link(Node::Controller, Node::Recorder),
+            Token::Seen(Node::Trace, Node::Plant, 1_700_000_000_000),
+        ];
+        let keys: Vec<String> = all.iter().map(|t| run.token(t)).collect();
+        assert_eq!(
+            keys,
+            [
+                "cosim/r1/alive/plant",
+                "cosim/r1/incarnation/observer/17",
+                "cosim/r1/link/controller/recorder",
+                "cosim/r1/seen/trace/plant/1700000000000",
+            ]
+        );
+        for (t, k) in all.iter().zip(&keys) {
+            assert_eq!(run.parse_token(k), Some(*t));
+        }
+        assert_eq!(run.alive(Node::Plant), keys[0]);
+        let other = RunId::new("r2").unwrap();
+        for bad in [
+            other.alive(Node::Plant),
+            "cosim/r1/alive/captain".into(),
+            "cosim/r1/alive/plant/x".into(),
+            "cosim/r1/incarnation/plant/x".into(),
+            "cosim/r1/seen/plant/observer".into(),
+            "cosim/r1/plant/measurement".into(),
+        ] {
+            assert_eq!(run.parse_token(&bad), None, "{bad}");
+        }
+    }
+
     use super::*;
 
     #[test]
