@@ -322,7 +322,7 @@ fn fault_points_run_through_the_fault_layer() {
     }
     // The same scenario without its [[faults]], in-process.
     let text = sweep.scenario_text(0, 0).unwrap();
-    let cut = text.find("[[faults]]").unwrap();
+    let cut = text.find("\n[[faults]]").unwrap();
     let clean = d.join("clean.toml");
     std::fs::write(&clean, &text[..cut]).unwrap();
     let plain = d.sweep("plain", "paper-line.toml", "");

@@ -255,7 +255,7 @@ fn merged(layers: &[Layer]) -> Result<String, ScenarioError> {
     acc.set_trailing("");
     let chain: Vec<&str> = layers.iter().map(|l| l.origin.as_str()).collect();
     Ok(format!(
-        "# Resolved scenario: {} (each file's keys over its base's; [[faults]] appended).\n{acc}",
+        "# Resolved scenario: {} (each file's keys over its base's, its fault blocks after the base's).\n{acc}",
         chain.join(" extends ")
     ))
 }

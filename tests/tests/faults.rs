@@ -395,7 +395,7 @@ fn a_planned_plant_restart_gives_the_undisturbed_trace_byte_for_byte() {
     );
     let plain = dir.path("plain.toml");
     let text = std::fs::read_to_string(&s).unwrap();
-    let cut = text.find("[[faults]]").unwrap();
+    let cut = text.find("\n[[faults]]").unwrap();
     std::fs::write(&plain, &text[..cut]).unwrap();
     let b = dir.path("u.csv");
     let (out, a, mcap) = run_recorded(&dir, &s, "r", &[]);
