@@ -143,9 +143,22 @@ pub fn build(s: &Scenario, run: &RecordedRun, records: &[StepRecord]) -> Option<
             n.tallied_events = Some(tallied);
         }
     }
+    rep.windows = windows(s, run, &path, records);
+    Some(rep)
+}
+
+/// Per fault window: what it applied (its events, by the fault's index), the worst true
+/// |y_b/f| during and after it, and how long after its end the vessel was back on the path.
+fn windows(
+    s: &Scenario,
+    run: &RecordedRun,
+    path: &Path,
+    records: &[StepRecord],
+) -> Vec<WindowReport> {
+    let mut out = Vec::with_capacity(s.faults.faults.len());
     let y: Vec<(f64, f64)> = records
         .iter()
-        .map(|r| (r.t, true_y_bf(&path, r).abs()))
+        .map(|r| (r.t, true_y_bf(path, r).abs()))
         .collect();
     let mut starts: Vec<f64> = s.faults.faults.iter().map(|f| f.start).collect();
     starts.sort_by(f64::total_cmp);
@@ -182,7 +195,7 @@ pub fn build(s: &Scenario, run: &RecordedRun, records: &[StepRecord]) -> Option<
             Some(i) if i + 1 < after.len() => Some(after[i + 1].0 - f.end),
             Some(_) => None,
         };
-        rep.windows.push(WindowReport {
+        out.push(WindowReport {
             kind: f.kind.name().to_string(),
             link: f.link_name(),
             start_s: f.start,
@@ -193,7 +206,7 @@ pub fn build(s: &Scenario, run: &RecordedRun, records: &[StepRecord]) -> Option<
             recovery_s,
         });
     }
-    Some(rep)
+    out
 }
 
 /// The fault section of the human-readable report, appended to `out`.

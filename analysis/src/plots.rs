@@ -144,19 +144,31 @@ pub fn write_all(
         file: dir.display().to_string(),
         reason: e.to_string(),
     })?;
-    let mut files = Vec::new();
+    let mut files = vec![track(dir, scenario, records)?];
     let shade: Vec<(f64, f64)> = scenario
         .faults
         .faults
         .iter()
         .map(|f| (f.start, f.end))
         .collect();
-    let t: Vec<f64> = records.iter().map(|r| r.t).collect();
-    let series = |f: &dyn Fn(&StepRecord) -> f64| -> Vec<(f64, f64)> {
-        records.iter().zip(&t).map(|(r, &t)| (t, f(r))).collect()
-    };
+    for fig in time_figures(scenario, records, truths) {
+        let file = dir.join(fig.file);
+        draw(
+            &file,
+            fig.title,
+            ("t [s]", fig.unit),
+            &fig.lines,
+            None,
+            (900, fig.height),
+            &shade,
+        )?;
+        files.push(file);
+    }
+    Ok(files)
+}
 
-    // Track, north up: east on the horizontal axis, north on the vertical, equal scales.
+/// The track, north up: east on the horizontal axis, north on the vertical, equal scales.
+fn track(dir: &Path, scenario: &Scenario, records: &[StepRecord]) -> Result<PathBuf, PlotError> {
     let path = vessel::Path::new(&scenario.path).map_err(|e| PlotError {
         file: "track.png".into(),
         reason: e.to_string(),
@@ -172,7 +184,7 @@ pub fn write_all(
         .iter()
         .map(|r| (r.measurement.y, r.measurement.x))
         .collect();
-    let mut all = vec![
+    let all = [
         Series {
             name: "vessel",
             points: track,
@@ -197,78 +209,29 @@ pub fn write_all(
         (800, 800),
         &[],
     )?;
-    files.push(file);
-    all.clear();
+    Ok(file)
+}
 
-    let file = dir.join("errors.png");
-    draw(
-        &file,
-        "Serret-Frenet errors",
-        ("t [s]", "[m]"),
-        &[
-            Series {
-                name: "x_b/f",
-                points: series(&|r| r.guidance.x_bf),
-                color: BLUE_,
-            },
-            Series {
-                name: "y_b/f",
-                points: series(&|r| r.guidance.y_bf),
-                color: RED_,
-            },
-        ],
-        None,
-        (900, 450),
-        &shade,
-    )?;
-    files.push(file);
+/// A figure over time: its file, title, the unit of its vertical axis, its height in pixels
+/// (900 wide), and its lines.
+struct TimeFigure<'a> {
+    file: &'static str,
+    title: &'static str,
+    unit: &'static str,
+    height: u32,
+    lines: Vec<Series<'a>>,
+}
 
-    let file = dir.join("surge.png");
-    draw(
-        &file,
-        "Relative surge velocity",
-        ("t [s]", "[m/s]"),
-        &[
-            Series {
-                name: "u_r",
-                points: series(&|r| r.measurement.u_r),
-                color: BLUE_,
-            },
-            Series {
-                name: "U_rd",
-                points: t.iter().map(|&t| (t, scenario.u_rd)).collect(),
-                color: ORANGE,
-            },
-        ],
-        None,
-        (900, 450),
-        &shade,
-    )?;
-    files.push(file);
-
-    let file = dir.join("heading.png");
-    draw(
-        &file,
-        "Heading and its reference",
-        ("t [s]", "[deg]"),
-        &[
-            Series {
-                name: "ψ",
-                points: series(&|r| r.measurement.psi.to_degrees()),
-                color: BLUE_,
-            },
-            Series {
-                name: "ψ_d",
-                points: series(&|r| r.guidance.psi_d.to_degrees()),
-                color: ORANGE,
-            },
-        ],
-        None,
-        (900, 450),
-        &shade,
-    )?;
-    files.push(file);
-
+/// The report's figures over time, in the order they are written.
+fn time_figures<'a>(
+    scenario: &Scenario,
+    records: &[StepRecord],
+    truths: &[Truth],
+) -> Vec<TimeFigure<'a>> {
+    let t: Vec<f64> = records.iter().map(|r| r.t).collect();
+    let series = |f: &dyn Fn(&StepRecord) -> f64| -> Vec<(f64, f64)> {
+        records.iter().zip(&t).map(|(r, &t)| (t, f(r))).collect()
+    };
     // The true current per step (it may vary: `[current] kind`), from the plant's truth.
     let true_current = |f: &dyn Fn(&Truth) -> f64, base: f64| -> Vec<(f64, f64)> {
         if truths.len() == records.len() {
@@ -277,70 +240,81 @@ pub fn write_all(
             t.iter().map(|&t| (t, base)).collect()
         }
     };
-    let file = dir.join("current.png");
-    draw(
-        &file,
-        "Current estimate",
-        ("t [s]", "[m/s]"),
-        &[
-            Series {
-                name: "V_x true",
-                points: true_current(&|tr| tr.current_x, scenario.current_x),
-                color: GREEN_,
-            },
-            Series {
-                name: "V_y true",
-                points: true_current(&|tr| tr.current_y, scenario.current_y),
-                color: ORANGE,
-            },
-            Series {
-                name: "V_x estimate",
-                points: series(&|r| r.estimate.vx_hat),
-                color: BLUE_,
-            },
-            Series {
-                name: "V_y estimate",
-                points: series(&|r| r.estimate.vy_hat),
-                color: RED_,
-            },
-        ],
-        None,
-        (900, 450),
-        &shade,
-    )?;
-    files.push(file);
-
-    let file = dir.join("thrust.png");
-    draw(
-        &file,
-        "Thrust",
-        ("t [s]", "T [N]"),
-        &[Series {
-            name: "T",
-            points: series(&|r| r.command.thrust),
-            color: BLUE_,
-        }],
-        None,
-        (900, 350),
-        &shade,
-    )?;
-    files.push(file);
-    let file = dir.join("rudder.png");
-    draw(
-        &file,
-        "Rudder angle",
-        ("t [s]", "δ [deg]"),
-        &[Series {
-            name: "δ",
-            points: series(&|r| r.command.rudder.to_degrees()),
-            color: RED_,
-        }],
-        None,
-        (900, 350),
-        &shade,
-    )?;
-    files.push(file);
-    Ok(files)
+    let line = |name: &'a str, points: Vec<(f64, f64)>, color: RGBColor| Series {
+        name,
+        points,
+        color,
+    };
+    vec![
+        TimeFigure {
+            file: "errors.png",
+            title: "Serret-Frenet errors",
+            unit: "[m]",
+            height: 450,
+            lines: vec![
+                line("x_b/f", series(&|r| r.guidance.x_bf), BLUE_),
+                line("y_b/f", series(&|r| r.guidance.y_bf), RED_),
+            ],
+        },
+        TimeFigure {
+            file: "surge.png",
+            title: "Relative surge velocity",
+            unit: "[m/s]",
+            height: 450,
+            lines: vec![
+                line("u_r", series(&|r| r.measurement.u_r), BLUE_),
+                line(
+                    "U_rd",
+                    t.iter().map(|&t| (t, scenario.u_rd)).collect(),
+                    ORANGE,
+                ),
+            ],
+        },
+        TimeFigure {
+            file: "heading.png",
+            title: "Heading and its reference",
+            unit: "[deg]",
+            height: 450,
+            lines: vec![
+                line("ψ", series(&|r| r.measurement.psi.to_degrees()), BLUE_),
+                line("ψ_d", series(&|r| r.guidance.psi_d.to_degrees()), ORANGE),
+            ],
+        },
+        TimeFigure {
+            file: "current.png",
+            title: "Current estimate",
+            unit: "[m/s]",
+            height: 450,
+            lines: vec![
+                line(
+                    "V_x true",
+                    true_current(&|tr| tr.current_x, scenario.current_x),
+                    GREEN_,
+                ),
+                line(
+                    "V_y true",
+                    true_current(&|tr| tr.current_y, scenario.current_y),
+                    ORANGE,
+                ),
+                line("V_x estimate", series(&|r| r.estimate.vx_hat), BLUE_),
+                line("V_y estimate", series(&|r| r.estimate.vy_hat), RED_),
+            ],
+        },
+        TimeFigure {
+            file: "thrust.png",
+            title: "Thrust",
+            unit: "T [N]",
+            height: 350,
+            lines: vec![line("T", series(&|r| r.command.thrust), BLUE_)],
+        },
+        TimeFigure {
+            file: "rudder.png",
+            title: "Rudder angle",
+            unit: "δ [deg]",
+            height: 350,
+            lines: vec![line("δ", series(&|r| r.command.rudder.to_degrees()), RED_)],
+        },
+    ]
 }
 
 const PALETTE: [RGBColor; 6] = [

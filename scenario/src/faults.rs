@@ -528,56 +528,160 @@ pub(crate) fn resolve(
     Ok(plan)
 }
 
+/// One declaration per fault kind: its name in a scenario, the keys it takes besides
+/// `kind` and `start` (and, for a link or value fault, `end`, `topic`, `from`, `to`), and
+/// whether it acts on a process (then it takes `node`, and no link keys). The check of
+/// which keys go with which kind and the error texts are read from it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KindSpec {
+    pub name: &'static str,
+    pub keys: &'static [&'static str],
+    pub process: bool,
+}
+
+/// Every fault kind.
+pub const KINDS: [KindSpec; 15] = [
+    KindSpec {
+        name: "drop",
+        keys: &["probability"],
+        process: false,
+    },
+    KindSpec {
+        name: "burst_drop",
+        keys: &["p", "r", "loss_bad", "loss_good"],
+        process: false,
+    },
+    KindSpec {
+        name: "delay",
+        keys: &["steps", "ms", "jitter_ms"],
+        process: false,
+    },
+    KindSpec {
+        name: "duplicate",
+        keys: &["probability", "copies"],
+        process: false,
+    },
+    KindSpec {
+        name: "reorder",
+        keys: &["probability"],
+        process: false,
+    },
+    KindSpec {
+        name: "corrupt",
+        keys: &["probability", "mode", "bits"],
+        process: false,
+    },
+    KindSpec {
+        name: "freeze",
+        keys: &[],
+        process: false,
+    },
+    KindSpec {
+        name: "partition",
+        keys: &["both_ways"],
+        process: false,
+    },
+    KindSpec {
+        name: "bias",
+        keys: &["quantity", "value"],
+        process: false,
+    },
+    KindSpec {
+        name: "stuck",
+        keys: &["quantity"],
+        process: false,
+    },
+    KindSpec {
+        name: "spikes",
+        keys: &["quantity", "probability", "magnitude"],
+        process: false,
+    },
+    KindSpec {
+        name: "dropout",
+        keys: &["quantity"],
+        process: false,
+    },
+    KindSpec {
+        name: "kill",
+        keys: &["node"],
+        process: true,
+    },
+    KindSpec {
+        name: "restart",
+        keys: &["node", "seconds"],
+        process: true,
+    },
+    KindSpec {
+        name: "pause",
+        keys: &["node", "seconds"],
+        process: true,
+    },
+];
+
+impl KindSpec {
+    /// The kind a scenario names.
+    pub fn of(name: &str) -> Option<&'static KindSpec> {
+        KINDS.iter().find(|k| k.name == name)
+    }
+
+    /// "drop, burst_drop, …": the names, for an error.
+    pub fn names() -> String {
+        KINDS.map(|k| k.name).join(", ")
+    }
+}
+
+fn fault_key(index: usize, k: &str) -> String {
+    format!("faults.{index}.{k}")
+}
+
 impl FaultEntry {
     fn resolve(self, index: usize, h: f64, duration: f64) -> Result<Fault, Bad> {
-        let key = |k: &str| format!("faults.{index}.{k}");
-        let kinds = "drop, burst_drop, delay, duplicate, reorder, corrupt, freeze, partition, bias, stuck, spikes, dropout, kill, restart, pause";
-        // Which optional fields each kind takes; any other one given is an error.
-        let allowed: &[&str] = match self.kind.as_str() {
-            "drop" => &["probability"],
-            "burst_drop" => &["p", "r", "loss_bad", "loss_good"],
-            "delay" => &["steps", "ms", "jitter_ms"],
-            "duplicate" => &["probability", "copies"],
-            "reorder" => &["probability"],
-            "corrupt" => &["probability", "mode", "bits"],
-            "freeze" => &[],
-            "partition" => &["both_ways"],
-            "bias" => &["quantity", "value"],
-            "stuck" | "dropout" => &["quantity"],
-            "spikes" => &["quantity", "probability", "magnitude"],
-            "kill" => &["node"],
-            "restart" => &["node", "seconds"],
-            "pause" => &["node", "seconds"],
-            other => {
-                return Err(bad(
-                    key("kind"),
-                    format!("unknown fault kind {other:?}: use one of {kinds}"),
-                ))
-            }
-        };
-        let process = matches!(self.kind.as_str(), "kill" | "restart" | "pause");
-        for (name, is) in [
-            ("topic", self.topic.is_some()),
-            ("from", self.from.is_some()),
-            ("to", self.to.is_some()),
-            ("end", process && self.end.is_some()),
-        ] {
-            if is && process {
-                return Err(bad(
-                    key(name),
-                    format!(
-                        "a {} fault acts on a process: it takes `node` and `start`{}, no `{name}`",
-                        self.kind,
-                        if self.kind == "kill" {
-                            ""
-                        } else {
-                            " and `seconds`"
-                        }
-                    ),
-                ));
-            }
+        let key = |k: &str| fault_key(index, k);
+        let spec = KindSpec::of(&self.kind).ok_or_else(|| {
+            bad(
+                key("kind"),
+                format!(
+                    "unknown fault kind {:?}: use one of {}",
+                    self.kind,
+                    KindSpec::names()
+                ),
+            )
+        })?;
+        self.check_keys(spec, index)?;
+        let kind = self.kind_value(index, h, duration)?;
+        let end = self.window(&kind, index, h, duration)?;
+        let topic = self.topic(index)?;
+        let from = loop_node(index, "from", self.from.as_deref())?;
+        let to = loop_node(index, "to", self.to.as_deref())?;
+        if from.is_some() && from == to {
+            return Err(bad(key("to"), "a link goes between two different nodes"));
         }
-        let given: [(&str, bool); 18] = [
+        let node = match spec.process {
+            false => None,
+            true => Some(self.process_node(&kind, index)?),
+        };
+        let fault = Fault {
+            index,
+            start: self.start,
+            end,
+            first_step: (self.start / h).ceil() as u64,
+            end_step: ((end / h).ceil() as u64).min(u64::MAX / 2),
+            topic,
+            from,
+            to,
+            both_ways: self.both_ways.unwrap_or(false),
+            node,
+            kind,
+        };
+        if spec.process {
+            return Ok(fault);
+        }
+        links_of(fault)
+    }
+
+    /// The optional keys given (`kind` aside), by name.
+    fn given(&self) -> [(&'static str, bool); 17] {
+        [
             ("both_ways", self.both_ways.is_some()),
             ("probability", self.probability.is_some()),
             ("p", self.p.is_some()),
@@ -595,137 +699,120 @@ impl FaultEntry {
             ("magnitude", self.magnitude.is_some()),
             ("node", self.node.is_some()),
             ("seconds", self.seconds.is_some()),
-            ("kind", true),
-        ];
-        for (name, is) in given {
-            if is && name != "kind" && !allowed.contains(&name) {
-                return Err(bad(
-                    key(name),
-                    format!(
-                        "a {} fault has no `{name}` (it takes: {})",
-                        self.kind,
-                        if allowed.is_empty() {
-                            "no parameters".to_string()
-                        } else {
-                            allowed.join(", ")
-                        }
-                    ),
-                ));
+        ]
+    }
+
+    /// No key the kind does not take: no link keys on a process fault, and no parameter of
+    /// another kind.
+    fn check_keys(&self, spec: &KindSpec, index: usize) -> Result<(), Bad> {
+        if spec.process {
+            for (name, is) in [
+                ("topic", self.topic.is_some()),
+                ("from", self.from.is_some()),
+                ("to", self.to.is_some()),
+                ("end", self.end.is_some()),
+            ] {
+                if is {
+                    let seconds = if spec.keys.contains(&"seconds") {
+                        " and `seconds`"
+                    } else {
+                        ""
+                    };
+                    return Err(bad(
+                        fault_key(index, name),
+                        format!("a {} fault acts on a process: it takes `node` and `start`{seconds}, no `{name}`", spec.name),
+                    ));
+                }
             }
         }
-        let prob = |name: &str, v: Option<f64>, default: Option<f64>| -> Result<f64, Bad> {
-            match v.or(default) {
-                Some(p) if p.is_finite() && (0.0..=1.0).contains(&p) => Ok(p),
-                Some(p) => Err(bad(
-                    key(name),
-                    format!("must be a probability in [0, 1], got {p}"),
-                )),
-                None => Err(bad(
-                    key(name),
-                    format!("missing: a {} fault needs `{name}`", self.kind),
-                )),
-            }
-        };
-        let quantity = || -> Result<Quantity, Bad> {
-            let name = self.quantity.as_deref().ok_or_else(|| {
-                bad(
-                    key("quantity"),
-                    format!(
-                        "missing: a {} fault needs `quantity` (one of {:?})",
-                        self.kind,
-                        Quantity::NAMES
-                    ),
-                )
-            })?;
-            Quantity::parse(name).ok_or_else(|| {
-                bad(
-                    key("quantity"),
-                    format!(
-                        "unknown quantity {name:?}: use one of {:?}",
-                        Quantity::NAMES
-                    ),
-                )
-            })
-        };
-        let kind = match self.kind.as_str() {
-            "drop" => FaultKind::Drop { p: prob("probability", self.probability, None)? },
+        if let Some((name, _)) = self
+            .given()
+            .into_iter()
+            .find(|(n, is)| *is && !spec.keys.contains(n))
+        {
+            let takes = if spec.keys.is_empty() {
+                "no parameters".to_string()
+            } else {
+                spec.keys.join(", ")
+            };
+            return Err(bad(
+                fault_key(index, name),
+                format!("a {} fault has no `{name}` (it takes: {takes})", spec.name),
+            ));
+        }
+        Ok(())
+    }
+
+    /// A probability key (or its default).
+    fn prob(
+        &self,
+        index: usize,
+        name: &str,
+        v: Option<f64>,
+        default: Option<f64>,
+    ) -> Result<f64, Bad> {
+        match v.or(default) {
+            Some(p) if p.is_finite() && (0.0..=1.0).contains(&p) => Ok(p),
+            Some(p) => Err(bad(
+                fault_key(index, name),
+                format!("must be a probability in [0, 1], got {p}"),
+            )),
+            None => Err(bad(
+                fault_key(index, name),
+                format!("missing: a {} fault needs `{name}`", self.kind),
+            )),
+        }
+    }
+
+    fn quantity(&self, index: usize) -> Result<Quantity, Bad> {
+        let key = fault_key(index, "quantity");
+        let name = self.quantity.as_deref().ok_or_else(|| {
+            bad(
+                key.clone(),
+                format!(
+                    "missing: a {} fault needs `quantity` (one of {:?})",
+                    self.kind,
+                    Quantity::NAMES
+                ),
+            )
+        })?;
+        Quantity::parse(name).ok_or_else(|| {
+            bad(
+                key,
+                format!(
+                    "unknown quantity {name:?}: use one of {:?}",
+                    Quantity::NAMES
+                ),
+            )
+        })
+    }
+
+    /// What the fault does, from its kind's keys.
+    fn kind_value(&self, index: usize, h: f64, duration: f64) -> Result<FaultKind, Bad> {
+        let key = |k: &str| fault_key(index, k);
+        Ok(match self.kind.as_str() {
+            "drop" => FaultKind::Drop { p: self.prob(index, "probability", self.probability, None)? },
             "burst_drop" => FaultKind::BurstDrop {
-                p: prob("p", self.p, None)?,
-                r: prob("r", self.r, None)?,
-                loss_bad: prob("loss_bad", self.loss_bad, Some(1.0))?,
-                loss_good: prob("loss_good", self.loss_good, Some(0.0))?,
+                p: self.prob(index, "p", self.p, None)?,
+                r: self.prob(index, "r", self.r, None)?,
+                loss_bad: self.prob(index, "loss_bad", self.loss_bad, Some(1.0))?,
+                loss_good: self.prob(index, "loss_good", self.loss_good, Some(0.0))?,
             },
-            "delay" => match (self.steps, self.ms) {
-                (Some(steps), None) => {
-                    if self.jitter_ms.is_some() {
-                        return Err(bad(key("jitter_ms"), "jitter goes with `ms`, not with `steps` (a delay in steps is exact)"));
-                    }
-                    // steps = 0 is allowed: on time, no fault (the start of a sweep's axis).
-                    FaultKind::DelaySteps { steps }
-                }
-                (None, Some(ms)) => {
-                    let jitter_ms = self.jitter_ms.unwrap_or(0.0);
-                    if !(ms.is_finite() && ms > 0.0 && ms <= 60_000.0) {
-                        return Err(bad(key("ms"), format!("must be in (0, 60000] ms, got {ms}")));
-                    }
-                    if !(jitter_ms.is_finite() && (0.0..=ms).contains(&jitter_ms)) {
-                        return Err(bad(key("jitter_ms"), format!("must be in [0, ms = {ms}], got {jitter_ms}")));
-                    }
-                    FaultKind::DelayMs { ms, jitter_ms }
-                }
-                _ => {
-                    return Err(bad(key("steps"), "a delay needs exactly one of `steps` (lockstep, exact) or `ms` (real time)"))
-                }
-            },
+            "delay" => self.delay(index)?,
             "duplicate" => FaultKind::Duplicate {
-                p: prob("probability", self.probability, Some(1.0))?,
+                p: self.prob(index, "probability", self.probability, Some(1.0))?,
                 copies: match self.copies.unwrap_or(1) {
                     c @ 1..=100 => c,
                     c => return Err(bad(key("copies"), format!("must be in 1..=100, got {c}"))),
                 },
             },
-            "reorder" => FaultKind::Reorder { p: prob("probability", self.probability, Some(1.0))? },
-            "corrupt" => {
-                let mode = match self.mode.as_deref().unwrap_or("bitflip") {
-                    "bitflip" => CorruptMode::BitFlip {
-                        bits: match self.bits.unwrap_or(1) {
-                            b @ 1..=64 => b,
-                            b => return Err(bad(key("bits"), format!("must be in 1..=64, got {b}"))),
-                        },
-                    },
-                    m if self.bits.is_some() => {
-                        return Err(bad(key("bits"), format!("`bits` goes with mode \"bitflip\", not {m:?}")))
-                    }
-                    "truncate" => CorruptMode::Truncate,
-                    "garbage" => CorruptMode::Garbage,
-                    other => {
-                        return Err(bad(key("mode"), format!("unknown corrupt mode {other:?}: use \"bitflip\", \"truncate\" or \"garbage\"")))
-                    }
-                };
-                FaultKind::Corrupt { p: prob("probability", self.probability, Some(1.0))?, mode }
-            }
+            "reorder" => FaultKind::Reorder { p: self.prob(index, "probability", self.probability, Some(1.0))? },
+            "corrupt" => FaultKind::Corrupt {
+                mode: self.corrupt_mode(index)?,
+                p: self.prob(index, "probability", self.probability, Some(1.0))?,
+            },
             "kill" => FaultKind::Kill,
-            // The plant is the run's clock: no simulated time passes while it is down.
-            "restart" if self.node.as_deref() == Some("plant") => FaultKind::Restart {
-                seconds: match self.seconds {
-                    None | Some(0.0) => 0.0,
-                    Some(v) => return Err(bad(key("seconds"), format!("{v}: the plant is the run's clock, so no simulated time passes while it restarts (the run stands still until the new plant is back): leave `seconds` out"))),
-                },
-            },
-            // The recorder is off the loop: it restarts at once into a new segment.
-            "restart" if self.node.as_deref() == Some("recorder") => FaultKind::Restart {
-                seconds: match self.seconds {
-                    None | Some(0.0) => 0.0,
-                    Some(v) => return Err(bad(key("seconds"), format!("{v}: a restarted recorder starts again at once and writes a new segment (it fills the gap from the publishers' caches): leave `seconds` out"))),
-                },
-            },
-            "restart" => FaultKind::Restart {
-                seconds: match self.seconds {
-                    Some(v) if v.is_finite() && v >= h && v <= duration => v,
-                    Some(v) => return Err(bad(key("seconds"), format!("must be at least one step (h = {h} s) and at most the run ({duration} s) of simulated time, got {v}"))),
-                    None => return Err(bad(key("seconds"), "missing: a restart fault needs `seconds` (simulated time the node is down)")),
-                },
-            },
+            "restart" => FaultKind::Restart { seconds: self.restart_seconds(index, h, duration)? },
             "pause" => FaultKind::Pause {
                 seconds: match self.seconds {
                     Some(v) if v.is_finite() && v > 0.0 && v <= 3600.0 => v,
@@ -736,28 +823,111 @@ impl FaultEntry {
             "freeze" => FaultKind::Freeze,
             "partition" => FaultKind::Partition,
             "bias" => FaultKind::Bias {
-                quantity: quantity()?,
+                quantity: self.quantity(index)?,
                 value: match self.value {
                     Some(v) if v.is_finite() => v,
                     Some(v) => return Err(bad(key("value"), format!("must be finite, got {v}"))),
                     None => return Err(bad(key("value"), "missing: a bias fault needs `value` (in the quantity's unit)")),
                 },
             },
-            "stuck" => FaultKind::Stuck { quantity: quantity()? },
-            "dropout" => FaultKind::Dropout { quantity: quantity()? },
+            "stuck" => FaultKind::Stuck { quantity: self.quantity(index)? },
+            "dropout" => FaultKind::Dropout { quantity: self.quantity(index)? },
             "spikes" => FaultKind::Spikes {
-                quantity: quantity()?,
-                p: prob("probability", self.probability, None)?,
+                quantity: self.quantity(index)?,
+                p: self.prob(index, "probability", self.probability, None)?,
                 magnitude: match self.magnitude {
                     Some(v) if v.is_finite() && v > 0.0 => v,
                     Some(v) => return Err(bad(key("magnitude"), format!("must be finite and > 0, got {v}"))),
                     None => return Err(bad(key("magnitude"), "missing: a spikes fault needs `magnitude`")),
                 },
             },
-            _ => unreachable!("kinds were checked above"),
-        };
-        // The window: inside the run, not at step 0 (every node starts from a real first
-        // message: the observer from measurement 0, the controller from estimate 0).
+            other => unreachable!("{other}: the kinds were checked against KINDS"),
+        })
+    }
+
+    fn delay(&self, index: usize) -> Result<FaultKind, Bad> {
+        let key = |k: &str| fault_key(index, k);
+        match (self.steps, self.ms) {
+            (Some(steps), None) => {
+                if self.jitter_ms.is_some() {
+                    return Err(bad(
+                        key("jitter_ms"),
+                        "jitter goes with `ms`, not with `steps` (a delay in steps is exact)",
+                    ));
+                }
+                // steps = 0 is allowed: on time, no fault (the start of a sweep's axis).
+                Ok(FaultKind::DelaySteps { steps })
+            }
+            (None, Some(ms)) => {
+                let jitter_ms = self.jitter_ms.unwrap_or(0.0);
+                if !(ms.is_finite() && ms > 0.0 && ms <= 60_000.0) {
+                    return Err(bad(
+                        key("ms"),
+                        format!("must be in (0, 60000] ms, got {ms}"),
+                    ));
+                }
+                if !(jitter_ms.is_finite() && (0.0..=ms).contains(&jitter_ms)) {
+                    return Err(bad(
+                        key("jitter_ms"),
+                        format!("must be in [0, ms = {ms}], got {jitter_ms}"),
+                    ));
+                }
+                Ok(FaultKind::DelayMs { ms, jitter_ms })
+            }
+            _ => Err(bad(
+                key("steps"),
+                "a delay needs exactly one of `steps` (lockstep, exact) or `ms` (real time)",
+            )),
+        }
+    }
+
+    fn corrupt_mode(&self, index: usize) -> Result<CorruptMode, Bad> {
+        let key = |k: &str| fault_key(index, k);
+        Ok(match self.mode.as_deref().unwrap_or("bitflip") {
+            "bitflip" => CorruptMode::BitFlip {
+                bits: match self.bits.unwrap_or(1) {
+                    b @ 1..=64 => b,
+                    b => return Err(bad(key("bits"), format!("must be in 1..=64, got {b}"))),
+                },
+            },
+            m if self.bits.is_some() => {
+                return Err(bad(
+                    key("bits"),
+                    format!("`bits` goes with mode \"bitflip\", not {m:?}"),
+                ))
+            }
+            "truncate" => CorruptMode::Truncate,
+            "garbage" => CorruptMode::Garbage,
+            other => {
+                return Err(bad(
+                    key("mode"),
+                    format!(
+                    "unknown corrupt mode {other:?}: use \"bitflip\", \"truncate\" or \"garbage\""
+                ),
+                ))
+            }
+        })
+    }
+
+    /// Simulated time a restarted node is down: none for the plant (the run's clock) and the
+    /// recorder (off the loop, it starts again at once into a new segment).
+    fn restart_seconds(&self, index: usize, h: f64, duration: f64) -> Result<f64, Bad> {
+        let key = fault_key(index, "seconds");
+        match (self.node.as_deref(), self.seconds) {
+            (Some("plant" | "recorder"), None | Some(0.0)) => Ok(0.0),
+            (Some("plant"), Some(v)) => Err(bad(key, format!("{v}: the plant is the run's clock, so no simulated time passes while it restarts (the run stands still until the new plant is back): leave `seconds` out"))),
+            (Some("recorder"), Some(v)) => Err(bad(key, format!("{v}: a restarted recorder starts again at once and writes a new segment (it fills the gap from the publishers' caches): leave `seconds` out"))),
+            (_, Some(v)) if v.is_finite() && v >= h && v <= duration => Ok(v),
+            (_, Some(v)) => Err(bad(key, format!("must be at least one step (h = {h} s) and at most the run ({duration} s) of simulated time, got {v}"))),
+            (_, None) => Err(bad(key, "missing: a restart fault needs `seconds` (simulated time the node is down)")),
+        }
+    }
+
+    /// The window's end, checked with its start: inside the run, not at step 0 (every node
+    /// starts from a real first message: the observer from measurement 0, the controller
+    /// from estimate 0).
+    fn window(&self, kind: &FaultKind, index: usize, h: f64, duration: f64) -> Result<f64, Bad> {
+        let key = |k: &str| fault_key(index, k);
         if !(self.start.is_finite() && self.start >= h) {
             return Err(bad(
                 key("start"),
@@ -767,7 +937,7 @@ impl FaultEntry {
                 ),
             ));
         }
-        let end = match (&kind, self.end) {
+        let end = match (kind, self.end) {
             (FaultKind::Kill, _) => duration,
             // A plant or recorder restart takes no simulated time: its window is one step.
             (FaultKind::Restart { .. }, _)
@@ -801,88 +971,89 @@ impl FaultEntry {
                 ),
             ));
         }
-        let topic = match self.topic.as_deref() {
-            None => None,
-            Some(name) => {
-                let t = FAULTABLE
-                    .iter()
-                    .copied()
-                    .find(|t| t.suffix() == name)
-                    .ok_or_else(|| {
-                        let names: Vec<&str> = FAULTABLE.iter().map(|t| t.suffix()).collect();
-                        bad(
-                            key("topic"),
-                            format!(
-                                "{name:?} is not a topic a fault can act on: use one of {names:?}"
-                            ),
-                        )
-                    })?;
-                Some(t)
-            }
-        };
-        let loop_node = |field: &str, v: Option<&str>| -> Result<Option<Node>, Bad> {
-            match v {
-                None => Ok(None),
-                Some(name) => match Node::from_name(name) {
-                    Some(n @ (Node::Plant | Node::Observer | Node::Controller)) => Ok(Some(n)),
-                    _ => Err(bad(key(field), format!("{name:?} is not a loop node: use \"plant\", \"observer\" or \"controller\" (the trace and the recorder always get what was sent)"))),
-                },
-            }
-        };
-        let from = loop_node("from", self.from.as_deref())?;
-        let to = loop_node("to", self.to.as_deref())?;
-        if from.is_some() && from == to {
-            return Err(bad(key("to"), "a link goes between two different nodes"));
-        }
-        let node = match (process, self.node.as_deref()) {
-            (false, _) => None,
-            (true, None) => return Err(bad(key("node"), format!("missing: a {} fault needs `node`", self.kind))),
-            (true, Some(name)) => match (Node::from_name(name), &kind) {
-                (Some(n @ (Node::Observer | Node::Controller)), FaultKind::Kill | FaultKind::Restart { .. }) => Some(n),
-                (Some(n @ (Node::Plant | Node::Recorder)), FaultKind::Restart { .. }) => Some(n),
-                (Some(Node::Plant), FaultKind::Kill) => return Err(bad(key("node"), "the plant is the run's clock: killing it for good ends the run (restart it: kind = \"restart\", or kill the observer or the controller)")),
-                (Some(n @ (Node::Plant | Node::Observer | Node::Controller | Node::Recorder)), FaultKind::Pause { .. }) => Some(n),
-                _ => return Err(bad(key("node"), format!("{name:?}: a kill takes \"observer\" or \"controller\", a restart also \"plant\" or \"recorder\", a pause also \"plant\" or \"recorder\""))),
-            },
-        };
-        let fault = Fault {
-            index,
-            start: self.start,
-            end,
-            first_step: (self.start / h).ceil() as u64,
-            end_step: ((end / h).ceil() as u64).min(u64::MAX / 2),
-            topic,
-            from,
-            to,
-            both_ways: self.both_ways.unwrap_or(false),
-            node,
-            kind,
-        };
-        if process {
-            return Ok(fault);
-        }
-        if fault.kind.is_value() {
-            if topic.is_some_and(|t| t != Topic::Measurement)
-                || from.is_some_and(|n| n != Node::Plant)
-            {
-                return Err(bad(key("topic"), format!("a {} fault changes measurements: leave `topic` and `from` out or use \"plant/measurement\" and \"plant\"", fault.kind.name())));
-            }
-            return Ok(Fault {
-                topic: Some(Topic::Measurement),
-                from: Some(Node::Plant),
-                ..fault
-            });
-        }
-        let any = FAULTABLE.iter().any(|&t| {
-            Node::ALL
-                .iter()
-                .any(|&a| Node::ALL.iter().any(|&b| fault.on_link(t, a, b)))
-        });
-        if !any {
-            return Err(bad(key("topic"), format!("no link matches {}: nothing would be faulted (who publishes and who receives {}?)", fault.link_name(), topic.map(|t| t.suffix()).unwrap_or("it"))));
-        }
-        Ok(fault)
+        Ok(end)
     }
+
+    fn topic(&self, index: usize) -> Result<Option<Topic>, Bad> {
+        let Some(name) = self.topic.as_deref() else {
+            return Ok(None);
+        };
+        FAULTABLE
+            .iter()
+            .copied()
+            .find(|t| t.suffix() == name)
+            .map(Some)
+            .ok_or_else(|| {
+                let names: Vec<&str> = FAULTABLE.iter().map(|t| t.suffix()).collect();
+                bad(
+                    fault_key(index, "topic"),
+                    format!("{name:?} is not a topic a fault can act on: use one of {names:?}"),
+                )
+            })
+    }
+
+    /// The node of a process fault.
+    fn process_node(&self, kind: &FaultKind, index: usize) -> Result<Node, Bad> {
+        let key = fault_key(index, "node");
+        let Some(name) = self.node.as_deref() else {
+            return Err(bad(
+                key,
+                format!("missing: a {} fault needs `node`", self.kind),
+            ));
+        };
+        match (Node::from_name(name), kind) {
+            (Some(n @ (Node::Observer | Node::Controller)), FaultKind::Kill | FaultKind::Restart { .. }) => Ok(n),
+            (Some(n @ (Node::Plant | Node::Recorder)), FaultKind::Restart { .. }) => Ok(n),
+            (Some(Node::Plant), FaultKind::Kill) => Err(bad(key, "the plant is the run's clock: killing it for good ends the run (restart it: kind = \"restart\", or kill the observer or the controller)")),
+            (Some(n @ (Node::Plant | Node::Observer | Node::Controller | Node::Recorder)), FaultKind::Pause { .. }) => Ok(n),
+            _ => Err(bad(key, format!("{name:?}: a kill takes \"observer\" or \"controller\", a restart also \"plant\" or \"recorder\", a pause also \"plant\" or \"recorder\""))),
+        }
+    }
+}
+
+/// A loop node named by `from` or `to`.
+fn loop_node(index: usize, field: &str, v: Option<&str>) -> Result<Option<Node>, Bad> {
+    match v {
+        None => Ok(None),
+        Some(name) => match Node::from_name(name) {
+            Some(n @ (Node::Plant | Node::Observer | Node::Controller)) => Ok(Some(n)),
+            _ => Err(bad(fault_key(index, field), format!("{name:?} is not a loop node: use \"plant\", \"observer\" or \"controller\" (the trace and the recorder always get what was sent)"))),
+        },
+    }
+}
+
+/// A link or value fault's links, checked: a value fault acts on the plant's measurements;
+/// a link fault must match some link.
+fn links_of(fault: Fault) -> Result<Fault, Bad> {
+    let key = |k: &str| fault_key(fault.index, k);
+    let (topic, from) = (fault.topic, fault.from);
+    if fault.kind.is_value() {
+        if topic.is_some_and(|t| t != Topic::Measurement) || from.is_some_and(|n| n != Node::Plant)
+        {
+            return Err(bad(key("topic"), format!("a {} fault changes measurements: leave `topic` and `from` out or use \"plant/measurement\" and \"plant\"", fault.kind.name())));
+        }
+        return Ok(Fault {
+            topic: Some(Topic::Measurement),
+            from: Some(Node::Plant),
+            ..fault
+        });
+    }
+    let any = FAULTABLE.iter().any(|&t| {
+        Node::ALL
+            .iter()
+            .any(|&a| Node::ALL.iter().any(|&b| fault.on_link(t, a, b)))
+    });
+    if !any {
+        return Err(bad(
+            key("topic"),
+            format!(
+                "no link matches {}: nothing would be faulted (who publishes and who receives {}?)",
+                fault.link_name(),
+                topic.map(|t| t.suffix()).unwrap_or("it")
+            ),
+        ));
+    }
+    Ok(fault)
 }
 
 #[cfg(test)]
@@ -893,6 +1064,32 @@ mod tests {
 
     fn parse(extra: &str) -> Result<Scenario, String> {
         Scenario::from_toml(&format!("{BASE}\n{extra}"), "t.toml").map_err(|e| e.to_string())
+    }
+
+    /// Every declared kind has its parser: with only `kind` and `start` each one parses or
+    /// names what is missing, never panics and is never "unknown".
+    #[test]
+    fn every_declared_kind_is_parsed() {
+        for spec in super::KINDS {
+            let node = if spec.process {
+                "node = \"observer\"\n"
+            } else {
+                ""
+            };
+            let text = format!(
+                "[[faults]]\nkind = \"{}\"\nstart = 100.0\n{node}",
+                spec.name
+            );
+            match parse(&text) {
+                Ok(s) => assert_eq!(s.faults.faults[0].kind.name(), spec.name),
+                Err(e) => {
+                    assert!(!e.contains("unknown fault kind"), "{e}");
+                    assert!(e.contains("faults.0."), "{e}");
+                }
+            }
+        }
+        let names = super::KindSpec::names();
+        assert_eq!(names.split(", ").count(), 15, "{names}");
     }
 
     #[test]

@@ -836,20 +836,12 @@ impl VesselSection {
     }
 }
 
-impl ScenarioFile {
-    fn resolve(self) -> Result<Scenario, Bad> {
-        if self.extends.is_some() {
-            return Err(bad(
-                source::EXTENDS,
-                "a scenario that extends a base must be read from its file (`extends` is relative to the file's folder): use Scenario::from_file or Source::read",
-            ));
-        }
-        if self.name.trim().is_empty() {
-            return Err(bad("name", "must not be empty"));
-        }
-        let duration = positive("time.duration", self.time.duration)?;
-        let h = positive("time.h", self.time.h)?;
-        let sub = positive("time.plant_substep", self.time.plant_substep)?;
+impl TimeSection {
+    /// (duration, h, plant substeps per step), checked.
+    fn resolve(&self) -> Result<(f64, f64, u32), Bad> {
+        let duration = positive("time.duration", self.duration)?;
+        let h = positive("time.h", self.h)?;
+        let sub = positive("time.plant_substep", self.plant_substep)?;
         let ratio = h / sub;
         let substeps = ratio.round();
         if substeps < 1.0 || (ratio - substeps).abs() > 1e-6 * ratio {
@@ -871,16 +863,14 @@ impl ScenarioFile {
                 format!("{steps} steps of time.h = {h} s is more than {MAX_STEPS}: shorten the run or raise time.h"),
             ));
         }
-        let vessel = self.vessel.resolve("vessel")?;
-        let controller_vessel = match &self.controller.vessel {
-            Some(v) => v.resolve("controller.vessel")?,
-            None => vessel,
-        };
-        let controller_vessel = match &self.controller.model_error {
-            Some(e) => with_model_error(controller_vessel, e)?,
-            None => controller_vessel,
-        };
-        let path = match self.path {
+        Ok((duration, h, substeps as u32))
+    }
+}
+
+impl PathSection {
+    /// The path, its values checked.
+    fn resolve(self) -> Result<PathSpec, Bad> {
+        Ok(match self {
             PathSection::Line {
                 psi_f_deg,
                 origin_x,
@@ -930,21 +920,54 @@ impl ScenarioFile {
                     turn_radius: positive("path.turn_radius", turn_radius)?,
                 }
             }
-        };
-        let runtime = self.runtime;
-        let faults = faults::resolve(self.fault_layer, self.supervisor, self.faults, h, duration)?;
-        let checkpoint_every = match runtime.checkpoint_every {
+        })
+    }
+}
+
+impl RuntimeSection {
+    /// `checkpoint_every`, or its default: every [`DEFAULT_CHECKPOINT_EVERY`] steps when the
+    /// plant may restart, else never.
+    fn checkpoint_every(&self, faults: &FaultPlan) -> Result<u64, Bad> {
+        Ok(match self.checkpoint_every {
             None if faults.plant_may_restart() => DEFAULT_CHECKPOINT_EVERY,
             None => 0,
             Some(0) if faults.plant_may_restart() => return Err(bad("runtime.checkpoint_every", "0 with a plant that may restart (a `restart` fault or `[supervisor] restart = { plant = \"on-failure\" }`): a new plant needs a checkpoint to go on from; give the steps between checkpoints or leave the key out")),
             Some(n) if n > MAX_CHECKPOINT_EVERY => return Err(bad("runtime.checkpoint_every", format!("{n} steps is more than the {MAX_CHECKPOINT_EVERY} commands the controller's publication cache holds: a plant restarted from the newest checkpoint could not replay the commands since"))),
             Some(n) => n,
+        })
+    }
+}
+
+impl ScenarioFile {
+    fn resolve(self) -> Result<Scenario, Bad> {
+        if self.extends.is_some() {
+            return Err(bad(
+                source::EXTENDS,
+                "a scenario that extends a base must be read from its file (`extends` is relative to the file's folder): use Scenario::from_file or Source::read",
+            ));
+        }
+        if self.name.trim().is_empty() {
+            return Err(bad("name", "must not be empty"));
+        }
+        let (duration, h, substeps) = self.time.resolve()?;
+        let vessel = self.vessel.resolve("vessel")?;
+        let controller_vessel = match &self.controller.vessel {
+            Some(v) => v.resolve("controller.vessel")?,
+            None => vessel,
         };
+        let controller_vessel = match &self.controller.model_error {
+            Some(e) => with_model_error(controller_vessel, e)?,
+            None => controller_vessel,
+        };
+        let path = self.path.resolve()?;
+        let runtime = self.runtime;
+        let faults = faults::resolve(self.fault_layer, self.supervisor, self.faults, h, duration)?;
+        let checkpoint_every = runtime.checkpoint_every(&faults)?;
         Ok(Scenario {
             name: self.name,
             duration,
             h,
-            substeps: substeps as u32,
+            substeps,
             vessel,
             controller_vessel,
             current_x: finite("current.v_x", self.current.v_x)?,

@@ -301,58 +301,7 @@ impl Sweep {
         let mut axes = Vec::new();
         for (i, a) in file.axis.iter().enumerate() {
             let what = format!("axis {} (`{}`)", i + 1, a.key);
-            let kinds = [
-                a.values.is_some(),
-                a.grid.is_some(),
-                a.uniform.is_some(),
-                a.normal.is_some(),
-            ];
-            if kinds.iter().filter(|k| **k).count() != 1 {
-                return Err(err(format!(
-                    "{what}: give exactly one of values = [..], grid = {{ from, to, n | step }}, uniform = [low, high], normal = [mean, sd]"
-                )));
-            }
-            let random = a.uniform.is_some() || a.normal.is_some();
-            if random != a.samples.is_some() {
-                return Err(err(format!(
-                    "{what}: samples = N goes with uniform or normal, and only with them"
-                )));
-            }
-            let values = if let Some(v) = &a.values {
-                v.iter()
-                    .map(|x| {
-                        Value::from_toml(x).ok_or_else(|| {
-                            err(format!(
-                                "{what}: values must be numbers, strings or booleans"
-                            ))
-                        })
-                    })
-                    .collect::<Result<Vec<_>, _>>()?
-            } else if let Some(g) = &a.grid {
-                grid(g).map_err(|m| err(format!("{what}: {m}")))?
-            } else {
-                let n = a.samples.unwrap_or(0);
-                (0..n as u64)
-                    .map(|j| {
-                        let words = [seed, i as u64, j];
-                        Value::Float(match (a.uniform, a.normal) {
-                            (Some([lo, hi]), _) => lo + (hi - lo) * vessel::random::unit(&words),
-                            (_, Some([mean, sd])) => {
-                                mean + sd
-                                    * vessel::random::gaussian(
-                                        vessel::random::mix(seed),
-                                        i as u64,
-                                        j,
-                                    )
-                            }
-                            _ => 0.0,
-                        })
-                    })
-                    .collect()
-            };
-            if values.is_empty() {
-                return Err(err(format!("{what}: no values")));
-            }
+            let values = a.values(i, seed).map_err(|m| err(format!("{what}: {m}")))?;
             if axes.iter().any(|b: &Axis| b.key == a.key) {
                 return Err(err(format!("{what}: the key has an axis already")));
             }
@@ -361,17 +310,7 @@ impl Sweep {
                 values,
             });
         }
-        for (key, b) in &file.success {
-            if !table::METRICS.contains(&key.as_str()) {
-                return Err(err(format!(
-                    "success.{key}: not a metric; use one of {}",
-                    table::METRICS.join(", ")
-                )));
-            }
-            if b.below.is_none() && b.above.is_none() {
-                return Err(err(format!("success.{key}: give below = x or above = x")));
-            }
-        }
+        check_success(&file.success).map_err(&err)?;
         let mut success = file.success;
         if success.is_empty() {
             success.insert(
@@ -382,20 +321,7 @@ impl Sweep {
                 },
             );
         }
-        for f in &file.figure {
-            if f.metric != "success_rate" && !table::METRICS.contains(&f.metric.as_str()) {
-                return Err(err(format!(
-                    "figure `{}`: not a metric; use success_rate or one of {}",
-                    f.metric,
-                    table::METRICS.join(", ")
-                )));
-            }
-            for k in std::iter::once(&f.x).chain(&f.y) {
-                if !axes.iter().any(|a| &a.key == k) {
-                    return Err(err(format!("figure of {}: `{k}` is not an axis", f.metric)));
-                }
-            }
-        }
+        check_figures(&file.figure, &axes).map_err(&err)?;
         let max_cross_track_m = file.limits.max_cross_track_m;
         if max_cross_track_m.is_nan() || max_cross_track_m <= 0.0 {
             return Err(err("limits.max_cross_track_m must be > 0".into()));
@@ -548,6 +474,89 @@ impl Sweep {
         }
         Ok(doc.to_string())
     }
+}
+
+impl AxisSection {
+    /// The axis's values: listed, on a grid, or `samples` drawn from the seed (axis `i`).
+    fn values(&self, i: usize, seed: u64) -> Result<Vec<Value>, String> {
+        let kinds = [
+            self.values.is_some(),
+            self.grid.is_some(),
+            self.uniform.is_some(),
+            self.normal.is_some(),
+        ];
+        if kinds.iter().filter(|k| **k).count() != 1 {
+            return Err("give exactly one of values = [..], grid = { from, to, n | step }, uniform = [low, high], normal = [mean, sd]".into());
+        }
+        let random = self.uniform.is_some() || self.normal.is_some();
+        if random != self.samples.is_some() {
+            return Err("samples = N goes with uniform or normal, and only with them".into());
+        }
+        let values = if let Some(v) = &self.values {
+            v.iter()
+                .map(|x| {
+                    Value::from_toml(x)
+                        .ok_or_else(|| "values must be numbers, strings or booleans".to_string())
+                })
+                .collect::<Result<Vec<_>, _>>()?
+        } else if let Some(g) = &self.grid {
+            grid(g)?
+        } else {
+            let n = self.samples.unwrap_or(0);
+            (0..n as u64)
+                .map(|j| {
+                    let words = [seed, i as u64, j];
+                    Value::Float(match (self.uniform, self.normal) {
+                        (Some([lo, hi]), _) => lo + (hi - lo) * vessel::random::unit(&words),
+                        (_, Some([mean, sd])) => {
+                            mean + sd
+                                * vessel::random::gaussian(vessel::random::mix(seed), i as u64, j)
+                        }
+                        _ => 0.0,
+                    })
+                })
+                .collect()
+        };
+        if values.is_empty() {
+            return Err("no values".into());
+        }
+        Ok(values)
+    }
+}
+
+/// Every `[success]` bound is of a metric and bounds it.
+fn check_success(success: &BTreeMap<String, Bound>) -> Result<(), String> {
+    for (key, b) in success {
+        if !table::METRICS.contains(&key.as_str()) {
+            return Err(format!(
+                "success.{key}: not a metric; use one of {}",
+                table::METRICS.join(", ")
+            ));
+        }
+        if b.below.is_none() && b.above.is_none() {
+            return Err(format!("success.{key}: give below = x or above = x"));
+        }
+    }
+    Ok(())
+}
+
+/// Every figure plots a metric over axes of the sweep.
+fn check_figures(figures: &[FigureSpec], axes: &[Axis]) -> Result<(), String> {
+    for f in figures {
+        if f.metric != "success_rate" && !table::METRICS.contains(&f.metric.as_str()) {
+            return Err(format!(
+                "figure `{}`: not a metric; use success_rate or one of {}",
+                f.metric,
+                table::METRICS.join(", ")
+            ));
+        }
+        for k in std::iter::once(&f.x).chain(&f.y) {
+            if !axes.iter().any(|a| &a.key == k) {
+                return Err(format!("figure of {}: `{k}` is not an axis", f.metric));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn grid(g: &GridSection) -> Result<Vec<Value>, String> {
