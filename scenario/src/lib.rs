@@ -359,6 +359,36 @@ struct CurrentSection {
     seed: Option<u64>,
 }
 
+/// The kinds of `[current]`, each with the keys it takes besides `v_x` and `v_y`.
+const CURRENT_KINDS: [(&str, &[&str]); 5] = [
+    ("constant", &[]),
+    ("step", &["at", "to_x", "to_y"]),
+    ("linear", &["rate_x", "rate_y"]),
+    ("tidal", &["amplitude", "period", "direction_deg"]),
+    (
+        "gauss_markov",
+        &[
+            "mu",
+            "sigma_speed",
+            "sigma_direction_deg",
+            "max_speed",
+            "seed",
+        ],
+    ),
+];
+
+/// The guidance laws of `[controller] law`, each with the keys it takes.
+const LAWS: [(&str, &[&str]); 3] = [("moe2014", &[]), ("ilos", &["sigma"]), ("alos", &["gamma"])];
+
+/// `"a", "b" or "c"`: the names of a table of kinds, for an error.
+fn one_of(kinds: &[(&str, &[&str])]) -> String {
+    let names: Vec<String> = kinds.iter().map(|(k, _)| format!("\"{k}\"")).collect();
+    match names.split_last() {
+        Some((last, rest)) if !rest.is_empty() => format!("{} or {last}", rest.join(", ")),
+        _ => names.join(""),
+    }
+}
+
 fn current_variation(c: &CurrentSection, v_max: f64) -> Result<protocol::CurrentVariation, Bad> {
     use protocol::CurrentVariation as V;
     let kind = c.kind.as_deref().unwrap_or("constant");
@@ -377,18 +407,11 @@ fn current_variation(c: &CurrentSection, v_max: f64) -> Result<protocol::Current
         ("max_speed", c.max_speed.is_some()),
         ("seed", c.seed.is_some()),
     ];
-    let allowed: &[&str] = match kind {
-        "constant" => &[],
-        "step" => &["at", "to_x", "to_y"],
-        "linear" => &["rate_x", "rate_y"],
-        "tidal" => &["amplitude", "period", "direction_deg"],
-        "gauss_markov" => &["mu", "sigma_speed", "sigma_direction_deg", "max_speed", "seed"],
-        other => {
-            return Err(bad(
-                "current.kind",
-                format!("expected \"constant\", \"step\", \"linear\", \"tidal\" or \"gauss_markov\", got \"{other}\""),
-            ))
-        }
+    let Some(&(_, allowed)) = CURRENT_KINDS.iter().find(|(k, _)| *k == kind) else {
+        return Err(bad(
+            "current.kind",
+            format!("expected {}, got \"{kind}\"", one_of(&CURRENT_KINDS)),
+        ));
     };
     if let Some((key, _)) = given.iter().find(|(k, g)| *g && !allowed.contains(k)) {
         return Err(bad(
@@ -598,43 +621,33 @@ pub const DEFAULT_ALOS_GAMMA: f64 = 3e-4;
 fn guidance_law(c: &ControllerSection) -> Result<protocol::GuidanceLaw, Bad> {
     use protocol::GuidanceLaw;
     let law = c.law.as_deref().unwrap_or("moe2014");
-    let only = |key: &str, what: &str| {
-        bad(
-            &format!("controller.{key}"),
-            format!("applies to law = \"{what}\" only (law is \"{law}\")"),
-        )
-    };
-    match law {
-        "moe2014" => {
-            if c.sigma.is_some() {
-                return Err(only("sigma", "ilos"));
-            }
-            if c.gamma.is_some() {
-                return Err(only("gamma", "alos"));
-            }
-            Ok(GuidanceLaw::Moe2014)
-        }
-        "ilos" => {
-            if c.gamma.is_some() {
-                return Err(only("gamma", "alos"));
-            }
-            Ok(GuidanceLaw::Ilos {
-                sigma: positive("controller.sigma", c.sigma.unwrap_or(DEFAULT_ILOS_SIGMA))?,
-            })
-        }
-        "alos" => {
-            if c.sigma.is_some() {
-                return Err(only("sigma", "ilos"));
-            }
-            Ok(GuidanceLaw::Alos {
-                gamma: positive("controller.gamma", c.gamma.unwrap_or(DEFAULT_ALOS_GAMMA))?,
-            })
-        }
-        other => Err(bad(
+    let Some(&(_, takes)) = LAWS.iter().find(|(l, _)| *l == law) else {
+        return Err(bad(
             "controller.law",
-            format!("expected \"moe2014\", \"ilos\" or \"alos\", got \"{other}\""),
-        )),
+            format!("expected {}, got \"{law}\"", one_of(&LAWS)),
+        ));
+    };
+    for (key, given) in [("sigma", c.sigma.is_some()), ("gamma", c.gamma.is_some())] {
+        if given && !takes.contains(&key) {
+            let owner = LAWS
+                .iter()
+                .find(|(_, k)| k.contains(&key))
+                .map_or("", |(l, _)| *l);
+            return Err(bad(
+                &format!("controller.{key}"),
+                format!("applies to law = \"{owner}\" only (law is \"{law}\")"),
+            ));
+        }
     }
+    Ok(match law {
+        "ilos" => GuidanceLaw::Ilos {
+            sigma: positive("controller.sigma", c.sigma.unwrap_or(DEFAULT_ILOS_SIGMA))?,
+        },
+        "alos" => GuidanceLaw::Alos {
+            gamma: positive("controller.gamma", c.gamma.unwrap_or(DEFAULT_ALOS_GAMMA))?,
+        },
+        _ => GuidanceLaw::Moe2014,
+    })
 }
 
 #[derive(Debug, Deserialize)]
@@ -1132,6 +1145,59 @@ k_y2 = 0.05
         let err = Scenario::from_toml(&text, "t.toml").unwrap_err();
         assert_eq!(err.key, "vessel.preset");
         assert!(err.message.contains("\"titanic\""));
+    }
+
+    /// The kinds of `[current]` and the laws are tables: their error texts list them.
+    #[test]
+    fn unknown_current_kinds_and_laws_and_misplaced_keys_are_named() {
+        let err = |text: String| {
+            Scenario::from_toml(&text, "t.toml")
+                .unwrap_err()
+                .to_string()
+        };
+        let e = err(CIRCLE.replace("v_y = 1.2", "v_y = 1.2\nkind = \"swirl\""));
+        assert!(
+            e.ends_with("key `current.kind`: expected \"constant\", \"step\", \"linear\", \"tidal\" or \"gauss_markov\", got \"swirl\""),
+            "{e}"
+        );
+        let e = err(CIRCLE.replace("v_y = 1.2", "v_y = 1.2\nkind = \"tidal\"\nat = 3.0"));
+        assert!(
+            e.contains("key `current.at`: does not apply to kind = \"tidal\""),
+            "{e}"
+        );
+        let e = err(CIRCLE.replace("[controller]\n", "[controller]\nlaw = \"pid\"\n"));
+        assert!(
+            e.ends_with(
+                "key `controller.law`: expected \"moe2014\", \"ilos\" or \"alos\", got \"pid\""
+            ),
+            "{e}"
+        );
+        for (law, key, owner) in [
+            ("moe2014", "sigma", "ilos"),
+            ("moe2014", "gamma", "alos"),
+            ("ilos", "gamma", "alos"),
+            ("alos", "sigma", "ilos"),
+        ] {
+            let e = err(CIRCLE.replace(
+                "[controller]\n",
+                &format!("[controller]\nlaw = \"{law}\"\n{key} = 1.0\n"),
+            ));
+            assert!(
+                e.ends_with(&format!(
+                    "key `controller.{key}`: applies to law = \"{owner}\" only (law is \"{law}\")"
+                )),
+                "{e}"
+            );
+        }
+        let s = Scenario::from_toml(
+            &CIRCLE.replace(
+                "[controller]\n",
+                "[controller]\nlaw = \"ilos\"\nsigma = 2.0\n",
+            ),
+            "t.toml",
+        )
+        .unwrap();
+        assert_eq!(s.law, protocol::GuidanceLaw::Ilos { sigma: 2.0 });
     }
 
     #[test]
