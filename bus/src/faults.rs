@@ -136,8 +136,8 @@ impl Shared {
             note: protocol::FaultNote {
                 index: f.index as u32,
                 kind: f.kind.name().to_string(),
-                topic: link.0,
-                from: link.1,
+                topic: Some(link.0),
+                from: Some(link.1),
                 to: self.node,
             },
             detail: format!("{}: {detail}", f.label()),

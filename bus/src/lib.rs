@@ -504,7 +504,7 @@ impl Bus {
                 }
                 Inbound::Fault { step, note, detail } => {
                     let t = step as f64 * self.h;
-                    self.publish_event(step, t, EventKind::Fault, detail, Some(note))?;
+                    self.fault_event(step, t, note, detail)?;
                 }
             }
             // Bytes that did not decode were skipped: look again, unless the time is up
@@ -606,6 +606,17 @@ impl Bus {
         detail: impl Into<String>,
     ) -> Result<(), BusError> {
         self.publish_event(step, t, kind, detail.into(), None)
+    }
+
+    /// Publish a `fault` event with its typed note (`detail` is for people).
+    pub fn fault_event(
+        &mut self,
+        step: u64,
+        t: f64,
+        note: protocol::FaultNote,
+        detail: String,
+    ) -> Result<(), BusError> {
+        self.publish_event(step, t, EventKind::Fault, detail, Some(note))
     }
 
     fn publish_event(

@@ -264,12 +264,15 @@ impl Run<'_> {
             };
             self.children.signal(node, signal)?;
             let k = f.first_step;
-            let _ = self.bus.event(
-                EventKind::Fault,
-                k,
-                k as f64 * self.h,
-                format!("{}: {what} at t = {} s", f.label(), f.start),
-            );
+            let note = protocol::FaultNote {
+                index: f.index as u32,
+                kind: f.kind.name().to_string(),
+                topic: None,
+                from: None,
+                to: node,
+            };
+            let detail = format!("{}: {what} at t = {} s", f.label(), f.start);
+            let _ = self.bus.fault_event(k, k as f64 * self.h, note, detail);
         }
         self.continue_paused(false)
     }

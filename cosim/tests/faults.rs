@@ -158,8 +158,8 @@ fn two_overlapping_faults_of_one_kind_on_one_link_are_counted_apart() {
                 (note.kind.as_str(), note.topic, note.from, note.to),
                 (
                     "drop",
-                    protocol::Topic::Command,
-                    protocol::Node::Controller,
+                    Some(protocol::Topic::Command),
+                    Some(protocol::Node::Controller),
                     protocol::Node::Plant
                 )
             );

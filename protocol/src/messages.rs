@@ -201,19 +201,21 @@ pub struct Event {
     pub fault: Option<FaultNote>,
 }
 
-/// The typed account of one fault the fault layer applied to one message: what the fault
-/// report counts by (a window by `index`, so two faults of one kind on one link stay apart).
+/// The typed account of one fault applied: by a fault layer to one message, or by the
+/// launcher to a process. What the fault report counts by (a window by `index`, so two
+/// faults of one kind on one link stay apart).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FaultNote {
     /// The fault's position in the scenario's `[[faults]]` (0-based).
     pub index: u32,
-    /// Its kind, as the scenario names it (`drop`, `delay`, `bias`, …).
+    /// Its kind, as the scenario names it (`drop`, `delay`, `bias`, `restart`, …).
     pub kind: String,
-    /// The topic of the message it acted on.
-    pub topic: crate::Topic,
-    /// The node that published the message.
-    pub from: crate::Node,
-    /// The node that was to receive it (the one reporting the event).
+    /// The topic of the message it acted on (`None`: a process fault).
+    pub topic: Option<crate::Topic>,
+    /// The node that published the message (`None`: a process fault).
+    pub from: Option<crate::Node>,
+    /// The node that was to receive the message (the one reporting the event), or the
+    /// process the launcher acted on.
     pub to: crate::Node,
 }
 

@@ -109,8 +109,8 @@ fn valid(rng: &mut Rng) -> Vec<u8> {
                 fault: Some(protocol::FaultNote {
                     index: rng.next_u64() as u32,
                     kind: "drop".into(),
-                    topic: protocol::Topic::Command,
-                    from: protocol::Node::Controller,
+                    topic: Some(protocol::Topic::Command),
+                    from: Some(protocol::Node::Controller),
                     to: protocol::Node::Plant,
                 }),
             };

@@ -417,9 +417,20 @@ fn a_planned_plant_restart_gives_the_undisturbed_trace_byte_for_byte() {
         "the restarted run's trace differs from the undisturbed one"
     );
     assert!(err.contains("events: node_joined 1, fault 1"), "{err}");
+    // The launcher's restart event names its fault: the window counts it.
+    let r = report(&mcap);
+    assert_eq!(
+        r["faults"]["windows"][0]["applied"].as_u64(),
+        Some(1),
+        "{r}"
+    );
+    assert_eq!(
+        r["faults"]["injected"]["restart (plant)"].as_u64(),
+        Some(1),
+        "{r}"
+    );
     // The new plant numbers its messages on from the checkpoint: the recording holds one
     // sender per key, complete, without repeats — one measurement per step 0 … 9000.
-    let r = report(&mcap);
     assert_recording_complete(&r);
     let m = topic(&r, "plant/measurement");
     assert_eq!(m["received"].as_u64(), Some(9001), "{m}");
