@@ -120,18 +120,9 @@ impl Shared {
         unit(&self.words(f, link, step, salt))
     }
 
-    fn notice(
-        &self,
-        o: &mut Outcome,
-        f: &Fault,
-        link: Link,
-        frame: &Frame,
-        step: u64,
-        detail: String,
-    ) {
+    fn notice(&self, o: &mut Outcome, f: &Fault, link: Link, step: u64, detail: String) {
         self.applied.fetch_add(1, Ordering::Relaxed);
         o.now(Arrival::Fault {
-            key: frame.key.clone(),
             step,
             note: protocol::FaultNote {
                 index: f.index as u32,
@@ -178,27 +169,13 @@ impl Shared {
             match &f.kind {
                 FaultKind::Drop { p } => {
                     if self.u(f, link, step, salt::FATE) < *p {
-                        self.notice(
-                            &mut o,
-                            f,
-                            link,
-                            &frame,
-                            step,
-                            format!("step {step} dropped"),
-                        );
+                        self.notice(&mut o, f, link, step, format!("step {step} dropped"));
                         self.lost(&mut o, link, step);
                         fate_taken = true;
                     }
                 }
                 FaultKind::Partition => {
-                    self.notice(
-                        &mut o,
-                        f,
-                        link,
-                        &frame,
-                        step,
-                        format!("step {step} cut off"),
-                    );
+                    self.notice(&mut o, f, link, step, format!("step {step} cut off"));
                     self.lost(&mut o, link, step);
                     fate_taken = true;
                 }
@@ -227,7 +204,6 @@ impl Shared {
                             &mut o,
                             f,
                             link,
-                            &frame,
                             step,
                             format!("step {step} dropped in the {state} state"),
                         );
@@ -243,7 +219,6 @@ impl Shared {
                         &mut o,
                         f,
                         link,
-                        &frame,
                         step,
                         format!("step {step} held until step {at}"),
                     );
@@ -261,7 +236,6 @@ impl Shared {
                         &mut o,
                         f,
                         link,
-                        &frame,
                         step,
                         format!("step {step} delayed {d:.1} ms"),
                     );
@@ -277,7 +251,6 @@ impl Shared {
                             &mut o,
                             f,
                             link,
-                            &frame,
                             step,
                             format!("step {step} held behind the next message"),
                         );
@@ -297,7 +270,6 @@ impl Shared {
                             &mut o,
                             f,
                             link,
-                            &frame,
                             step,
                             format!(
                                 "step {step}: {} → {} bytes",
@@ -319,7 +291,6 @@ impl Shared {
                             &mut o,
                             f,
                             link,
-                            &frame,
                             step,
                             format!("step {step} delivered {} times", n + 1),
                         );
@@ -333,7 +304,6 @@ impl Shared {
                                 &mut o,
                                 f,
                                 link,
-                                &frame,
                                 step,
                                 format!("step {step} carries the value of an earlier step"),
                             );
@@ -351,7 +321,7 @@ impl Shared {
                     if let Some((p, detail)) =
                         self.value_fault(&mut st, f, link, step, &frame.payload)
                     {
-                        self.notice(&mut o, f, link, &frame, step, detail);
+                        self.notice(&mut o, f, link, step, detail);
                         frame.payload = p;
                         faulted = true;
                     }

@@ -93,6 +93,11 @@ impl Ledger {
         self.seen.contains(&Token::Alive(node))
     }
 
+    /// This process's incarnation (its start time: a restarted node is a new one).
+    pub fn incarnation(&self) -> u64 {
+        self.incarnation
+    }
+
     /// The incarnation id of `node`'s process alive now, as far as this node knows (the
     /// newest, should the predecessor's token not have gone yet).
     pub fn incarnation_of(&self, node: Node) -> Option<u64> {

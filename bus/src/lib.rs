@@ -180,10 +180,9 @@ pub struct Bus {
     rx: Receiver<Inbound>,
     /// Own publication keys and their next sequence numbers.
     keys: BTreeMap<Topic, (String, u64)>,
-    /// What this node knows of the run's liveliness tokens ([`ledger`]).
+    /// What this node knows of the run's liveliness tokens ([`ledger`]), this process's
+    /// incarnation included.
     ledger: Ledger,
-    /// This process's incarnation (a restarted node is a new one).
-    incarnation: u64,
     /// Whose numbering this process's envelopes carry (`Envelope::sender`): its own
     /// incarnation, or a predecessor's it went on from ([`Bus::take_over`]).
     numbering: u64,
@@ -236,9 +235,9 @@ impl Bus {
             tx,
             rx,
             keys: BTreeMap::new(),
+            // Its incarnation is its start time: a restarted process has a larger one than its
+            // predecessor.
             ledger: Ledger::new(node, now),
-            // Its start time: a restarted process has a larger one than its predecessor.
-            incarnation: now,
             numbering: now,
             decode_errors: 0,
             closed: false,
@@ -282,9 +281,9 @@ impl Bus {
             let _ = match a {
                 Arrival::Frame(f) => tx.send(Inbound::Data(f)),
                 Arrival::Lost { topic, from, step } => tx.send(Inbound::Lost { topic, from, step }),
-                Arrival::Fault {
-                    step, note, detail, ..
-                } => tx.send(Inbound::Fault { step, note, detail }),
+                Arrival::Fault { step, note, detail } => {
+                    tx.send(Inbound::Fault { step, note, detail })
+                }
                 Arrival::Token { .. } => Ok(()),
             };
         });
@@ -325,7 +324,7 @@ impl Bus {
     /// come before its tokens), not only its predecessor's.
     pub fn declare_alive(&mut self) -> Result<(), BusError> {
         let cache = self.cache.clone();
-        let incarnation = self.incarnation;
+        let incarnation = self.ledger.incarnation();
         let answer: Responder = Arc::new(move |request| {
             let req: protocol::CacheRequest = protocol::decode(request).ok()?;
             let reply = lock(&cache).answer(&req, incarnation);
@@ -334,9 +333,7 @@ impl Bus {
         self.transport.serve(&self.run.cache(self.node), answer)?;
         let key = self.run.alive(self.node);
         self.transport.declare_token(&key)?;
-        let inc = self
-            .run
-            .token(&Token::Incarnation(self.node, self.incarnation));
+        let inc = self.run.token(&Token::Incarnation(self.node, incarnation));
         Ok(self.transport.declare_token(&inc)?)
     }
 

@@ -60,23 +60,67 @@ impl NodeArgs {
         Ok(Bus::open(&self.zenoh, self.run_id()?, node)?)
     }
 
-    /// The scenario text: from the file if given, else from the network.
-    pub fn scenario_text(&self, bus: &mut Bus) -> Result<ScenarioText, StartError> {
+    /// The scenario, and its text: from the file if given (its `extends` chain resolved,
+    /// so the text stands alone; an error names the file of the chain that wrote the bad
+    /// value), else from the network.
+    pub fn scenario(&self, bus: &mut Bus) -> Result<(ScenarioText, Scenario), StartError> {
         match &self.scenario {
             Some(path) => {
-                // With its `extends` chain resolved: the text stands alone.
                 let source = scenario::Source::read(path)?;
-                Ok(ScenarioText {
-                    origin: source.origin,
-                    toml: source.toml,
-                })
+                let s = source.parse()?;
+                Ok((source.into(), s))
             }
-            None => Ok(bus.fetch_scenario(Duration::from_secs_f64(self.scenario_timeout))?),
+            None => {
+                let text = bus.fetch_scenario(Duration::from_secs_f64(self.scenario_timeout))?;
+                let s = Scenario::from_toml(&text.toml, &text.origin)?;
+                Ok((text, s))
+            }
         }
     }
+}
 
-    /// Parse a scenario text.
-    pub fn parse(text: &ScenarioText) -> Result<Scenario, StartError> {
-        Ok(Scenario::from_toml(&text.toml, &text.origin)?)
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        node: NodeArgs,
+    }
+
+    /// A node given a scenario file that extends a base: it runs the resolved text, and a
+    /// bad value it inherits is named at the base's file and line, not at a line of the
+    /// merged text.
+    #[test]
+    fn a_scenario_file_is_read_with_its_chain() {
+        let dir = std::env::temp_dir().join(format!("bus-node-chain-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let paper = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper-line.toml");
+        let base = std::fs::read_to_string(paper).unwrap();
+        std::fs::write(dir.join("base.toml"), &base).unwrap();
+        let child = dir.join("child.toml");
+        std::fs::write(&child, "extends = \"base.toml\"\nname = \"child\"\n").unwrap();
+        let cli = Cli::try_parse_from(["node", "--scenario", child.to_str().unwrap()]).unwrap();
+        let net = crate::MemoryNetwork::new();
+        let run = RunId::new("chain").unwrap();
+        let mut bus = Bus::new(Box::new(net.transport()), run, Node::Plant);
+        let (text, s) = cli.node.scenario(&mut bus).unwrap();
+        assert_eq!(s.name, "child");
+        assert!(!text.toml.contains("extends ="), "{}", text.toml);
+        assert_eq!(Scenario::from_toml(&text.toml, "resolved").unwrap(), s);
+        std::fs::write(
+            dir.join("base.toml"),
+            base.replace("k_r = 0.1", "k_r = -0.1"),
+        )
+        .unwrap();
+        let e = cli.node.scenario(&mut bus).unwrap_err().to_string();
+        let line = base.lines().position(|l| l.starts_with("k_r")).unwrap() + 1;
+        assert!(
+            e.contains(&format!("base.toml:{line}: key `controller.k_r`")),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

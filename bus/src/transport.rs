@@ -59,7 +59,6 @@ pub enum Arrival {
     /// The fault layer applied a fault to a message on `key` (published as a `fault` event):
     /// which fault on which link, typed, and the same for people.
     Fault {
-        key: String,
         step: u64,
         note: protocol::FaultNote,
         detail: String,

@@ -103,10 +103,7 @@ fn circle() -> Result<(Scenario, ScenarioText)> {
     );
     let source = scenario::Source::read(std::path::Path::new(path))?;
     let scenario = source.parse()?;
-    let text = ScenarioText {
-        origin: source.origin,
-        toml: source.toml,
-    };
+    let text: ScenarioText = source.into();
     Ok((scenario, text))
 }
 

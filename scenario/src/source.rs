@@ -52,6 +52,8 @@ impl Source {
     /// Read a scenario file and every file of its `extends` chain.
     pub fn read(path: &Path) -> Result<Source, ScenarioError> {
         let mut layers: Vec<Layer> = Vec::new();
+        // Each file is parsed once: its base is read from it, and the merge uses it.
+        let mut docs: Vec<DocumentMut> = Vec::new();
         let mut seen: Vec<PathBuf> = Vec::new();
         let mut next = Some((path.to_path_buf(), path.display().to_string()));
         while let Some((file, origin)) = next.take() {
@@ -74,31 +76,21 @@ impl Source {
             }
             seen.push(canonical);
             let layer = Layer { origin, text };
-            next = base_of(&layer, &file)?;
+            let doc = parse_doc(&layer)?.into_mut();
+            next = base_of(&layer, &doc, &file)?;
             layers.push(layer);
+            docs.push(doc);
         }
         let toml = if layers.len() == 1 {
             layers[0].text.clone()
         } else {
-            merged(&layers)?
+            merged(&layers, docs)
         };
         Ok(Source {
             origin: path.display().to_string(),
             toml,
             layers,
         })
-    }
-
-    /// A source from a text that extends nothing (`origin` names it in errors).
-    pub fn from_text(toml: String, origin: &str) -> Source {
-        Source {
-            origin: origin.to_string(),
-            layers: vec![Layer {
-                origin: origin.to_string(),
-                text: toml.clone(),
-            }],
-            toml,
-        }
     }
 
     /// The files of the chain, the named one first.
@@ -189,8 +181,11 @@ fn extends_error(layer: &Layer, message: String) -> ScenarioError {
 }
 
 /// The base a file names (path to read, name for messages), if any.
-fn base_of(layer: &Layer, file: &Path) -> Result<Option<(PathBuf, String)>, ScenarioError> {
-    let doc = parse_doc(layer)?;
+fn base_of(
+    layer: &Layer,
+    doc: &DocumentMut,
+    file: &Path,
+) -> Result<Option<(PathBuf, String)>, ScenarioError> {
     let Some(item) = doc.get(EXTENDS) else {
         return Ok(None);
     };
@@ -236,28 +231,34 @@ fn parse_doc(layer: &Layer) -> Result<ImDocument<&str>, ScenarioError> {
     })
 }
 
-/// The chain's files merged, the deepest base first.
-fn merged(layers: &[Layer]) -> Result<String, ScenarioError> {
-    let mut docs = Vec::with_capacity(layers.len());
-    for layer in layers {
-        let mut doc: DocumentMut = parse_doc(layer)?.into_mut();
-        doc.remove(EXTENDS);
-        docs.push(doc);
-    }
+/// The chain's files (`docs`, one per layer, the named file first) merged, the deepest base
+/// first.
+fn merged(layers: &[Layer], mut docs: Vec<DocumentMut>) -> String {
     let Some(mut acc) = docs.pop() else {
         unreachable!("a chain has a file")
     };
     let mut position = ADDED_TABLES_FROM;
-    while let Some(over) = docs.pop() {
+    while let Some(mut over) = docs.pop() {
+        over.remove(EXTENDS);
         merge(acc.as_table_mut(), over.as_table(), &mut position);
     }
     // A comment after a file's last key would follow the appended tables, read as theirs.
     acc.set_trailing("");
     let chain: Vec<&str> = layers.iter().map(|l| l.origin.as_str()).collect();
-    Ok(format!(
+    format!(
         "# Resolved scenario: {} (each file's keys over its base's, its fault blocks after the base's).\n{acc}",
         chain.join(" extends ")
-    ))
+    )
+}
+
+impl From<Source> for protocol::ScenarioText {
+    /// The resolved text, as the launcher serves it and the recorder keeps it.
+    fn from(s: Source) -> protocol::ScenarioText {
+        protocol::ScenarioText {
+            origin: s.origin,
+            toml: s.toml,
+        }
+    }
 }
 
 /// Merge `over`'s keys into `base` by the module's rules.

@@ -35,8 +35,7 @@ fn main() -> ExitCode {
 fn run(args: Args) -> Result<ExitCode> {
     let mut bus = args.node.open(Node::Controller)?;
     controller_node::subscribe(&mut bus)?;
-    let text = args.node.scenario_text(&mut bus)?;
-    let scenario = NodeArgs::parse(&text)?;
+    let (_, scenario) = args.node.scenario(&mut bus)?;
     bus.install_faults(&scenario.faults, scenario.h);
     scenario::assumptions::require(&scenario)?;
     let controller = Controller::new(&scenario.controller())?;

@@ -1,6 +1,6 @@
 //! `cosim run`: one scenario, in one of the four run modes.
 
-use super::{add_records, finish_outputs, load, open_trace};
+use super::{add_records, finish_outputs, open_trace};
 use anyhow::{Context, Result};
 use cosim::progress::Progress;
 use cosim::record::TraceWriter;
@@ -150,11 +150,13 @@ impl RunMode {
 }
 
 pub fn run(args: &RunArgs) -> Result<ExitCode> {
-    let s = load(&args.scenario)?;
+    // Read once: the scenario checked here is the text the nodes get.
+    let source = scenario::Source::read(&args.scenario)?;
+    let s = source.parse()?;
     assumptions::require(&s)?;
     match RunMode::of(args, &s)? {
         RunMode::InProcess => in_process(args, &s),
-        mode => nodes(args, &s, mode),
+        mode => nodes(args, &s, source.into(), mode),
     }
 }
 
@@ -252,14 +254,14 @@ fn record_path(args: &RunArgs, s: &Scenario) -> Result<Option<PathBuf>> {
 }
 
 /// The node loops as processes (lockstep or real time) or as threads in memory.
-fn nodes(args: &RunArgs, s: &Scenario, mode: RunMode) -> Result<ExitCode> {
+/// `text`: the scenario resolved (`extends`), what the nodes fetch and the recorder keeps.
+fn nodes(
+    args: &RunArgs,
+    s: &Scenario,
+    text: protocol::ScenarioText,
+    mode: RunMode,
+) -> Result<ExitCode> {
     let run_id = protocol::RunId::new(&args.run_id.clone().unwrap_or_else(|| default_run_id(s)))?;
-    // Resolved (`extends`): what the nodes fetch and the recorder keeps stands alone.
-    let source = scenario::Source::read(&args.scenario)?;
-    let text = protocol::ScenarioText {
-        origin: source.origin,
-        toml: source.toml,
-    };
     let node_args = NodeArgs::of(args)?;
     let record = record_path(args, s)?;
     let opts = distributed::Options {

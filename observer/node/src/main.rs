@@ -26,8 +26,7 @@ fn main() -> ExitCode {
 fn run(args: Args) -> Result<ExitCode> {
     let mut bus = args.node.open(Node::Observer)?;
     observer_node::subscribe(&mut bus)?;
-    let text = args.node.scenario_text(&mut bus)?;
-    let scenario = NodeArgs::parse(&text)?;
+    let (_, scenario) = args.node.scenario(&mut bus)?;
     bus.install_faults(&scenario.faults, scenario.h);
     let follow = bus::Follow::of(&scenario).with_args(&args.node);
     let end = observer_node::run(bus, scenario.observer(), &follow)?;

@@ -48,8 +48,7 @@ fn run(args: Args) -> Result<ExitCode> {
     }
     let mut bus = args.node.open(Node::Plant)?;
     plant_node::subscribe(&mut bus)?;
-    let text = args.node.scenario_text(&mut bus)?;
-    let scenario = NodeArgs::parse(&text)?;
+    let (text, scenario) = args.node.scenario(&mut bus)?;
     bus.install_faults(&scenario.faults, scenario.h);
     if args.node.scenario.is_some() {
         bus.serve_scenario(&text)?;

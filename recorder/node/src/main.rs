@@ -41,8 +41,7 @@ fn run(args: Args) -> Result<ExitCode> {
     let stop = bus::stop_flag();
     let mut bus = args.node.open(Node::Recorder)?;
     recorder_node::subscribe(&mut bus)?;
-    let text = args.node.scenario_text(&mut bus)?;
-    let scenario = NodeArgs::parse(&text)?;
+    let (text, scenario) = args.node.scenario(&mut bus)?;
     let live = match args.live {
         Some(port) => {
             let l = LiveServer::start(&args.live_host, port, "cosim")?;
