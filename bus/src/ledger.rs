@@ -12,6 +12,16 @@ use std::time::{Duration, Instant};
 /// A token this node must declare (`true`) or withdraw (`false`) in answer to a change.
 pub type Answer = (Token, bool);
 
+/// How a token changed who is alive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Presence {
+    /// `node` came (the token of its first process appeared) or left (its last one's went).
+    Node { node: Node, alive: bool },
+    /// A process of `node` left while a newer one is already there: a restart, whose new
+    /// process was seen before its old one had gone.
+    Replaced { node: Node },
+}
+
 #[derive(Debug)]
 pub struct Ledger {
     me: Node,
@@ -20,7 +30,7 @@ pub struct Ledger {
     seen: BTreeSet<Token>,
     /// Nodes seen alive at some point of this run (this one included).
     ever_alive: BTreeSet<Node>,
-    /// When each node's `alive` token disappeared (while it stays away).
+    /// When each node's last process token disappeared (while it stays away).
     left_at: BTreeMap<Node, Instant>,
     /// The nodes this node declared a `link/<me>/<node>` token for.
     linked: BTreeSet<Node>,
@@ -42,55 +52,71 @@ impl Ledger {
         }
     }
 
-    /// Note a token appearing or disappearing. Returns the node whose `alive` token changed
-    /// (and how), and the tokens to declare or withdraw: a node seen (again) gets this node's
+    /// Note a token appearing or disappearing. Returns how it changed who is alive, and the
+    /// tokens to declare or withdraw: a node seen (again) gets this node's
     /// `link/<me>/<node>`, its process a `seen/<me>/<node>/<id>`; when it disappears (it
     /// left, or the link to it broke) they are withdrawn.
-    pub fn note(&mut self, token: Token, alive: bool) -> (Option<(Node, bool)>, Vec<Answer>) {
-        if alive {
-            self.seen.insert(token);
+    ///
+    /// A node is alive while the token of one of its processes (`incarnation/<node>/<id>`)
+    /// is: two processes of one node (a restart's old and new one) share the `alive/<node>`
+    /// key, and the new one's token may be seen before the old one's has gone, so that key
+    /// alone would say the node left when only its old process did.
+    pub fn note(&mut self, token: Token, alive: bool) -> (Option<Presence>, Vec<Answer>) {
+        let Token::Incarnation(node, id) = token else {
+            if alive {
+                self.seen.insert(token);
+            } else {
+                self.seen.remove(&token);
+            }
+            return (None, Vec::new());
+        };
+        let before = self.is_alive(node);
+        let changed = if alive {
+            self.seen.insert(token)
         } else {
-            self.seen.remove(&token);
-        }
+            self.seen.remove(&token)
+        };
+        let after = self.is_alive(node);
         let mut answers = Vec::new();
-        match token {
-            Token::Incarnation(other, id) if other != self.me => {
-                let changed = if alive {
-                    self.sees.insert((other, id))
-                } else {
-                    self.sees.remove(&(other, id))
-                };
-                if changed {
-                    answers.push((Token::Seen(self.me, other, id), alive));
-                }
+        if node != self.me && changed {
+            let seen = if alive {
+                self.sees.insert((node, id))
+            } else {
+                self.sees.remove(&(node, id))
+            };
+            if seen {
+                answers.push((Token::Seen(self.me, node, id), alive));
             }
-            Token::Alive(other) => {
-                if alive {
-                    self.ever_alive.insert(other);
-                    self.left_at.remove(&other);
-                } else {
-                    self.left_at.entry(other).or_insert_with(Instant::now);
-                }
-                if other != self.me {
-                    let changed = if alive {
-                        self.linked.insert(other)
-                    } else {
-                        self.linked.remove(&other)
-                    };
-                    if changed {
-                        answers.push((Token::Link(self.me, other), alive));
-                    }
-                }
-                return (Some((other, alive)), answers);
-            }
-            _ => {}
         }
-        (None, answers)
+        if before == after {
+            let replaced = changed && !alive && after;
+            return (replaced.then_some(Presence::Replaced { node }), answers);
+        }
+        if after {
+            self.ever_alive.insert(node);
+            self.left_at.remove(&node);
+        } else {
+            self.left_at.entry(node).or_insert_with(Instant::now);
+        }
+        if node != self.me {
+            let linked = if after {
+                self.linked.insert(node)
+            } else {
+                self.linked.remove(&node)
+            };
+            if linked {
+                answers.push((Token::Link(self.me, node), after));
+            }
+        }
+        (Some(Presence::Node { node, alive: after }), answers)
     }
 
-    /// Is `node` alive as far as this node knows?
+    /// Is `node` alive as far as this node knows (is one of its processes)?
     pub fn is_alive(&self, node: Node) -> bool {
-        self.seen.contains(&Token::Alive(node))
+        self.seen
+            .range(Token::Incarnation(node, 0)..=Token::Incarnation(node, u64::MAX))
+            .next()
+            .is_some()
     }
 
     /// This process's incarnation (its start time: a restarted node is a new one).
@@ -152,7 +178,7 @@ impl Ledger {
         self.ever_alive.iter().copied()
     }
 
-    /// How long `node` has been gone (its `alive` token disappeared and did not come back).
+    /// How long `node` has been gone (its last process left and none came back).
     pub fn gone_for(&self, node: Node) -> Option<Duration> {
         self.left_at.get(&node).map(Instant::elapsed)
     }
@@ -161,30 +187,110 @@ impl Ledger {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use Node::{Controller, Observer, Plant};
+    use Node::{Controller, Observer, Plant, Recorder};
 
     #[test]
     fn a_node_seen_gets_a_link_token_withdrawn_when_it_goes() {
         let mut l = Ledger::new(Plant, 1);
         assert!(!l.is_alive(Observer));
-        let (change, answers) = l.note(Token::Alive(Observer), true);
-        assert_eq!(change, Some((Observer, true)));
-        assert_eq!(answers, [(Token::Link(Plant, Observer), true)]);
+        let (change, answers) = l.note(Token::Incarnation(Observer, 4), true);
+        assert_eq!(
+            change,
+            Some(Presence::Node {
+                node: Observer,
+                alive: true
+            })
+        );
+        assert_eq!(
+            answers,
+            [
+                (Token::Seen(Plant, Observer, 4), true),
+                (Token::Link(Plant, Observer), true)
+            ]
+        );
         assert!(l.is_alive(Observer) && l.linked(Plant, Observer));
-        // Seen again: nothing new to declare.
-        assert_eq!(l.note(Token::Alive(Observer), true).1, []);
-        let (change, answers) = l.note(Token::Alive(Observer), false);
-        assert_eq!(change, Some((Observer, false)));
-        assert_eq!(answers, [(Token::Link(Plant, Observer), false)]);
+        // Seen again: nothing new to declare. The `alive/` key says nothing by itself.
+        assert_eq!(
+            l.note(Token::Incarnation(Observer, 4), true),
+            (None, vec![])
+        );
+        assert_eq!(l.note(Token::Alive(Observer), false), (None, vec![]));
+        assert!(l.is_alive(Observer));
+        let (change, answers) = l.note(Token::Incarnation(Observer, 4), false);
+        assert_eq!(
+            change,
+            Some(Presence::Node {
+                node: Observer,
+                alive: false
+            })
+        );
+        assert_eq!(
+            answers,
+            [
+                (Token::Seen(Plant, Observer, 4), false),
+                (Token::Link(Plant, Observer), false)
+            ]
+        );
         assert!(!l.is_alive(Observer) && !l.linked(Plant, Observer));
         assert!(l.gone_for(Observer).is_some());
         assert_eq!(l.nodes_seen().collect::<Vec<_>>(), [Observer]);
+        // A delete of a token never seen changes nothing.
+        assert_eq!(
+            l.note(Token::Incarnation(Observer, 3), false),
+            (None, vec![])
+        );
         // Back: no longer gone.
-        l.note(Token::Alive(Observer), true);
+        l.note(Token::Incarnation(Observer, 4), true);
         assert!(l.gone_for(Observer).is_none());
         // Its own token is no link.
-        let (change, answers) = l.note(Token::Alive(Plant), true);
-        assert_eq!((change, answers), (Some((Plant, true)), vec![]));
+        let (change, answers) = l.note(Token::Incarnation(Plant, 1), true);
+        assert_eq!(
+            change,
+            Some(Presence::Node {
+                node: Plant,
+                alive: true
+            })
+        );
+        assert_eq!(answers, []);
+    }
+
+    /// A restart's two processes, whichever order their tokens are seen in: the node is never
+    /// taken for gone while one of them is there, and the old one's leaving is told.
+    #[test]
+    fn a_restart_keeps_the_node_alive_whichever_token_comes_first() {
+        // The new process's token first: no gap, the old one's leaving is a replacement.
+        let mut l = Ledger::new(Recorder, 1);
+        l.note(Token::Incarnation(Plant, 5), true);
+        let (change, answers) = l.note(Token::Incarnation(Plant, 9), true);
+        assert_eq!(change, None);
+        assert_eq!(answers, [(Token::Seen(Recorder, Plant, 9), true)]);
+        let (change, answers) = l.note(Token::Incarnation(Plant, 5), false);
+        assert_eq!(change, Some(Presence::Replaced { node: Plant }));
+        assert_eq!(answers, [(Token::Seen(Recorder, Plant, 5), false)]);
+        assert!(l.is_alive(Plant) && l.linked(Recorder, Plant) && l.gone_for(Plant).is_none());
+        assert_eq!(l.incarnation_of(Plant), Some(9));
+        // The old one's token first: the node left and came back.
+        let mut l = Ledger::new(Recorder, 1);
+        l.note(Token::Incarnation(Plant, 5), true);
+        let (change, _) = l.note(Token::Incarnation(Plant, 5), false);
+        assert_eq!(
+            change,
+            Some(Presence::Node {
+                node: Plant,
+                alive: false
+            })
+        );
+        assert!(!l.linked(Recorder, Plant));
+        let (change, answers) = l.note(Token::Incarnation(Plant, 9), true);
+        assert_eq!(
+            change,
+            Some(Presence::Node {
+                node: Plant,
+                alive: true
+            })
+        );
+        assert!(answers.contains(&(Token::Link(Recorder, Plant), true)));
+        assert!(l.is_alive(Plant) && l.linked(Recorder, Plant));
     }
 
     #[test]
@@ -192,7 +298,10 @@ mod tests {
         let mut l = Ledger::new(Plant, 1);
         assert_eq!(
             l.note(Token::Incarnation(Controller, 5), true).1,
-            [(Token::Seen(Plant, Controller, 5), true)]
+            [
+                (Token::Seen(Plant, Controller, 5), true),
+                (Token::Link(Plant, Controller), true)
+            ]
         );
         assert_eq!(l.incarnation_of(Controller), Some(5));
         assert_eq!(l.incarnation_of(Plant), Some(1));
@@ -220,8 +329,8 @@ mod tests {
         let mut l = Ledger::new(Plant, 1);
         let nodes = [Plant, Observer, Controller];
         assert_eq!(l.missing_links(&nodes).len(), 6);
-        l.note(Token::Alive(Observer), true);
-        l.note(Token::Alive(Controller), true);
+        l.note(Token::Incarnation(Observer, 2), true);
+        l.note(Token::Incarnation(Controller, 3), true);
         l.note(Token::Link(Observer, Plant), true);
         l.note(Token::Link(Observer, Controller), true);
         l.note(Token::Link(Controller, Plant), true);

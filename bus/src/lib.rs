@@ -15,10 +15,13 @@
 //!
 //! # Start barrier
 //!
-//! A node subscribes to everything it needs, then declares the liveliness token
-//! `cosim/<run>/alive/<node>`. zenoh propagates a peer's subscriber declarations before its
-//! tokens, so a node that sees `alive/<B>` knows B's subscriptions and its publications will
-//! reach B. Each node declares `cosim/<run>/link/<node>/<B>` for every B it sees alive; the
+//! A node subscribes to everything it needs, then declares the liveliness tokens
+//! `cosim/<run>/alive/<node>` and `cosim/<run>/incarnation/<node>/<id>` (its process). zenoh
+//! propagates a peer's subscriber declarations before its tokens, so a node that sees B's
+//! tokens knows B's subscriptions and its publications will reach B. B is alive while the
+//! token of one of its processes is (a restart's new process may be seen before the old one
+//! left; they share the `alive/` key). Each node declares `cosim/<run>/link/<node>/<B>` for
+//! every B it sees alive; the
 //! plant starts stepping once the links between all required nodes exist in both directions.
 //!
 //! # End
@@ -54,7 +57,7 @@ pub use transport::{
 };
 pub use zenoh_transport::ZenohTransport;
 
-use ledger::Ledger;
+use ledger::{Ledger, Presence};
 use protocol::keys::Token;
 use protocol::{
     encode, wall_ns, CodecError, Data, Done, Envelope, Event, EventKind, KeyCount, Message, Node,
@@ -120,8 +123,11 @@ pub enum BusError {
 pub enum Incoming {
     /// A message of the run on a subscribed topic, from `from`.
     Data { from: Node, data: Data },
-    /// A node's liveliness token appeared (`alive`) or disappeared.
+    /// A node came (`alive`: the token of its first process appeared) or left (its last
+    /// process's token disappeared).
     Node { node: Node, alive: bool },
+    /// An old process of `node` left while its new one was already there (a restart).
+    Replaced { node: Node },
     /// Another liveliness token (a link between two nodes, or a key outside the run's
     /// nodes) appeared or disappeared; the bus has noted it.
     Token { key: String, alive: bool },
@@ -350,8 +356,8 @@ impl Bus {
     /// Record a liveliness change in the ledger and declare or withdraw this node's `link/`
     /// and `seen/` tokens as it answers, so that the tokens always say what this node sees
     /// now: after a partition a peer's mesh wait ends only once the links are back, not on
-    /// the tokens of before. Returns the node whose `alive` token changed.
-    fn note_token(&mut self, key: &str, alive: bool) -> Result<Option<(Node, bool)>, BusError> {
+    /// the tokens of before. Returns how the token changed who is alive.
+    fn note_token(&mut self, key: &str, alive: bool) -> Result<Option<Presence>, BusError> {
         let Some(token) = self.run.parse_token(key) else {
             return Ok(None);
         };
@@ -377,7 +383,7 @@ impl Bus {
         self.ledger.nodes_seen()
     }
 
-    /// How long `node` has been gone (its `alive` token disappeared and did not come back).
+    /// How long `node` has been gone (its last process left and none came back).
     pub fn gone_for(&self, node: Node) -> Option<Duration> {
         self.ledger.gone_for(node)
     }
@@ -487,7 +493,8 @@ impl Bus {
             match item {
                 Inbound::Token { key, alive } => {
                     return Ok(Some(match self.note_token(&key, alive)? {
-                        Some((node, alive)) => Incoming::Node { node, alive },
+                        Some(Presence::Node { node, alive }) => Incoming::Node { node, alive },
+                        Some(Presence::Replaced { node }) => Incoming::Replaced { node },
                         None => Incoming::Token { key, alive },
                     }));
                 }

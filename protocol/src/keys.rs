@@ -95,7 +95,9 @@ pub const ALIVE_IN_ANY_RUN: &str = "cosim/*/alive/*";
 /// A liveliness token of a run: the key after `cosim/<run>/`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Token {
-    /// `alive/<node>`: the node is up (declared after all its subscriptions).
+    /// `alive/<node>`: the node is up (declared after all its subscriptions). Every process
+    /// of the node declares this one key, so whether the node is alive is told by its
+    /// `incarnation/` tokens: a restart's new process may be seen before the old one left.
     Alive(Node),
     /// `incarnation/<node>/<id>`: which process of the node it is (its start time).
     Incarnation(Node, u64),

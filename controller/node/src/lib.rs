@@ -338,7 +338,7 @@ pub fn run(
                     }
                     inputs.lost(topic, step, opts.follow.steps)
                 }
-                Incoming::Token { .. } => {}
+                Incoming::Token { .. } | Incoming::Replaced { .. } => {}
             }
         }
         let Some(k) = inputs.ready() else {

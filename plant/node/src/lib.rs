@@ -327,8 +327,8 @@ impl Stepper<'_> {
                         return Ok(Wait::Lost);
                     }
                 }
-                Some(Incoming::Node { node, alive: true }) => {
-                    let _ = self.note(Incoming::Node { node, alive: true }, k)?;
+                Some(item @ (Incoming::Node { alive: true, .. } | Incoming::Replaced { .. })) => {
+                    let _ = self.note(item, k)?;
                 }
                 Some(Incoming::Node { node, alive: false })
                     if self.opts.required.contains(&node) =>
@@ -381,6 +381,12 @@ impl Stepper<'_> {
                     self.back.insert(node);
                     self.departed.remove(&node);
                 }
+            }
+            // Its new process was seen before the old one had gone: the old one left and
+            // the new one came, as if the tokens had told it in that order.
+            Incoming::Replaced { node } => {
+                self.note(Incoming::Node { node, alive: false }, k)?;
+                self.note(Incoming::Node { node, alive: true }, k)?;
             }
             Incoming::Data {
                 data: Data::Stop(_),
