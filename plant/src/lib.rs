@@ -1,12 +1,15 @@
 //! The plant: the true ship, simulated.
 //!
 //! Owns: the fixed-step RK4 integration of the 3-DOF model (2)–(3) (`vessel::VesselModel`)
-//! under a zero-order-hold command, the true current and actuator saturation ([`Plant`]).
+//! under a zero-order-hold command, the true current and actuator saturation ([`Plant`]);
+//! the policies of its node that are pure logic: the command hold ([`hold`]) and the record
+//! of its peers ([`peers`]).
 //! Built from a [`PlantConfig`] only.
 //! Must not: do I/O (the node package `plant/node` does), know about guidance, or depend on
 //! another node library or the runtime (zenoh, tokio, clap).
 
 pub mod hold;
+pub mod peers;
 pub mod rk4;
 
 pub use vessel::VesselModel;

@@ -10,6 +10,7 @@
 
 use bus::{Bus, BusError, Incoming};
 use plant::hold::{Hold, Late};
+use plant::peers::{Leaving, Left, Peers, Tolerated};
 use plant::Plant;
 use protocol::{Checkpoint, Command, Data, EndOfRun, EndReason, EventKind, Node, Topic};
 use std::time::{Duration, Instant};
@@ -220,14 +221,8 @@ struct Stepper<'a> {
     plant: Plant,
     /// What to apply at a step without its command (`plant::hold`).
     hold: Hold,
-    /// Nodes of an outage whose old process has left.
-    departed: std::collections::BTreeSet<Node>,
-    /// Tolerated nodes that left unplanned and are not back.
-    lost_nodes: std::collections::BTreeSet<Node>,
-    /// Tolerated nodes that came back: the plant waits for the mesh before its next step.
-    back: std::collections::BTreeSet<Node>,
-    /// Required nodes that vanished and may reconnect, since when.
-    gone_since: std::collections::BTreeMap<Node, Instant>,
+    /// Who left, who may reconnect, who came back (`plant::peers`).
+    peers: Peers,
     misses: u64,
     published: u64,
     start: Instant,
@@ -245,11 +240,7 @@ struct Stepper<'a> {
 impl Stepper<'_> {
     /// Wait for command k until `deadline` (real time) or the step timeout (lockstep).
     fn wait_command(&mut self, k: u64, deadline: Option<Instant>) -> Result<Wait, PlantError> {
-        if let Some((&node, _)) = self
-            .gone_since
-            .iter()
-            .find(|(_, since)| since.elapsed() > self.opts.reconnect)
-        {
+        if let Some(node) = self.peers.overdue(Instant::now(), self.opts.reconnect) {
             return Err(PlantError::NodeLeft {
                 node,
                 step: k,
@@ -260,15 +251,14 @@ impl Stepper<'_> {
             // The scenario killed the controller: command k is lost, whatever is queued.
             return Ok(Wait::Lost);
         }
-        if self.lost_nodes.contains(&Node::Controller) {
+        if self.peers.is_lost(Node::Controller) {
             // Gone unplanned (and tolerated): is it back? Look without waiting.
             for item in self.bus.drain()? {
                 if let Some(w) = self.note(item, k)? {
                     return Ok(w);
                 }
             }
-            if self.lost_nodes.contains(&Node::Controller) || self.back.contains(&Node::Controller)
-            {
+            if self.peers.is_away(Node::Controller) {
                 return Ok(Wait::Lost);
             }
         }
@@ -323,7 +313,7 @@ impl Stepper<'_> {
                         || self.opts.tolerates(node) =>
                 {
                     let _ = self.note(Incoming::Node { node, alive: false }, k)?;
-                    if self.lost_nodes.contains(&Node::Controller) {
+                    if self.peers.is_lost(Node::Controller) {
                         return Ok(Wait::Lost);
                     }
                 }
@@ -352,36 +342,33 @@ impl Stepper<'_> {
     fn note(&mut self, item: Incoming, k: u64) -> Result<Option<Wait>, PlantError> {
         match item {
             Incoming::Node { node, alive: false } => {
-                self.departed.insert(node);
-                let planned = self.opts.outages.iter().any(|o| o.node == node);
-                if !planned && self.opts.restarting.contains(&node) && self.opts.realtime.is_none()
-                {
-                    self.back.insert(node);
-                }
-                if !planned && self.opts.tolerates(node) && self.lost_nodes.insert(node) {
-                    let t = k as f64 * self.opts.h;
-                    let detail = if self.opts.tolerated.contains(&node) {
-                        format!(
-                            "{node} left at step {k}: the run goes on without it ([supervisor])"
-                        )
+                let how = Leaving {
+                    planned: self.opts.outages.iter().any(|o| o.node == node),
+                    restarted: self.opts.restarting.contains(&node) && self.opts.realtime.is_none(),
+                    tolerated: if !self.opts.tolerates(node) {
+                        Tolerated::No
+                    } else if self.opts.tolerated.contains(&node) {
+                        Tolerated::ForGood
                     } else {
-                        self.gone_since.insert(node, Instant::now());
-                        format!(
-                            "{node} left at step {k}: the run goes on, waiting up to {:.1} s for it to reconnect ([runtime] reconnect_timeout)",
-                            self.opts.reconnect.as_secs_f64()
-                        )
-                    };
+                        Tolerated::Reconnect
+                    },
+                };
+                let detail = match self.peers.left(node, how, Instant::now()) {
+                    Left::Quiet => None,
+                    Left::ForGood => Some(format!(
+                        "{node} left at step {k}: the run goes on without it ([supervisor])"
+                    )),
+                    Left::Reconnecting => Some(format!(
+                        "{node} left at step {k}: the run goes on, waiting up to {:.1} s for it to reconnect ([runtime] reconnect_timeout)",
+                        self.opts.reconnect.as_secs_f64()
+                    )),
+                };
+                if let Some(detail) = detail {
+                    let t = k as f64 * self.opts.h;
                     self.bus.event(EventKind::NodeLeft, k, t, detail)?;
                 }
             }
-            Incoming::Node { node, alive: true } => {
-                self.gone_since.remove(&node);
-                let returning = self.lost_nodes.remove(&node) || self.back.contains(&node);
-                if returning {
-                    self.back.insert(node);
-                    self.departed.remove(&node);
-                }
-            }
+            Incoming::Node { node, alive: true } => self.peers.came(node),
             // Its new process was seen before the old one had gone: the old one left and
             // the new one came, as if the tokens had told it in that order.
             Incoming::Replaced { node } => {
@@ -408,7 +395,7 @@ impl Stepper<'_> {
             .filter(|o| o.until == Some(k))
             .map(|o| o.node)
             .collect();
-        let returned: Vec<Node> = self.back.iter().copied().collect();
+        let returned = self.peers.returned();
         if due.is_empty() && returned.is_empty() {
             return Ok(true);
         }
@@ -416,11 +403,8 @@ impl Stepper<'_> {
         loop {
             let missing = self.rejoin_missing(&due, &returned);
             if missing.is_empty() {
-                for n in &due {
-                    self.departed.remove(n);
-                }
+                self.peers.rejoined(&due, &returned);
                 for n in &returned {
-                    self.back.remove(n);
                     let t = k as f64 * self.opts.h;
                     self.bus.event(
                         EventKind::NodeJoined,
@@ -470,7 +454,7 @@ impl Stepper<'_> {
             .collect();
         let mut missing = Vec::new();
         let gone: Vec<&str> = rejoining()
-            .filter(|n| !self.bus.is_alive(*n) || (due.contains(n) && !self.departed.contains(n)))
+            .filter(|&n| !self.bus.is_alive(n) || (due.contains(&n) && !self.peers.has_departed(n)))
             .map(|n| n.name())
             .collect();
         if !gone.is_empty() {
@@ -882,10 +866,7 @@ pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, Plant
         opts,
         plant,
         hold: Hold::new(opts.hold_steps),
-        departed: std::collections::BTreeSet::new(),
-        lost_nodes: std::collections::BTreeSet::new(),
-        back: std::collections::BTreeSet::new(),
-        gone_since: std::collections::BTreeMap::new(),
+        peers: Peers::default(),
         misses: 0,
         published: 0,
         start: Instant::now(),
