@@ -3,7 +3,7 @@
 //! crate). If it falls behind in real-time mode it jumps to the newest step it has both
 //! inputs for. It ends when the plant ends the run and every measurement is answered.
 
-use bus::{Bus, BusError, Incoming, PlantWatch};
+use bus::{Bus, BusError, Follow, Incoming, PlantWatch};
 use controller::Controller;
 use protocol::{Data, EndOfRun, Estimate, EventKind, Measurement, Topic};
 use std::collections::BTreeMap;
@@ -212,6 +212,54 @@ impl Held {
     }
 }
 
+/// Where a controller process stands with its rejoin: a restarted one joins at a step and
+/// re-acquires s there from the measured position.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Rejoin {
+    /// The run's first controller process: nothing to rejoin.
+    Original,
+    /// Restarted after a failure: it joins at the first measurement it sees.
+    AtFirstSeen,
+    /// It joins at step `at` (the scenario's, or the first it saw) and re-acquires s at the
+    /// first step from there with a position.
+    Due { at: u64 },
+    /// s re-acquired; it joined at step `at`.
+    Done { at: u64 },
+}
+
+impl Rejoin {
+    fn new(f: &Follow) -> Rejoin {
+        if f.start_step > 0 {
+            Rejoin::Due { at: f.start_step }
+        } else if f.rejoin {
+            Rejoin::AtFirstSeen
+        } else {
+            Rejoin::Original
+        }
+    }
+
+    /// The step it joins at, once known.
+    fn at(self) -> Option<u64> {
+        match self {
+            Rejoin::Due { at } | Rejoin::Done { at } => Some(at),
+            Rejoin::Original | Rejoin::AtFirstSeen => None,
+        }
+    }
+
+    /// Is s to be re-acquired at step k?
+    fn due(self, k: u64) -> bool {
+        matches!(self, Rejoin::Due { at } if at <= k)
+    }
+
+    /// s re-acquired.
+    fn done(self) -> Rejoin {
+        match self {
+            Rejoin::Due { at } => Rejoin::Done { at },
+            other => other,
+        }
+    }
+}
+
 /// Run the controller until the plant's end of run; returns it.
 pub fn run(
     mut bus: Bus,
@@ -222,11 +270,8 @@ pub fn run(
     // A restarted controller joins at its start step: nothing before it is its own, and
     // estimate k of that step was published before it was there (it starts from a zero
     // current estimate at the measured position, and re-acquires s from the measurement).
-    let rejoined = opts.follow.start_step > 0 || opts.follow.rejoin;
-    // The step it rejoins at: the scenario's, or (after a failure) the first it sees.
-    let mut rejoin_at = (opts.follow.start_step > 0).then_some(opts.follow.start_step);
-    // s re-acquired (a restarted controller does that at the first step with a position).
-    let mut reacquired = false;
+    let mut rejoin = Rejoin::new(&opts.follow);
+    let rejoined = rejoin != Rejoin::Original;
     // The observer died and the scenario lets the run go on: estimates are lost until it is
     // back (its first estimate). A controller restarted in real time starts the same way:
     // the observer may publish a few estimates before it knows the new process's
@@ -285,8 +330,8 @@ pub fn run(
                 }
                 Incoming::Data { data, .. } => {
                     if let Data::Measurement(m) = &data {
-                        if opts.follow.rejoin && rejoin_at.is_none() {
-                            rejoin_at = Some(m.step);
+                        if rejoin == Rejoin::AtFirstSeen {
+                            rejoin = Rejoin::Due { at: m.step };
                             inputs.advance(m.step);
                         }
                         if observer_gone {
@@ -303,7 +348,7 @@ pub fn run(
                     // lost whether or not it is dead yet (what it still sends is not used).
                     let observer_out =
                         |k: u64| scenario::Outage::any(&opts.outages, protocol::Node::Observer, k);
-                    let killed = |k: u64| observer_out(k) || rejoin_at == Some(k);
+                    let killed = |k: u64| observer_out(k) || rejoin.at() == Some(k);
                     match &data {
                         Data::Estimate(e) if killed(e.step) => {
                             // An observer process the scenario killed is dead from here
@@ -332,7 +377,7 @@ pub fn run(
                     // too, as a measurement that came would settle it.
                     let no_estimate = observer_gone
                         || scenario::Outage::any(&opts.outages, protocol::Node::Observer, step)
-                        || rejoin_at == Some(step);
+                        || rejoin.at() == Some(step);
                     if topic == Topic::Measurement && no_estimate {
                         inputs.lost(Topic::Estimate, step, opts.follow.steps);
                     }
@@ -358,7 +403,7 @@ pub fn run(
             return Err(ControllerError::DebugCrash(k));
         }
         let t_k = k as f64 * opts.follow.h;
-        if rejoin_at.is_some_and(|r| r <= k) && !reacquired {
+        if rejoin.due(k) {
             // A restarted controller re-acquires s from the first position it has: the
             // measured one, or the observer's where the measurement has none (a dropout).
             let fix = match (inputs.measurements[&k], inputs.estimates[&k]) {
@@ -387,7 +432,7 @@ pub fn run(
                 continue;
             };
             controller.reacquire(&m);
-            reacquired = true;
+            rejoin = rejoin.done();
             bus.event(
                 EventKind::Recovered,
                 k,
@@ -521,6 +566,47 @@ mod tests {
             "the position the library takes"
         );
     }
+    #[test]
+    fn a_restarted_controller_rejoins_once_at_its_step() {
+        let follow = |start_step, rejoin| bus::Follow {
+            steps: 12_000,
+            h: 0.05,
+            start_timeout: Duration::from_secs(5),
+            step_timeout: Duration::from_secs(5),
+            linger: Duration::from_secs(1),
+            start_step,
+            rejoin,
+            lockstep: true,
+            crash_at: None,
+            tolerate_observer_loss: false,
+            reconnect: Duration::ZERO,
+        };
+        assert_eq!(Rejoin::new(&follow(0, false)), Rejoin::Original);
+        assert!(!Rejoin::Original.due(0) && Rejoin::Original.at().is_none());
+        // Planned: due from its step on, until s is re-acquired.
+        let r = Rejoin::new(&follow(6000, false));
+        assert_eq!(
+            (r.at(), r.due(5999), r.due(6000), r.due(6001)),
+            (Some(6000), false, true, true)
+        );
+        let r = r.done();
+        assert_eq!(
+            (r, r.due(6001), r.at()),
+            (Rejoin::Done { at: 6000 }, false, Some(6000))
+        );
+        // After a failure: at the first measurement seen (set by the loop).
+        let r = Rejoin::new(&follow(0, true));
+        assert_eq!(
+            (r, r.at(), r.due(u64::MAX)),
+            (Rejoin::AtFirstSeen, None, false)
+        );
+        assert_eq!(
+            r.done(),
+            Rejoin::AtFirstSeen,
+            "nothing re-acquired before its step"
+        );
+    }
+
     #[test]
     fn commands_answer_each_step_once_both_inputs_are_in() {
         let net = MemoryNetwork::new();
