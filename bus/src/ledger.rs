@@ -17,8 +17,8 @@ pub type Answer = (Token, bool);
 pub enum Presence {
     /// `node` came (the token of its first process appeared) or left (its last one's went).
     Node { node: Node, alive: bool },
-    /// A process of `node` left while a newer one is already there: a restart, whose new
-    /// process was seen before its old one had gone.
+    /// A process of another node left while a newer one of it is already there: a restart,
+    /// whose new process was seen before its old one had gone.
     Replaced { node: Node },
 }
 
@@ -89,7 +89,13 @@ impl Ledger {
             }
         }
         if before == after {
-            let replaced = changed && !alive && after;
+            // An old process left and a newer one is there: a restart. (The newest one
+            // leaving while an older token lingers, its session not yet expired, is not told:
+            // the node leaves when that token goes.)
+            let replaced = changed
+                && !alive
+                && node != self.me
+                && self.incarnation_of(node).is_some_and(|newest| newest > id);
             return (replaced.then_some(Presence::Replaced { node }), answers);
         }
         if after {
@@ -291,6 +297,15 @@ mod tests {
         );
         assert!(answers.contains(&(Token::Link(Recorder, Plant), true)));
         assert!(l.is_alive(Plant) && l.linked(Recorder, Plant));
+        // The newest process leaving while an older token lingers (its session not expired
+        // yet) is no restart: the node leaves when that token goes.
+        l.note(Token::Incarnation(Plant, 12), true);
+        assert_eq!(l.note(Token::Incarnation(Plant, 12), false).0, None);
+        // This node's own predecessor leaving is no news of a peer.
+        let mut l = Ledger::new(Plant, 9);
+        l.note(Token::Incarnation(Plant, 9), true);
+        l.note(Token::Incarnation(Plant, 5), true);
+        assert_eq!(l.note(Token::Incarnation(Plant, 5), false), (None, vec![]));
     }
 
     #[test]

@@ -124,10 +124,10 @@ pub enum Incoming {
     /// A message of the run on a subscribed topic, from `from`.
     Data { from: Node, data: Data },
     /// A node came (`alive`: the token of its first process appeared) or left (its last
-    /// process's token disappeared).
+    /// process's token disappeared). A restart whose new process was seen before the old one
+    /// went comes as the old one leaving, then the new one coming: every node sees a restart
+    /// the same way, whichever order the tokens took.
     Node { node: Node, alive: bool },
-    /// An old process of `node` left while its new one was already there (a restart).
-    Replaced { node: Node },
     /// Another liveliness token (a link between two nodes, or a key outside the run's
     /// nodes) appeared or disappeared; the bus has noted it.
     Token { key: String, alive: bool },
@@ -189,6 +189,8 @@ pub struct Bus {
     /// What this node knows of the run's liveliness tokens ([`ledger`]), this process's
     /// incarnation included.
     ledger: Ledger,
+    /// The second half of a restart told in two ([`Incoming::Node`]): the new process came.
+    came_next: Option<Node>,
     /// Whose numbering this process's envelopes carry (`Envelope::sender`): its own
     /// incarnation, or a predecessor's it went on from ([`Bus::take_over`]).
     numbering: u64,
@@ -244,6 +246,7 @@ impl Bus {
             // Its incarnation is its start time: a restarted process has a larger one than its
             // predecessor.
             ledger: Ledger::new(node, now),
+            came_next: None,
             numbering: now,
             decode_errors: 0,
             closed: false,
@@ -483,6 +486,9 @@ impl Bus {
     /// (link tokens declared); bytes that do not decode, or belong to another run, are
     /// counted, published as a `decode_error` event and skipped.
     pub fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<Incoming>, BusError> {
+        if let Some(node) = self.came_next.take() {
+            return Ok(Some(Incoming::Node { node, alive: true }));
+        }
         let deadline = Instant::now() + timeout;
         loop {
             let wait = deadline.saturating_duration_since(Instant::now());
@@ -494,7 +500,10 @@ impl Bus {
                 Inbound::Token { key, alive } => {
                     return Ok(Some(match self.note_token(&key, alive)? {
                         Some(Presence::Node { node, alive }) => Incoming::Node { node, alive },
-                        Some(Presence::Replaced { node }) => Incoming::Replaced { node },
+                        Some(Presence::Replaced { node }) => {
+                            self.came_next = Some(node);
+                            Incoming::Node { node, alive: false }
+                        }
                         None => Incoming::Token { key, alive },
                     }));
                 }
@@ -1066,6 +1075,51 @@ mod tests {
         assert_eq!(sink.dones_due(&done), vec![Node::Plant]);
         assert_eq!(sink.without_done(&done), vec![Node::Plant]);
         assert_eq!(sink.gone_for(Node::Observer), None);
+    }
+
+    /// A restart whose new process is seen before the old one goes (the two share the
+    /// `alive/` key): the watcher is told the old one left and the new one came, as in the
+    /// other order, and keeps its link to the node throughout.
+    #[test]
+    fn a_restart_seen_new_process_first_is_told_as_left_then_came() {
+        let net = MemoryNetwork::new();
+        let run = RunId::new("handover").unwrap();
+        let mut rec = Bus::new(Box::new(net.transport()), run.clone(), Node::Recorder);
+        rec.watch_liveliness().unwrap();
+        rec.declare_alive().unwrap();
+        let plant_news = |b: &mut Bus| -> Vec<bool> {
+            b.drain()
+                .unwrap()
+                .into_iter()
+                .filter_map(|i| match i {
+                    Incoming::Node {
+                        node: Node::Plant,
+                        alive,
+                    } => Some(alive),
+                    _ => None,
+                })
+                .collect()
+        };
+        let mut old = Bus::new(Box::new(net.transport()), run.clone(), Node::Plant);
+        old.declare_alive().unwrap();
+        assert_eq!(plant_news(&mut rec), [true]);
+        // The new process: a later start time, so a larger incarnation.
+        std::thread::sleep(Duration::from_millis(2));
+        let mut new = Bus::new(Box::new(net.transport()), run.clone(), Node::Plant);
+        new.declare_alive().unwrap();
+        assert!(plant_news(&mut rec).is_empty());
+        assert_eq!(
+            rec.incarnation_of(Node::Plant),
+            Some(new.ledger.incarnation())
+        );
+        old.close();
+        assert_eq!(plant_news(&mut rec), [false, true]);
+        assert!(rec.is_alive(Node::Plant) && rec.ledger.linked(Node::Recorder, Node::Plant));
+        assert_eq!(rec.gone_for(Node::Plant), None);
+        // Then the new one goes: the node left.
+        new.close();
+        assert_eq!(plant_news(&mut rec), [false]);
+        assert!(!rec.is_alive(Node::Plant) && !rec.ledger.linked(Node::Recorder, Node::Plant));
     }
 
     /// The link and seen tokens say what a node sees now: withdrawn when the peer goes (a

@@ -203,10 +203,7 @@ impl Run<'_> {
                 Incoming::Data { from, data } => self.sink.take(from, data),
                 // The bus notes who left and when.
                 // (a sink gets no faults, so no lost notices either).
-                Incoming::Node { .. }
-                | Incoming::Replaced { .. }
-                | Incoming::Token { .. }
-                | Incoming::Lost { .. } => {}
+                Incoming::Node { .. } | Incoming::Token { .. } | Incoming::Lost { .. } => {}
             }
         }
         if let Some(k) = self.sink.last_measurement {

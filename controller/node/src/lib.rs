@@ -383,7 +383,7 @@ pub fn run(
                     }
                     inputs.lost(topic, step, opts.follow.steps)
                 }
-                Incoming::Token { .. } | Incoming::Replaced { .. } => {}
+                Incoming::Token { .. } => {}
             }
         }
         let Some(k) = inputs.ready() else {

@@ -317,8 +317,8 @@ impl Stepper<'_> {
                         return Ok(Wait::Lost);
                     }
                 }
-                Some(item @ (Incoming::Node { alive: true, .. } | Incoming::Replaced { .. })) => {
-                    let _ = self.note(item, k)?;
+                Some(Incoming::Node { node, alive: true }) => {
+                    let _ = self.note(Incoming::Node { node, alive: true }, k)?;
                 }
                 Some(Incoming::Node { node, alive: false })
                     if self.opts.required.contains(&node) =>
@@ -369,12 +369,6 @@ impl Stepper<'_> {
                 }
             }
             Incoming::Node { node, alive: true } => self.peers.came(node),
-            // Its new process was seen before the old one had gone: the old one left and
-            // the new one came, as if the tokens had told it in that order.
-            Incoming::Replaced { node } => {
-                self.note(Incoming::Node { node, alive: false }, k)?;
-                self.note(Incoming::Node { node, alive: true }, k)?;
-            }
             Incoming::Data {
                 data: Data::Stop(_),
                 ..
