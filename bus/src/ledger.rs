@@ -32,10 +32,6 @@ pub struct Ledger {
     ever_alive: BTreeSet<Node>,
     /// When each node's last process token disappeared (while it stays away).
     left_at: BTreeMap<Node, Instant>,
-    /// The nodes this node declared a `link/<me>/<node>` token for.
-    linked: BTreeSet<Node>,
-    /// The processes this node declared a `seen/<me>/<node>/<id>` token for.
-    sees: BTreeSet<(Node, u64)>,
 }
 
 impl Ledger {
@@ -47,8 +43,6 @@ impl Ledger {
             seen: BTreeSet::new(),
             ever_alive: BTreeSet::new(),
             left_at: BTreeMap::new(),
-            linked: BTreeSet::new(),
-            sees: BTreeSet::new(),
         }
     }
 
@@ -78,15 +72,10 @@ impl Ledger {
         };
         let after = self.is_alive(node);
         let mut answers = Vec::new();
+        // This node's own `seen/` and `link/` tokens follow the other nodes' process
+        // tokens: declared for each process token seen, and for a node while one is.
         if node != self.me && changed {
-            let seen = if alive {
-                self.sees.insert((node, id))
-            } else {
-                self.sees.remove(&(node, id))
-            };
-            if seen {
-                answers.push((Token::Seen(self.me, node, id), alive));
-            }
+            answers.push((Token::Seen(self.me, node, id), alive));
         }
         if before == after {
             // An old process left and a newer one is there: a restart. (The newest one
@@ -105,14 +94,7 @@ impl Ledger {
             self.left_at.entry(node).or_insert_with(Instant::now);
         }
         if node != self.me {
-            let linked = if after {
-                self.linked.insert(node)
-            } else {
-                self.linked.remove(&node)
-            };
-            if linked {
-                answers.push((Token::Link(self.me, node), after));
-            }
+            answers.push((Token::Link(self.me, node), after));
         }
         (Some(Presence::Node { node, alive: after }), answers)
     }
@@ -151,7 +133,8 @@ impl Ledger {
             return false;
         };
         if a == self.me {
-            self.sees.contains(&(b, id))
+            // Its own view: it declared `seen/` for every process token it holds.
+            b != self.me && self.seen.contains(&Token::Incarnation(b, id))
         } else {
             self.seen.contains(&Token::Seen(a, b, id))
         }
@@ -160,7 +143,7 @@ impl Ledger {
     /// Does `a` see `b` alive (its `link/<a>/<b>`, or this node's own view)?
     pub fn linked(&self, a: Node, b: Node) -> bool {
         if a == self.me {
-            self.linked.contains(&b)
+            b != self.me && self.is_alive(b)
         } else {
             self.seen.contains(&Token::Link(a, b))
         }
