@@ -241,8 +241,29 @@ pub fn exact_until(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Option<
     // (itself, or the observer for the controller) left unplanned, and a real-time
     // controller skipped steps to catch up (both depend on wall time).
     let feeds_me = |n: &str| n == me.name() || (me == Node::Controller && n == "observer");
+    // A process of the node killed by the plan goes on until the signal lands, and what it
+    // says from its kill step on is nobody's input: the replay feeds it up to the kill (a
+    // killed controller that fell behind the plant, no longer waiting for it, skipped steps
+    // 4001..4007 of a restart at step 4000 with one core busy).
+    let outages: Vec<(u64, u64)> = s
+        .faults
+        .faults
+        .iter()
+        .filter(|f| {
+            f.node == Some(me)
+                && matches!(
+                    f.kind,
+                    scenario::FaultKind::Restart { .. } | scenario::FaultKind::Kill
+                )
+        })
+        .map(|f| (f.first_step, f.end_step))
+        .collect();
+    let in_outage = |k: u64| outages.iter().any(|&(from, to)| (from..to).contains(&k));
     let logged = log.node_events.iter().filter_map(|e| {
         let d = &e.body.detail;
+        if e.body.node == me && in_outage(e.step) {
+            return None;
+        }
         match e.body.kind {
             EventKind::NodeLeft if feeds_me(d.split_whitespace().next().unwrap_or("")) => Some((
                 e.step,
@@ -683,4 +704,60 @@ pub fn table(r: &Replay) -> String {
         ));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn skipped(step: u64) -> Envelope<protocol::Event> {
+        Envelope {
+            wire_version: protocol::WIRE_VERSION,
+            run_id: "r".into(),
+            seq: 0,
+            step,
+            t: step as f64 * 0.05,
+            wall_ns: 0,
+            sender: 1,
+            body: protocol::Event {
+                kind: EventKind::StaleMessage,
+                node: Node::Controller,
+                detail: format!("controller skipped steps {}..{step} to catch up", step - 6),
+                fault: None,
+            },
+        }
+    }
+
+    /// The controller killed at step 4000 (t = 200 s) and rejoining at step 4100: what its
+    /// old process says in between is left out of exactness, the same words after the
+    /// rejoin are not.
+    #[test]
+    fn a_killed_process_s_words_after_its_kill_do_not_make_the_replay_inexact() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../scenarios/faults/restart-controller.toml");
+        let s = Scenario::from_file(&path).unwrap();
+        let f = &s.faults.faults[0];
+        assert_eq!((f.first_step, f.end_step), (4000, 4100));
+        let mut log = RecordedRun::default();
+        log.node_events.push(skipped(4007));
+        log.node_events.push(skipped(4099));
+        assert_eq!(exact_until(&log, &s, ReplayNode::Controller), None);
+        assert_eq!(exact_until(&log, &s, ReplayNode::Observer), None);
+        log.node_events.push(skipped(5000));
+        assert_eq!(
+            exact_until(&log, &s, ReplayNode::Controller),
+            Some((
+                5000,
+                "the log says: controller skipped steps 4994..5000 to catch up (real time)"
+                    .to_string()
+            ))
+        );
+        // Before the kill the old process's words count.
+        log.node_events.insert(0, skipped(3990));
+        assert_eq!(
+            exact_until(&log, &s, ReplayNode::Controller).map(|(k, _)| k),
+            Some(3990)
+        );
+    }
 }
