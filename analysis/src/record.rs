@@ -2,7 +2,7 @@
 //! and distributed) fill [`StepRecord`]s and write them with the same [`TraceWriter`], so
 //! their files can be compared byte for byte.
 
-use protocol::{Command, Estimate, Guidance, Measurement};
+use protocol::{Command, Envelope, Estimate, Guidance, Measurement};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -105,6 +105,31 @@ pub fn write_atomic(target: &Path, contents: &[u8]) -> std::io::Result<()> {
     std::fs::rename(tmp, target)
 }
 
+/// Per step, the newest process's envelope: a restarted node's first one and its
+/// predecessor's last can share a step (a killed observer that lived on through its outage
+/// computed the estimate of its successor's rejoin step too); numberings grow with the
+/// process's start. Of one process, the later in `items` wins.
+pub fn newest_by_step_env<T>(items: &[Envelope<T>]) -> BTreeMap<u64, &Envelope<T>> {
+    let mut m: BTreeMap<u64, &Envelope<T>> = BTreeMap::new();
+    for e in items {
+        match m.get(&e.step) {
+            Some(had) if had.sender > e.sender => {}
+            _ => {
+                m.insert(e.step, e);
+            }
+        }
+    }
+    m
+}
+
+/// [`newest_by_step_env`], the bodies.
+pub fn newest_by_step<T: Copy>(items: &[Envelope<T>]) -> BTreeMap<u64, T> {
+    newest_by_step_env(items)
+        .into_iter()
+        .map(|(k, e)| (k, e.body))
+        .collect()
+}
+
 /// The complete rows of a recorded run (steps with measurement, estimate, guidance and
 /// command), in step order: the same records a live trace sink assembles ([`assemble`]).
 pub fn records_from_log(
@@ -112,13 +137,13 @@ pub fn records_from_log(
     outages: &[scenario::Outage],
 ) -> Vec<StepRecord> {
     assemble(
-        &run.measurements
-            .iter()
-            .map(|e| (e.step, (e.t, e.body)))
+        &newest_by_step_env(&run.measurements)
+            .into_iter()
+            .map(|(k, e)| (k, (e.t, e.body)))
             .collect(),
-        &run.estimates.iter().map(|e| (e.step, e.body)).collect(),
-        &run.guidance.iter().map(|e| (e.step, e.body)).collect(),
-        &run.commands.iter().map(|e| (e.step, e.body)).collect(),
+        &newest_by_step(&run.estimates),
+        &newest_by_step(&run.guidance),
+        &newest_by_step(&run.commands),
         outages,
     )
 }
@@ -161,4 +186,40 @@ pub fn assemble(
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Per step the newest process's envelope, whatever the order in the file; of one
+    /// process the later one.
+    #[test]
+    fn newest_by_step_prefers_the_newer_process_then_the_later_message() {
+        let e = |sender, step, x_hat| Envelope {
+            wire_version: protocol::WIRE_VERSION,
+            run_id: "r".into(),
+            seq: 0,
+            step,
+            t: 0.0,
+            wall_ns: 0,
+            sender,
+            body: Estimate {
+                x_hat,
+                ..Estimate::default()
+            },
+        };
+        let items = [
+            e(1, 0, 1.0),
+            e(7, 1, 7.0),
+            e(1, 1, 1.0),
+            e(1, 2, 1.5),
+            e(1, 2, 2.5),
+        ];
+        let x: Vec<(u64, f64)> = newest_by_step(&items)
+            .into_iter()
+            .map(|(k, v)| (k, v.x_hat))
+            .collect();
+        assert_eq!(x, vec![(0, 1.0), (1, 7.0), (2, 2.5)]);
+    }
 }

@@ -23,7 +23,7 @@ use scenario::{CorruptMode, Fault, FaultKind, FaultPlan};
 use std::collections::{BTreeMap, BinaryHeap};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock, RwLock};
 use std::time::{Duration, Instant};
 
 use vessel::random::mix;
@@ -76,6 +76,9 @@ struct Shared {
     state: Mutex<State>,
     applied: AtomicU64,
     timer: OnceLock<mpsc::Sender<Timed>>,
+    /// Sealed ([`FaultHandle::seal`]): frames pass unfaulted. Read-held while a frame is
+    /// faulted and its notices handed over, so that once sealed no notice is under way.
+    sealed: RwLock<bool>,
 }
 
 struct Plan {
@@ -523,6 +526,14 @@ impl FaultHandle {
         self.0.applied.load(Ordering::Relaxed)
     }
 
+    /// Apply no more faults: frames from now on pass unfaulted, and every notice of a fault
+    /// applied so far has been handed to the node (its count is final). A node seals its
+    /// layer as it ends, before its tally: a fault applied after the tally would be an event
+    /// the tally does not count.
+    pub fn seal(&self) {
+        *self.0.sealed.write().unwrap_or_else(|e| e.into_inner()) = true;
+    }
+
     /// Count on from `n` faults applied (a process that goes on from its predecessor's
     /// checkpoint: its tally is the predecessor's too).
     pub fn count_on_from(&self, n: u64) {
@@ -578,6 +589,7 @@ impl FaultLayer {
             state: Mutex::new(State::default()),
             applied: AtomicU64::new(0),
             timer: OnceLock::new(),
+            sealed: RwLock::new(false),
         });
         (
             FaultLayer {
@@ -619,6 +631,10 @@ impl Transport for FaultLayer {
             let Ok(header) = frame.header() else {
                 return deliver(Arrival::Frame(frame));
             };
+            let sealed = shared.sealed.read().unwrap_or_else(|e| e.into_inner());
+            if *sealed {
+                return deliver(Arrival::Frame(frame));
+            }
             for item in shared.apply(plan, frame, (topic, from), header.step).out {
                 match item {
                     Out::Later(after, frame) => {
@@ -844,5 +860,59 @@ mod tests {
             .iter()
             .filter(|(k, _)| *k >= 40)
             .all(|(k, t)| *t == *k as f64));
+    }
+
+    /// A plant that stopped reading its inbox (its controller killed for good) and then ends:
+    /// the faults applied to the commands still queued are events before its Done, the Done
+    /// counts exactly them, and a command arriving after the tally is not faulted.
+    #[test]
+    fn every_fault_event_goes_out_before_the_tally_that_counts_it() {
+        let p = plan("[[faults]]\nkind = \"drop\"\nstart = 0.05\nend = 800.0\ntopic = \"controller/command\"\nprobability = 1.0\n");
+        let net = MemoryNetwork::new();
+        let run = RunId::new("seal").unwrap();
+        let mut plant = Bus::new(Box::new(net.transport()), run.clone(), Node::Plant);
+        plant.install_faults(&p, H);
+        plant.subscribe(Topic::Command).unwrap();
+        let mut rec = Bus::new(Box::new(net.transport()), run.clone(), Node::Recorder);
+        rec.subscribe(Topic::Event).unwrap();
+        rec.subscribe(Topic::Done).unwrap();
+        let mut ctrl = Bus::new(Box::new(net.transport()), run, Node::Controller);
+        for k in 1..=10u64 {
+            ctrl.publish(k, k as f64 * H, &Command::default()).unwrap();
+        }
+        assert_eq!(plant.faults().applied(), 10);
+        let faults = plant.faults().clone();
+        plant.finish(11, 11.0 * H, Duration::ZERO).unwrap();
+        // Sealed: a late command passes the layer unfaulted.
+        ctrl.publish(11, 11.0 * H, &Command::default()).unwrap();
+        assert_eq!(faults.applied(), 10);
+        let mut events_before_done = 0;
+        let mut done = None;
+        for item in rec.drain().unwrap() {
+            match item {
+                Incoming::Data {
+                    data: Data::Event(e),
+                    ..
+                } if e.body.node == Node::Plant => {
+                    assert!(done.is_none(), "an event after the Done: {e:?}");
+                    assert_eq!(e.body.kind, protocol::EventKind::Fault);
+                    events_before_done += 1;
+                }
+                Incoming::Data {
+                    data: Data::Done(d),
+                    ..
+                } => done = Some(d.body),
+                _ => {}
+            }
+        }
+        let done = done.expect("the plant's Done");
+        assert_eq!((events_before_done, done.faults), (10, 10));
+        let tallied: u64 = done
+            .published
+            .iter()
+            .filter(|c| c.key.starts_with("events"))
+            .map(|c| c.messages)
+            .sum();
+        assert_eq!(tallied, 10, "{:?}", done.published);
     }
 }

@@ -191,6 +191,8 @@ pub struct Bus {
     ledger: Ledger,
     /// The second half of a restart told in two ([`Incoming::Node`]): the new process came.
     came_next: Option<Node>,
+    /// The Done tally is out ([`Bus::finish`]): no more events.
+    tallied: bool,
     /// Whose numbering this process's envelopes carry (`Envelope::sender`): its own
     /// incarnation, or a predecessor's it went on from ([`Bus::take_over`]).
     numbering: u64,
@@ -247,6 +249,7 @@ impl Bus {
             // predecessor.
             ledger: Ledger::new(node, now),
             came_next: None,
+            tallied: false,
             numbering: now,
             decode_errors: 0,
             closed: false,
@@ -640,6 +643,10 @@ impl Bus {
         detail: String,
         fault: Option<protocol::FaultNote>,
     ) -> Result<(), BusError> {
+        if self.tallied {
+            // After the Done tally: an event now would be one the tally does not count.
+            return Ok(());
+        }
         let ev = Event {
             kind,
             node: self.node,
@@ -706,8 +713,15 @@ impl Bus {
     /// until every sink seen in the run has left or `linger` passed, then close. Returns the
     /// sinks still there when it closed.
     pub fn finish(mut self, step: u64, t: f64, linger: Duration) -> Result<Vec<Node>, BusError> {
+        // The tally counts every event this process publishes, and nothing goes out after
+        // it: the fault layer applies no more faults, the notices already queued become
+        // events now (a node that stopped reading its inbox, such as a plant whose
+        // controller was killed, still has them), and later ones are not published.
+        self.faults.seal();
+        let _ = self.drain()?;
         let done = self.tally();
         let published = self.publish(step, t, &done);
+        self.tallied = true;
         // Note the liveliness changes already queued: which sinks are there now.
         let _ = self.drain()?;
         let deadline = Instant::now() + linger;

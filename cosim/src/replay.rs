@@ -17,6 +17,7 @@
 //! comparison at its first step, and the result says so. `--no-faults` feeds the library
 //! what was sent.
 
+use analysis::record::{newest_by_step, newest_by_step_env};
 use anyhow::{bail, Context, Result};
 use bus::{Arrival, Bus, Deliver, MemoryNetwork, Transport};
 use protocol::{Command, Data, Envelope, Estimate, EventKind, Guidance, Measurement, Node};
@@ -61,15 +62,6 @@ pub struct Replay {
     pub exact_until: Option<u64>,
     /// Why not.
     pub inexact_because: Option<String>,
-}
-
-/// Per step, the body of the newest process's envelope (a restarted node's first one and
-/// its predecessor's last can share a step; numberings grow with the process's start).
-fn by_step<T: Copy>(items: &[Envelope<T>]) -> BTreeMap<u64, T> {
-    by_step_env(items)
-        .into_iter()
-        .map(|(k, e)| (k, e.body))
-        .collect()
 }
 
 /// `k_psi=0.05` style overrides of the controller's or observer's gains.
@@ -323,8 +315,8 @@ fn through_faults(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Result<O
         .collect();
     restarts.sort_unstable();
     let inputs = Logged {
-        measurements: by_step_env(&log.measurements),
-        estimates: by_step_env(&log.estimates),
+        measurements: newest_by_step_env(&log.measurements),
+        estimates: newest_by_step_env(&log.estimates),
         commands_due: log.commands.iter().map(|e| e.step).collect(),
         end: log.end.clone(),
     };
@@ -497,24 +489,10 @@ fn incarnation(
     Ok(())
 }
 
-/// [`by_step`], the envelopes.
-fn by_step_env<T>(items: &[Envelope<T>]) -> BTreeMap<u64, &Envelope<T>> {
-    let mut m: BTreeMap<u64, &Envelope<T>> = BTreeMap::new();
-    for e in items {
-        match m.get(&e.step) {
-            Some(had) if had.sender > e.sender => {}
-            _ => {
-                m.insert(e.step, e);
-            }
-        }
-    }
-    m
-}
-
 /// The outputs of `node` computed by the library from the logged inputs as sent.
 fn from_sent(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Result<Outputs> {
-    let measurements: BTreeMap<u64, Measurement> = by_step(&log.measurements);
-    let estimates: BTreeMap<u64, Estimate> = by_step(&log.estimates);
+    let measurements: BTreeMap<u64, Measurement> = newest_by_step(&log.measurements);
+    let estimates: BTreeMap<u64, Estimate> = newest_by_step(&log.estimates);
     let mut out = Outputs::default();
     match node {
         ReplayNode::Controller => {
@@ -628,7 +606,10 @@ pub fn replay(
         ReplayNode::Controller => (
             "controller",
             CONTROLLER_FIELDS.to_vec(),
-            controller_steps(&by_step(&log.commands), &by_step(&log.guidance)),
+            controller_steps(
+                &newest_by_step(&log.commands),
+                &newest_by_step(&log.guidance),
+            ),
             controller_steps(&out.commands, &out.guidance),
         ),
         ReplayNode::Observer => {
@@ -638,7 +619,7 @@ pub fn replay(
             (
                 "observer",
                 OBSERVER_FIELDS.to_vec(),
-                fields(&by_step(&log.estimates)),
+                fields(&newest_by_step(&log.estimates)),
                 fields(&out.estimates),
             )
         }

@@ -11,9 +11,11 @@ use std::time::Instant;
 /// outside them (a corrupt or foreign envelope) is ignored, never indexed.
 pub struct TraceSink {
     measurements: Vec<Option<(f64, Measurement)>>,
-    estimates: Vec<Option<Estimate>>,
-    guidance: Vec<Option<Guidance>>,
-    commands: Vec<Option<Command>>,
+    /// The observer's and the controller's outputs, each with the numbering of the process
+    /// that sent it ([`put_newest`]).
+    estimates: Vec<Option<(u64, Estimate)>>,
+    guidance: Vec<Option<(u64, Guidance)>>,
+    commands: Vec<Option<(u64, Command)>>,
     /// The plant's true position per step (x, y), m.
     truth: Vec<Option<(f64, f64)>>,
     pub plant_saturated_steps: u64,
@@ -54,6 +56,20 @@ fn put<T>(slots: &mut [Option<T>], step: u64, value: T) {
     }
 }
 
+/// [`put`] a node's output of `sender`'s process, unless a newer process's is there: a
+/// restarted node's first output and its killed predecessor's last can share a step, and
+/// which arrives last depends on when the kill landed (as in
+/// [`analysis::record::newest_by_step`]).
+fn put_newest<T>(slots: &mut [Option<(u64, T)>], step: u64, sender: u64, value: T) {
+    let newer_there = usize::try_from(step)
+        .ok()
+        .and_then(|i| slots.get(i))
+        .is_some_and(|s| s.as_ref().is_some_and(|(had, _)| *had > sender));
+    if !newer_there {
+        put(slots, step, (sender, value));
+    }
+}
+
 impl TraceSink {
     /// A sink for steps 0 … rows − 1 that subscribed to `subscribed`.
     pub fn new(rows: usize, subscribed: &[Topic]) -> TraceSink {
@@ -90,13 +106,16 @@ impl TraceSink {
             .newest
             .entry(from)
             .or_insert_with(|| (sender, BTreeMap::new()));
-        if of.0 != sender {
+        // A killed predecessor's late message is not the newest process's.
+        if sender > of.0 {
             *of = (sender, BTreeMap::new());
         }
-        match of.1.get_mut(&suffix) {
-            Some(n) => *n = (*n).max(next),
-            None => {
-                of.1.insert(suffix.clone(), next);
+        if sender == of.0 {
+            match of.1.get_mut(&suffix) {
+                Some(n) => *n = (*n).max(next),
+                None => {
+                    of.1.insert(suffix.clone(), next);
+                }
             }
         }
         let seen = self.received.entry(suffix).or_insert(0);
@@ -114,9 +133,9 @@ impl TraceSink {
                     self.plant_saturated_steps += 1;
                 }
             }
-            Data::Estimate(e) => put(&mut self.estimates, e.step, e.body),
-            Data::Guidance(e) => put(&mut self.guidance, e.step, e.body),
-            Data::Command(e) => put(&mut self.commands, e.step, e.body),
+            Data::Estimate(e) => put_newest(&mut self.estimates, e.step, e.sender, e.body),
+            Data::Guidance(e) => put_newest(&mut self.guidance, e.step, e.sender, e.body),
+            Data::Command(e) => put_newest(&mut self.commands, e.step, e.sender, e.body),
             Data::End(e) => {
                 self.end = Some(e.body);
                 self.end_received_at = Some(Instant::now());
@@ -213,11 +232,17 @@ impl TraceSink {
                 .filter_map(|(k, v)| Some((k as u64, (*v)?)))
                 .collect()
         }
+        fn bodies<T: Copy>(slots: &[Option<(u64, T)>]) -> BTreeMap<u64, T> {
+            by_step(slots)
+                .into_iter()
+                .map(|(k, (_, v))| (k, v))
+                .collect()
+        }
         crate::record::assemble(
             &by_step(&self.measurements),
-            &by_step(&self.estimates),
-            &by_step(&self.guidance),
-            &by_step(&self.commands),
+            &bodies(&self.estimates),
+            &bodies(&self.guidance),
+            &bodies(&self.commands),
             &self.outages,
         )
     }
@@ -299,6 +324,45 @@ mod tests {
         sink.take(Node::Controller, Data::Command(env(1, Command::default())));
         // Guidance is not subscribed: not due to this sink.
         assert!(sink.has_all_due());
+    }
+
+    /// A restarted observer's first estimate and its killed predecessor's last share a step:
+    /// the newer process's is kept whichever arrives last, and a late message of the old one
+    /// does not make it the newest process again.
+    #[test]
+    fn of_two_processes_outputs_for_one_step_the_newer_one_is_kept() {
+        let mut sink = TraceSink::new(3, Topic::ALL);
+        let from = |sender, step, x_hat| {
+            Data::Estimate(Envelope {
+                sender,
+                ..env(
+                    step,
+                    Estimate {
+                        x_hat,
+                        ..Estimate::default()
+                    },
+                )
+            })
+        };
+        sink.take(Node::Observer, from(1, 0, 1.0));
+        sink.take(Node::Observer, from(7, 1, 7.0));
+        sink.take(Node::Observer, from(1, 1, 1.0));
+        sink.take(Node::Observer, from(7, 2, 7.5));
+        sink.take(Node::Observer, from(1, 2, 1.5));
+        for k in 0..3 {
+            sink.take(
+                Node::Plant,
+                Data::Measurement(env(k, Measurement::default())),
+            );
+            sink.take(
+                Node::Controller,
+                Data::Guidance(env(k, Guidance::default())),
+            );
+            sink.take(Node::Controller, Data::Command(env(k, Command::default())));
+        }
+        let x: Vec<f64> = sink.records().iter().map(|r| r.estimate.x_hat).collect();
+        assert_eq!(x, vec![1.0, 7.0, 7.5]);
+        assert_eq!(sink.published_by(Node::Observer).unwrap().0, 7);
     }
 
     /// What the sink saw of a node's newest process: its numbering and one past the highest
