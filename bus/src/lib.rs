@@ -716,14 +716,13 @@ impl Bus {
         // The tally counts every event this process publishes, and nothing goes out after
         // it: the fault layer applies no more faults, the notices already queued become
         // events now (a node that stopped reading its inbox, such as a plant whose
-        // controller was killed, still has them), and later ones are not published.
+        // controller was killed, still has them), and later ones are not published. The
+        // same reading notes the liveliness changes already queued: which sinks are there.
         self.faults.seal();
         let _ = self.drain()?;
         let done = self.tally();
         let published = self.publish(step, t, &done);
         self.tallied = true;
-        // Note the liveliness changes already queued: which sinks are there now.
-        let _ = self.drain()?;
         let deadline = Instant::now() + linger;
         let sinks = |bus: &Bus| -> Vec<Node> {
             Node::ALL

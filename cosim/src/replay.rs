@@ -237,23 +237,10 @@ pub fn exact_until(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Option<
     // says from its kill step on is nobody's input: the replay feeds it up to the kill (a
     // killed controller that fell behind the plant, no longer waiting for it, skipped steps
     // 4001..4007 of a restart at step 4000 with one core busy).
-    let outages: Vec<(u64, u64)> = s
-        .faults
-        .faults
-        .iter()
-        .filter(|f| {
-            f.node == Some(me)
-                && matches!(
-                    f.kind,
-                    scenario::FaultKind::Restart { .. } | scenario::FaultKind::Kill
-                )
-        })
-        .map(|f| (f.first_step, f.end_step))
-        .collect();
-    let in_outage = |k: u64| outages.iter().any(|&(from, to)| (from..to).contains(&k));
+    let outages = s.faults.outages();
     let logged = log.node_events.iter().filter_map(|e| {
         let d = &e.body.detail;
-        if e.body.node == me && in_outage(e.step) {
+        if e.body.node == me && scenario::Outage::any(&outages, me, e.step) {
             return None;
         }
         match e.body.kind {

@@ -56,17 +56,15 @@ fn put<T>(slots: &mut [Option<T>], step: u64, value: T) {
     }
 }
 
-/// [`put`] a node's output of `sender`'s process, unless a newer process's is there: a
+/// Like [`put`], a node's output of `sender`'s process, unless a newer process's is there: a
 /// restarted node's first output and its killed predecessor's last can share a step, and
 /// which arrives last depends on when the kill landed (as in
 /// [`analysis::record::newest_by_step`]).
 fn put_newest<T>(slots: &mut [Option<(u64, T)>], step: u64, sender: u64, value: T) {
-    let newer_there = usize::try_from(step)
-        .ok()
-        .and_then(|i| slots.get(i))
-        .is_some_and(|s| s.as_ref().is_some_and(|(had, _)| *had > sender));
-    if !newer_there {
-        put(slots, step, (sender, value));
+    if let Some(slot) = usize::try_from(step).ok().and_then(|i| slots.get_mut(i)) {
+        if slot.as_ref().is_none_or(|(had, _)| *had <= sender) {
+            *slot = Some((sender, value));
+        }
     }
 }
 
