@@ -8,6 +8,7 @@
 use super::table::{percentile, PointSummary, Row};
 use super::{FigureSpec, Sweep};
 use crate::plots::PlotError;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -138,14 +139,29 @@ fn err(file: &Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ {
     }
 }
 
-fn band(
-    file: &Path,
+/// One level of a band figure: its x position, and the 5, 25, 50, 75 and 95 % percentiles of
+/// the metric there (none where the level has no value).
+type Level = (f64, [Option<f64>; 5]);
+
+/// A chart of the sweep's figures: both coordinates are plain numbers.
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The smallest and the largest of `values` (infinite if there are none).
+fn min_max(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    })
+}
+
+/// A band figure's levels, the axis' level names, and whether all levels are numbers (where
+/// not, the levels sit at 0, 1, 2, …).
+fn band_levels(
     sweep: &Sweep,
     rows: &[Row],
     points: &[PointSummary],
     f: &FigureSpec,
-) -> Result<(), PlotError> {
-    let err = err(file);
+) -> (Vec<Level>, Vec<String>, bool) {
     let (i, names, nums) = levels(sweep, &f.x);
     let numeric = nums.iter().all(|n| n.is_some());
     let xs: Vec<f64> = if numeric {
@@ -161,7 +177,7 @@ fn band(
         names.len(),
     );
     let q = |l: &Vec<f64>, p: f64| percentile(l, p);
-    let bands: Vec<(f64, [Option<f64>; 5])> = xs
+    let bands = xs
         .iter()
         .zip(&values)
         .map(|(x, l)| {
@@ -171,24 +187,24 @@ fn band(
             )
         })
         .collect();
-    let all: Vec<f64> = bands
-        .iter()
-        .flat_map(|(_, b)| b.iter().flatten().copied())
-        .collect();
-    let (mut y0, mut y1) = all
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(*v), b.max(*v))
-        });
+    (bands, names, numeric)
+}
+
+fn band(
+    file: &Path,
+    sweep: &Sweep,
+    rows: &[Row],
+    points: &[PointSummary],
+    f: &FigureSpec,
+) -> Result<(), PlotError> {
+    let err = err(file);
+    let (bands, names, numeric) = band_levels(sweep, rows, points, f);
+    let (mut y0, mut y1) = min_max(bands.iter().flat_map(|(_, b)| b.iter().flatten().copied()));
     if !y0.is_finite() {
         (y0, y1) = (0.0, 1.0);
     }
     let pad = (y1 - y0).abs().max(1e-9) * 0.05;
-    let (x0, x1) = xs
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(*v), b.max(*v))
-        });
+    let (x0, x1) = min_max(bands.iter().map(|(x, _)| *x));
     let xpad = (x1 - x0).abs().max(1.0) * 0.03;
     let root = BitMapBackend::new(file, (900, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
@@ -221,6 +237,26 @@ fn band(
         mesh.x_labels(names.len());
     }
     mesh.draw().map_err(|e| err(&e))?;
+    draw_bands(&mut chart, &bands, &err)?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+/// The bands (5–95 % light, 25–75 % dark) and the median as a line with its points, each
+/// with its legend entry.
+fn draw_bands(
+    chart: &mut Chart,
+    bands: &[Level],
+    err: &impl Fn(&dyn std::fmt::Display) -> PlotError,
+) -> Result<(), PlotError> {
     let blue = RGBColor(31, 119, 180);
     for (lo, hi, alpha, name) in [(0, 4, 0.18, "5–95 %"), (1, 3, 0.35, "25–75 %")] {
         let upper: Vec<(f64, f64)> = bands
@@ -262,15 +298,6 @@ fn band(
     chart
         .draw_series(median.iter().map(|p| Circle::new(*p, 3, blue.filled())))
         .map_err(|e| err(&e))?;
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()
-        .map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))?;
     Ok(())
 }
 
@@ -291,15 +318,23 @@ fn colour(t: f64) -> RGBColor {
     RGBColor(m(a.0, b.0), m(a.1, b.1), m(a.2, b.2))
 }
 
-fn heat(
-    file: &Path,
+/// A heat map's cells: the median of the metric (or the success rate) in each cell, row
+/// by row from the first level of the y axis, and the colour scale's bottom and span.
+struct Cells {
+    x: Vec<String>,
+    y: Vec<String>,
+    z: Vec<Option<f64>>,
+    z0: f64,
+    span: f64,
+}
+
+fn heat_cells(
     sweep: &Sweep,
     rows: &[Row],
     points: &[PointSummary],
     f: &FigureSpec,
     y_key: &str,
-) -> Result<(), PlotError> {
-    let err = err(file);
+) -> Cells {
     let (ix, xnames, _) = levels(sweep, &f.x);
     let (iy, ynames, _) = levels(sweep, y_key);
     let (nx, ny) = (xnames.len(), ynames.len());
@@ -313,13 +348,29 @@ fn heat(
     let (z0, z1) = if f.metric == "success_rate" {
         (0.0, 1.0)
     } else {
-        z.iter()
-            .flatten()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-                (a.min(*v), b.max(*v))
-            })
+        min_max(z.iter().flatten().copied())
     };
     let span = if z1 > z0 { z1 - z0 } else { 1.0 };
+    Cells {
+        x: xnames,
+        y: ynames,
+        z,
+        z0,
+        span,
+    }
+}
+
+fn heat(
+    file: &Path,
+    sweep: &Sweep,
+    rows: &[Row],
+    points: &[PointSummary],
+    f: &FigureSpec,
+    y_key: &str,
+) -> Result<(), PlotError> {
+    let err = err(file);
+    let cells = heat_cells(sweep, rows, points, f, y_key);
+    let (nx, ny) = (cells.x.len(), cells.y.len());
     let what = if f.metric == "success_rate" {
         "success rate".to_string()
     } else {
@@ -335,18 +386,14 @@ fn heat(
         .y_label_area_size(70)
         .build_cartesian_2d(-0.5..(nx as f64 - 0.5), -0.5..(ny as f64 - 0.5))
         .map_err(|e| err(&e))?;
-    let xl = |v: &f64| {
-        xnames
+    let name = |names: &[String], v: &f64| {
+        names
             .get(v.round().max(0.0) as usize)
             .cloned()
             .unwrap_or_default()
     };
-    let yl = |v: &f64| {
-        ynames
-            .get(v.round().max(0.0) as usize)
-            .cloned()
-            .unwrap_or_default()
-    };
+    let xl = |v: &f64| name(&cells.x, v);
+    let yl = |v: &f64| name(&cells.y, v);
     chart
         .configure_mesh()
         .disable_mesh()
@@ -365,8 +412,8 @@ fn heat(
             (0..ny)
                 .flat_map(|y| (0..nx).map(move |x| (x, y)))
                 .map(|(x, y)| {
-                    let c = match z[y * nx + x] {
-                        Some(v) => colour((v - z0) / span),
+                    let c = match cells.z[y * nx + x] {
+                        Some(v) => colour((v - cells.z0) / cells.span),
                         None => grey,
                     };
                     Rectangle::new(
@@ -379,8 +426,19 @@ fn heat(
                 }),
         )
         .map_err(|e| err(&e))?;
-    // The colour scale: z0 at the bottom, z1 at the top.
-    let mut scale = ChartBuilder::on(&legend)
+    draw_scale(&legend, cells.z0, cells.span, &err)?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+/// The colour scale beside a heat map: `z0` at the bottom, `z0 + span` at the top.
+fn draw_scale(
+    area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    z0: f64,
+    span: f64,
+    err: &impl Fn(&dyn std::fmt::Display) -> PlotError,
+) -> Result<(), PlotError> {
+    let mut scale = ChartBuilder::on(area)
         .margin_top(50)
         .margin_bottom(52)
         .margin_right(45)
@@ -406,6 +464,5 @@ fn heat(
             )
         }))
         .map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))?;
     Ok(())
 }

@@ -222,6 +222,49 @@ fn tidy(x: f64) -> f64 {
     format!("{x:.11e}").parse().unwrap_or(x)
 }
 
+/// A sweep file's text as its sections, with the line of a syntax error.
+fn parse_sweep_file(text: &str) -> Result<SweepFile, String> {
+    toml::from_str(text).map_err(|e| {
+        let line = e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+        match line {
+            Some(l) => format!("line {l}: {}", e.message().replace('\n', " ")),
+            None => e.message().replace('\n', " "),
+        }
+    })
+}
+
+/// The `[set]` section's keys and values, in file order.
+fn set_values<'a>(
+    set: impl IntoIterator<Item = (&'a String, &'a toml::Value)>,
+) -> Result<Vec<(String, Value)>, String> {
+    set.into_iter()
+        .map(|(key, v)| {
+            Value::from_toml(v)
+                .map(|value| (key.clone(), value))
+                .ok_or_else(|| format!("set.\"{key}\": a number, string or boolean is needed"))
+        })
+        .collect()
+}
+
+/// The `[[axis]]` sections' values, each key once.
+fn axes_of(file_axes: &[AxisSection], seed: u64) -> Result<Vec<Axis>, String> {
+    let mut axes: Vec<Axis> = Vec::new();
+    for (i, a) in file_axes.iter().enumerate() {
+        let what = format!("axis {} (`{}`)", i + 1, a.key);
+        let values = a.values(i, seed).map_err(|m| format!("{what}: {m}"))?;
+        if axes.iter().any(|b| b.key == a.key) {
+            return Err(format!("{what}: the key has an axis already"));
+        }
+        axes.push(Axis {
+            key: a.key.clone(),
+            values,
+        });
+    }
+    Ok(axes)
+}
+
 impl Sweep {
     /// Read and check a sweep file; its `base` is relative to the sweep file's folder.
     pub fn from_file(path: &Path) -> Result<Sweep, SweepError> {
@@ -269,15 +312,7 @@ impl Sweep {
             origin: origin.to_string(),
             message,
         };
-        let file: SweepFile = toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-            err(match line {
-                Some(l) => format!("line {l}: {}", e.message().replace('\n', " ")),
-                None => e.message().replace('\n', " "),
-            })
-        })?;
+        let file = parse_sweep_file(text).map_err(&err)?;
         let (base_path, base_text) = load_base(&file.base).map_err(&err)?;
         scenario::Scenario::from_toml(&base_text, &base_path.display().to_string())
             .map_err(|e| err(format!("the base scenario: {e}")))?;
@@ -289,27 +324,8 @@ impl Sweep {
         if seeds == 0 {
             return Err(err("seeds = 0: a point needs at least 1 run".into()));
         }
-        let mut set = Vec::new();
-        for (key, v) in &file.set {
-            let value = Value::from_toml(v).ok_or_else(|| {
-                err(format!(
-                    "set.\"{key}\": a number, string or boolean is needed"
-                ))
-            })?;
-            set.push((key.clone(), value));
-        }
-        let mut axes = Vec::new();
-        for (i, a) in file.axis.iter().enumerate() {
-            let what = format!("axis {} (`{}`)", i + 1, a.key);
-            let values = a.values(i, seed).map_err(|m| err(format!("{what}: {m}")))?;
-            if axes.iter().any(|b: &Axis| b.key == a.key) {
-                return Err(err(format!("{what}: the key has an axis already")));
-            }
-            axes.push(Axis {
-                key: a.key.clone(),
-                values,
-            });
-        }
+        let set = set_values(&file.set).map_err(&err)?;
+        let axes = axes_of(&file.axis, seed).map_err(&err)?;
         check_success(&file.success).map_err(&err)?;
         let mut success = file.success;
         if success.is_empty() {
@@ -352,17 +368,22 @@ impl Sweep {
                 "{runs} runs is more than {MAX_RUNS}: split the sweep"
             )));
         }
-        // Every key is found where it is set and is a key of a scenario: try the first point
-        // now, not in run 1 000. (Other invalid values are rows of their points.)
-        let first = sweep
+        sweep.check_first_point().map_err(&err)?;
+        Ok(sweep)
+    }
+
+    /// That every key is found where it is set and is a key of a scenario: the first point is
+    /// tried now, not in run 1 000. (Other invalid values are rows of their points.)
+    fn check_first_point(&self) -> Result<(), String> {
+        let first = self
             .scenario_text(0, 0)
-            .map_err(|m| err(format!("run 0: {m}")))?;
+            .map_err(|m| format!("run 0: {m}"))?;
         if let Err(e) = scenario::Scenario::from_toml(&first, "run 0") {
             if e.message.contains("unknown field") {
-                return Err(err(format!("{e} (a key of [set] or an axis is not a scenario key; see scenarios/paper-circle.toml)")));
+                return Err(format!("{e} (a key of [set] or an axis is not a scenario key; see scenarios/paper-circle.toml)"));
             }
         }
-        Ok(sweep)
+        Ok(())
     }
 
     /// Number of grid points.

@@ -480,89 +480,120 @@ pub fn write(
     Ok(Written { files, points })
 }
 
+fn merge_err(origin: &Path, m: String) -> SweepError {
+    SweepError {
+        origin: origin.display().to_string(),
+        message: m,
+    }
+}
+
+/// A shard's manifest (its `sweep.json`) and which shard it is.
+fn read_shard_manifest(dir: &Path) -> Result<(Manifest, [u64; 2]), SweepError> {
+    let mpath = dir.join("sweep.json");
+    let text = std::fs::read_to_string(&mpath).map_err(|e| {
+        merge_err(
+            &mpath,
+            format!("cannot read: {e} (is this a shard's output folder?)"),
+        )
+    })?;
+    let m: Manifest = serde_json::from_str(&text)
+        .map_err(|e| merge_err(&mpath, format!("not a sweep manifest: {e}")))?;
+    let Some(shard) = m.shard else {
+        return Err(merge_err(
+            &mpath,
+            "a whole sweep's output, not a shard's".into(),
+        ));
+    };
+    Ok((m, shard))
+}
+
+/// That a shard's manifest `m` (in `dir`) is of the sweep and the split of the first shard's,
+/// `first` (in `first_dir`).
+fn check_same_split(
+    first: &Manifest,
+    first_dir: &Path,
+    m: &Manifest,
+    dir: &Path,
+) -> Result<(), SweepError> {
+    let mpath = dir.join("sweep.json");
+    if first.sweep_file != m.sweep_file || first.base_scenario != m.base_scenario {
+        return Err(merge_err(
+            &mpath,
+            format!(
+                "another sweep than {} (its sweep file or base scenario differ)",
+                first_dir.display()
+            ),
+        ));
+    }
+    let shard = m.shard.unwrap_or([0, 0]);
+    if first.shard.map(|s| s[1]) != Some(shard[1]) {
+        return Err(merge_err(
+            &mpath,
+            format!(
+                "shard {}/{} of another split than {}",
+                shard[0],
+                shard[1],
+                first_dir.display()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// A shard's rows (its `runs.csv`), checked to be exactly the runs that shard is due.
+fn read_shard_rows(dir: &Path, sweep: &Sweep, shard: [u64; 2]) -> Result<Vec<Row>, SweepError> {
+    let rpath = dir.join("runs.csv");
+    let text = std::fs::read_to_string(&rpath)
+        .map_err(|e| merge_err(&rpath, format!("cannot read: {e}")))?;
+    let part = parse_runs(sweep, &text, &rpath.display().to_string())?;
+    let due = shard_runs(sweep, Some(shard));
+    let got: Vec<u64> = part.iter().map(|r| r.run).collect();
+    if got != due {
+        return Err(merge_err(
+            &rpath,
+            format!(
+                "{} rows where shard {}/{} has {} runs (an unfinished shard? run it again)",
+                got.len(),
+                shard[0],
+                shard[1],
+                due.len()
+            ),
+        ));
+    }
+    Ok(part)
+}
+
 /// Read the outputs of shards and check that together they are the whole sweep, once: the
 /// sweep, its rows in run order.
 pub fn merge(dirs: &[PathBuf]) -> Result<(Sweep, Vec<Row>), SweepError> {
-    let err = |origin: &Path, m: String| SweepError {
-        origin: origin.display().to_string(),
-        message: m,
-    };
     let mut first: Option<(Manifest, Sweep)> = None;
     let mut seen_shards = Vec::new();
     let mut rows = Vec::new();
     for dir in dirs {
-        let mpath = dir.join("sweep.json");
-        let text = std::fs::read_to_string(&mpath).map_err(|e| {
-            err(
-                &mpath,
-                format!("cannot read: {e} (is this a shard's output folder?)"),
-            )
-        })?;
-        let m: Manifest = serde_json::from_str(&text)
-            .map_err(|e| err(&mpath, format!("not a sweep manifest: {e}")))?;
-        let Some(shard) = m.shard else {
-            return Err(err(&mpath, "a whole sweep's output, not a shard's".into()));
-        };
+        let (m, shard) = read_shard_manifest(dir)?;
         let sweep = match &first {
             None => {
                 let s = Sweep::from_texts(
                     &m.sweep_file,
                     &m.base_scenario,
-                    &mpath.display().to_string(),
+                    &dir.join("sweep.json").display().to_string(),
                 )?;
-                first = Some((m.clone(), s.clone()));
+                first = Some((m, s.clone()));
                 s
             }
             Some((fm, s)) => {
-                if fm.sweep_file != m.sweep_file || fm.base_scenario != m.base_scenario {
-                    return Err(err(
-                        &mpath,
-                        format!(
-                            "another sweep than {} (its sweep file or base scenario differ)",
-                            dirs[0].display()
-                        ),
-                    ));
-                }
-                if fm.shard.map(|s| s[1]) != Some(shard[1]) {
-                    return Err(err(
-                        &mpath,
-                        format!(
-                            "shard {}/{} of another split than {}",
-                            shard[0],
-                            shard[1],
-                            dirs[0].display()
-                        ),
-                    ));
-                }
+                check_same_split(fm, &dirs[0], &m, dir)?;
                 s.clone()
             }
         };
         if seen_shards.contains(&shard[0]) {
-            return Err(err(
-                &mpath,
+            return Err(merge_err(
+                &dir.join("sweep.json"),
                 format!("shard {}/{} is given twice", shard[0], shard[1]),
             ));
         }
         seen_shards.push(shard[0]);
-        let rpath = dir.join("runs.csv");
-        let text = std::fs::read_to_string(&rpath)
-            .map_err(|e| err(&rpath, format!("cannot read: {e}")))?;
-        let part = parse_runs(&sweep, &text, &rpath.display().to_string())?;
-        let due = shard_runs(&sweep, Some(shard));
-        let got: Vec<u64> = part.iter().map(|r| r.run).collect();
-        if got != due {
-            return Err(err(
-                &rpath,
-                format!(
-                    "{} rows where shard {}/{} has {} runs (an unfinished shard? run it again)",
-                    got.len(),
-                    shard[0],
-                    shard[1],
-                    due.len()
-                ),
-            ));
-        }
-        rows.extend(part);
+        rows.extend(read_shard_rows(dir, &sweep, shard)?);
     }
     let Some((m, sweep)) = first else {
         return Err(SweepError {
