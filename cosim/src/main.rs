@@ -5,7 +5,7 @@
 mod cli;
 
 use clap::{Parser, Subcommand};
-use cli::{campaign, certs, check, compare, replay, report, run, sweep, trace};
+use cli::{campaign, certs, check, compare, fmu, replay, report, run, sweep, trace};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -64,6 +64,9 @@ enum Cmd {
     /// Make a certificate authority and one certificate per node for mutual TLS
     /// (`--tls-certs DIR` on every node). Keeps an existing CA in DIR.
     Certs(certs::CertsArgs),
+    /// FMI co-simulation: `cosim fmu export <plant|observer|controller> --scenario S --out
+    /// F.fmu` packs a node as an FMI 2.0 co-simulation FMU (docs/fmi.md).
+    Fmu(fmu::FmuArgs),
 }
 
 fn main() -> ExitCode {
@@ -80,6 +83,7 @@ fn main() -> ExitCode {
         Cmd::Campaign(args) => campaign::run(&args),
         Cmd::Replay(args) => replay::run(&args),
         Cmd::Certs(args) => certs::run(&args),
+        Cmd::Fmu(args) => fmu::run(&args),
     };
     cli::exit_code(result)
 }

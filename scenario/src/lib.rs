@@ -11,6 +11,7 @@
 
 pub mod assumptions;
 pub mod faults;
+pub mod keys;
 pub mod source;
 
 pub use faults::{CorruptMode, Fault, FaultKind, FaultPlan, Outage, Quantity};

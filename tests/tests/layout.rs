@@ -16,6 +16,8 @@ const PURE: &[&str] = &[
     "controller",
     "recorder",
     "analysis",
+    "cosim-fmu",
+    "cosim-fmu-export",
 ];
 const NODE_LIBS: &[&str] = &["plant", "observer", "controller", "recorder"];
 const RUNTIME: &[&str] = &["zenoh", "tokio", "clap"];
@@ -184,4 +186,42 @@ fn pure_libraries_pull_in_no_runtime() {
     // The check can fail: the runtime crates do show under the node packages.
     let node = reachable(&meta, "plant-node");
     assert!(node.contains("zenoh") && node.contains("clap"), "{node:?}");
+}
+
+/// The Rust files under `dir` (not target folders), relative to `root`.
+fn sources(root: &std::path::Path, dir: &std::path::Path, out: &mut Vec<String>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        let name = e.file_name().to_string_lossy().to_string();
+        if p.is_dir() {
+            if name != "target" && !name.starts_with('.') {
+                sources(root, &p, out);
+            }
+        } else if name.ends_with(".rs") {
+            out.push(p.strip_prefix(root).unwrap().display().to_string());
+        }
+    }
+}
+
+/// The workspace denies unsafe code; the one crate that must have it (FMI's C entry points,
+/// `fmi/export`) allows it, and no other file does.
+#[test]
+fn only_the_fmu_entry_points_allow_unsafe_code() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut files = Vec::new();
+    sources(&root, &root, &mut files);
+    assert!(files.len() > 50, "{files:?}");
+    let needle = concat!("allow(", "unsafe_code)");
+    let allowing: Vec<&String> = files
+        .iter()
+        .filter(|f| {
+            std::fs::read_to_string(root.join(f))
+                .unwrap()
+                .contains(needle)
+        })
+        .collect();
+    assert_eq!(allowing, ["fmi/export/src/lib.rs"]);
 }

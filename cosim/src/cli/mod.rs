@@ -22,6 +22,7 @@ pub mod campaign;
 pub mod certs;
 pub mod check;
 pub mod compare;
+pub mod fmu;
 pub mod replay;
 pub mod report;
 pub mod run;

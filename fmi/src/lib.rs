@@ -1,0 +1,59 @@
+//! Our plant, observer and controller as FMI 2.0 co-simulation FMUs.
+//!
+//! Owns: the FMU variables of a role (the scenario keys of its node as parameters, its
+//! messages' fields as inputs and outputs: [`fields`], [`units`]), the instance's state
+//! machine over the node library ([`instance`]), `modelDescription.xml`
+//! ([`description`]) and the `.fmu` archive ([`package`]).
+//! Must not: hold unsafe code or C types (the `cosim-fmu-export` crate beside it has the C
+//! entry points and nothing else), or depend on the runtime (zenoh, tokio).
+
+pub mod description;
+pub mod fields;
+pub mod instance;
+pub mod master;
+pub mod package;
+pub mod units;
+
+pub use instance::{Causality, Instance, Mode, Role, Scalar, Variable};
+
+/// What an FMU call or an export got wrong, and what to do.
+#[derive(Debug, thiserror::Error)]
+pub enum FmuError {
+    #[error("{0}")]
+    Scenario(#[from] scenario::ScenarioError),
+    #[error("{origin}: {message}")]
+    Text { origin: String, message: String },
+    #[error("the controller's path: {0}")]
+    Path(#[from] controller::PathError),
+    #[error("parameter {name}: {message}")]
+    Parameter { name: String, message: String },
+    #[error("no variable has value reference {vr} (this FMU has {count}, 0 to {})", count.saturating_sub(1))]
+    NoVariable { vr: u32, count: usize },
+    #[error("{name} is a {is}, not a {asked}: use fmi2{call}{is}")]
+    Type {
+        name: String,
+        is: &'static str,
+        asked: &'static str,
+        /// `Get` or `Set`.
+        call: &'static str,
+    },
+    #[error("not supported: {0}")]
+    Unsupported(&'static str),
+    #[error("a null {0} array for a non-zero count")]
+    NullArray(&'static str),
+    #[error("{name} cannot be set: {why}")]
+    NotSettable { name: String, why: &'static str },
+    #[error("a communication step of {dt} s, but the FMU steps at h = {h} s: set the parameter time.h to the master's step")]
+    Step { dt: f64, h: f64 },
+    #[error("fmi2DoStep from t = {t} s, but the FMU is at t = {now} s: step from the last communication point")]
+    Time { t: f64, now: f64 },
+    #[error("{call} is not allowed in mode {mode:?}")]
+    Mode {
+        call: &'static str,
+        mode: instance::Mode,
+    },
+    #[error("the .fmu archive: {0}")]
+    Archive(String),
+    #[error("internal error: {0}")]
+    Internal(String),
+}
