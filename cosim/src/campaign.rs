@@ -399,14 +399,32 @@ fn last_error(stderr: &str) -> String {
         .to_string()
 }
 
-/// Run mixture `index` between processes and check every invariant.
-pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
-    let started = std::time::Instant::now();
-    let m = draw(opts.seed, index);
-    let text = m.scenario(&opts.base, opts.seed);
-    let file = opts.out.join(format!("mixture-{index}.toml"));
-    std::fs::write(&file, &text)?;
-    let kinds = scenario::Scenario::from_toml(&text, &file.display().to_string())
+/// The files of one mixture's runs in the campaign's folder.
+struct Files {
+    scenario: std::path::PathBuf,
+    csv: std::path::PathBuf,
+    mcap: std::path::PathBuf,
+    /// The trace of the second run (in memory, or between processes again).
+    again_csv: std::path::PathBuf,
+    again_mcap: std::path::PathBuf,
+}
+
+impl Files {
+    fn of(opts: &Options, index: u64) -> Files {
+        let path = |ext: &str| opts.out.join(format!("mixture-{index}{ext}"));
+        Files {
+            scenario: path(".toml"),
+            csv: path(".csv"),
+            mcap: path(".mcap"),
+            again_csv: path("-again.csv"),
+            again_mcap: path("-again.mcap"),
+        }
+    }
+}
+
+/// The faults of a mixture, as `kind [node]`.
+fn fault_kinds(text: &str, origin: &str) -> Vec<String> {
+    scenario::Scenario::from_toml(text, origin)
         .map(|s| {
             s.faults
                 .faults
@@ -417,10 +435,116 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
                 })
                 .collect()
         })
-        .unwrap_or_default();
-    let path = |ext: &str| opts.out.join(format!("mixture-{index}{ext}"));
-    let (csv, mcap, mem) = (path(".csv"), path(".mcap"), path("-again.csv"));
-    let again_mcap = path("-again.mcap");
+        .unwrap_or_default()
+}
+
+/// After a first run that ended cleanly: its recording checked, and its trace against a
+/// second run (in memory without process faults, else between processes again). What broke
+/// is added to `broken`, the second run's words to `log`.
+fn check_clean_run(
+    opts: &Options,
+    m: &Mixture,
+    files: &Files,
+    run_id: &str,
+    run_id_again: &str,
+    broken: &mut Vec<(Invariant, String)>,
+    log: &mut String,
+) -> std::io::Result<()> {
+    match crate::report::open(&files.mcap) {
+        Ok(rec) => broken.extend(check_recording(&crate::report::build(&rec))),
+        Err(e) => broken.push((Invariant::RecordingComplete, e.to_string())),
+    }
+    // (Recorded as the first: a recorder fault needs a recorder.)
+    let again_mcap = files.again_mcap.display().to_string();
+    let (again, invariant, what) = if m.process {
+        (
+            vec![
+                "--run-id",
+                run_id_again,
+                "--out",
+                &again_mcap,
+                "--trace-from-sink",
+            ],
+            Invariant::Repeatable,
+            "the second run",
+        )
+    } else {
+        (
+            vec!["--in-memory", "--no-record", "--run-id", run_id],
+            Invariant::TraceEqualsInMemory,
+            "the in-memory run",
+        )
+    };
+    let (f, again_csv) = (
+        files.scenario.display().to_string(),
+        files.again_csv.display().to_string(),
+    );
+    let mut args = vec!["run", f.as_str(), "--quiet", "--trace", &again_csv];
+    args.extend(again);
+    let (code, stderr) = cosim(opts, &args)?;
+    broken.extend(reap(run_id_again));
+    let first = std::fs::read(&files.csv).ok();
+    let same = code == Some(0) && first.is_some() && first == std::fs::read(&files.again_csv).ok();
+    if !same {
+        let why = match code {
+            Some(0) => "the traces differ".to_string(),
+            _ => format!("{what} failed: {}", last_error(&stderr)),
+        };
+        log.push_str(&stderr);
+        broken.push((invariant, why));
+    }
+    Ok(())
+}
+
+/// A mixture that held every invariant leaves nothing (unless `--keep`); one that broke
+/// some is kept as a scenario file, with what broke in comments, and its log.
+fn keep_or_clean(
+    opts: &Options,
+    index: u64,
+    text: &str,
+    files: &Files,
+    broken: &[(Invariant, String)],
+    log: &str,
+) -> std::io::Result<()> {
+    if broken.is_empty() {
+        if !opts.keep {
+            for p in [&files.csv, &files.again_csv] {
+                let _ = std::fs::remove_file(p);
+            }
+            for p in recorder::segments(&files.mcap)
+                .into_iter()
+                .chain(recorder::segments(&files.again_mcap))
+            {
+                let _ = std::fs::remove_file(p);
+            }
+        }
+        return Ok(());
+    }
+    let dir = opts.out.join("violations");
+    std::fs::create_dir_all(&dir)?;
+    let mut kept = text.to_string();
+    for (inv, why) in broken {
+        kept.push_str(&format!(
+            "\n# broke: {}: {}",
+            inv.name(),
+            why.replace('\n', " ")
+        ));
+    }
+    kept.push('\n');
+    std::fs::write(dir.join(format!("mixture-{index}.toml")), kept)?;
+    std::fs::write(dir.join(format!("mixture-{index}.log")), log)?;
+    Ok(())
+}
+
+/// Run mixture `index` between processes and check every invariant.
+pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
+    let started = std::time::Instant::now();
+    let m = draw(opts.seed, index);
+    let text = m.scenario(&opts.base, opts.seed);
+    let files = Files::of(opts, index);
+    std::fs::write(&files.scenario, &text)?;
+    let f = files.scenario.display().to_string();
+    let kinds = fault_kinds(&text, &f);
     // The run id is in every message's bytes, and a corruption's bit positions depend on a
     // message's length: the runs compared share one id length (the in-memory run the same
     // id), or the same mixture would corrupt other bits.
@@ -429,7 +553,6 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
         opts.seed,
         std::process::id()
     );
-    let f = file.display().to_string();
     let (code, stderr) = cosim(
         opts,
         &[
@@ -439,9 +562,9 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
             "--run-id",
             &run_id,
             "--out",
-            &mcap.display().to_string(),
+            &files.mcap.display().to_string(),
             "--trace",
-            &csv.display().to_string(),
+            &files.csv.display().to_string(),
             "--trace-from-sink",
         ],
     )?;
@@ -451,49 +574,15 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
     // Left behind: counted, then ended (a campaign must not leave them either).
     broken.extend(reap(&run_id));
     match code {
-        Some(0) => {
-            match crate::report::open(&mcap) {
-                Ok(rec) => broken.extend(check_recording(&crate::report::build(&rec))),
-                Err(e) => broken.push((Invariant::RecordingComplete, e.to_string())),
-            }
-            // The trace again: in memory without process faults, else between processes.
-            // (Recorded as the first: a recorder fault needs a recorder.)
-            let again_mcap = again_mcap.display().to_string();
-            let (again, invariant, what) = if m.process {
-                (
-                    vec![
-                        "--run-id",
-                        &run_id_again,
-                        "--out",
-                        &again_mcap,
-                        "--trace-from-sink",
-                    ],
-                    Invariant::Repeatable,
-                    "the second run",
-                )
-            } else {
-                (
-                    vec!["--in-memory", "--no-record", "--run-id", &run_id],
-                    Invariant::TraceEqualsInMemory,
-                    "the in-memory run",
-                )
-            };
-            let mem_path = mem.display().to_string();
-            let mut args = vec!["run", f.as_str(), "--quiet", "--trace", &mem_path];
-            args.extend(again);
-            let (code, stderr2) = cosim(opts, &args)?;
-            broken.extend(reap(&run_id_again));
-            let first = std::fs::read(&csv).ok();
-            let same = code == Some(0) && first.is_some() && first == std::fs::read(&mem).ok();
-            if !same {
-                let why = match code {
-                    Some(0) => "the traces differ".to_string(),
-                    _ => format!("{what} failed: {}", last_error(&stderr2)),
-                };
-                log.push_str(&stderr2);
-                broken.push((invariant, why));
-            }
-        }
+        Some(0) => check_clean_run(
+            opts,
+            &m,
+            &files,
+            &run_id,
+            &run_id_again,
+            &mut broken,
+            &mut log,
+        )?,
         Some(c) => broken.push((
             Invariant::EndsCleanly,
             format!("exit {c}: {}", last_error(&stderr)),
@@ -503,33 +592,7 @@ pub fn run_one(opts: &Options, index: u64) -> std::io::Result<Outcome> {
             format!("no end within {} s (killed)", RUN_TIMEOUT.as_secs()),
         )),
     }
-    if broken.is_empty() {
-        if !opts.keep {
-            for p in [&csv, &mem] {
-                let _ = std::fs::remove_file(p);
-            }
-            for p in recorder::segments(&mcap)
-                .into_iter()
-                .chain(recorder::segments(&again_mcap))
-            {
-                let _ = std::fs::remove_file(p);
-            }
-        }
-    } else {
-        let dir = opts.out.join("violations");
-        std::fs::create_dir_all(&dir)?;
-        let mut kept = text.clone();
-        for (inv, why) in &broken {
-            kept.push_str(&format!(
-                "\n# broke: {}: {}",
-                inv.name(),
-                why.replace('\n', " ")
-            ));
-        }
-        kept.push('\n');
-        std::fs::write(dir.join(format!("mixture-{index}.toml")), kept)?;
-        std::fs::write(dir.join(format!("mixture-{index}.log")), log)?;
-    }
+    keep_or_clean(opts, index, &text, &files, &broken, &log)?;
     Ok(Outcome {
         index,
         kinds,

@@ -326,19 +326,18 @@ struct Logged<'a> {
     end: Option<protocol::EndOfRun>,
 }
 
-/// One process of the replayed node, fed steps `from` … (`to` − 1, or the last logged one).
-fn incarnation(
-    log: &Logged,
-    s: &Scenario,
-    node: ReplayNode,
-    from: u64,
-    to: Option<u64>,
-    out: &mut Outputs,
-) -> Result<()> {
-    let run = RunId::new("replay")?;
-    let net = MemoryNetwork::new();
-    let me = node.node();
-    // What the node publishes, handed over from the transport's thread.
+/// An end of run after `steps` steps, completed.
+fn completed_at(steps: u64) -> protocol::EndOfRun {
+    protocol::EndOfRun {
+        steps,
+        deadline_misses: 0,
+        recorder_wait_ms: 0,
+        reason: protocol::EndReason::Completed,
+    }
+}
+
+/// What node `me` publishes on the memory network, handed over from the transport's thread.
+fn watch_outputs(net: &MemoryNetwork, run: &RunId, me: Node) -> Result<mpsc::Receiver<bus::Frame>> {
     let (tx, rx) = mpsc::channel::<bus::Frame>();
     let tx = Mutex::new(tx);
     let mut watch = net.transport();
@@ -353,15 +352,27 @@ fn incarnation(
         Topic::Estimate,
         Topic::Event,
     ] {
-        watch.subscribe(&topic.key(&run, me), deliver.clone())?;
+        watch.subscribe(&topic.key(run, me), deliver.clone())?;
     }
-    let mut bus = Bus::new(Box::new(net.transport()), run.clone(), me);
+    Ok(rx)
+}
+
+/// The replayed node's own loop on a thread, over the memory network with its fault layer,
+/// following the plant from step `from`.
+fn start_node(
+    net: &MemoryNetwork,
+    run: &RunId,
+    s: &Scenario,
+    node: ReplayNode,
+    from: u64,
+) -> Result<std::thread::JoinHandle<std::result::Result<(), String>>> {
+    let mut bus = Bus::new(Box::new(net.transport()), run.clone(), node.node());
     bus.install_faults(&s.faults, s.h);
     let follow = bus::Follow {
         start_step: from,
         ..bus::Follow::of(s)
     };
-    let handle = match node {
+    Ok(match node {
         ReplayNode::Controller => {
             controller_node::subscribe(&mut bus)?;
             let controller = controller::Controller::new(&s.controller())?;
@@ -386,7 +397,23 @@ fn incarnation(
                     .map_err(|e| e.to_string())
             })
         }
-    };
+    })
+}
+
+/// One process of the replayed node, fed steps `from` … (`to` − 1, or the last logged one).
+fn incarnation(
+    log: &Logged,
+    s: &Scenario,
+    node: ReplayNode,
+    from: u64,
+    to: Option<u64>,
+    out: &mut Outputs,
+) -> Result<()> {
+    let run = RunId::new("replay")?;
+    let net = MemoryNetwork::new();
+    let me = node.node();
+    let rx = watch_outputs(&net, &run, me)?;
+    let handle = start_node(&net, &run, s, node, from)?;
     let mut plant = Bus::without_fault_layer(Box::new(net.transport()), run.clone(), Node::Plant);
     plant.declare_alive()?;
     let peer = |net: &MemoryNetwork| -> Result<Bus> {
@@ -456,12 +483,7 @@ fn incarnation(
     // leaves as the killed one could not.
     let end = match (to, log.end.clone()) {
         (None, Some(end)) => end,
-        _ => protocol::EndOfRun {
-            steps: last + 1,
-            deadline_misses: 0,
-            recorder_wait_ms: 0,
-            reason: protocol::EndReason::Completed,
-        },
+        _ => completed_at(last + 1),
     };
     plant.publish(end.steps, end.steps as f64 * s.h, &end)?;
     let ended = handle
