@@ -25,7 +25,8 @@ def main():
         problems = validate_fmu(fmu)
         try:
             md = fmpy.read_model_description(fmu)
-            h = float(md.defaultExperiment.stepSize)
+            default = md.defaultExperiment
+            h = float(default.stepSize) if default and default.stepSize else 0.05
             result = fmpy.simulate_fmu(
                 fmu, stop_time=seconds, step_size=h, output_interval=h
             )

@@ -351,6 +351,48 @@ pub unsafe extern "C" fn fmi2Reset(c: Component) -> c_int {
     }
 }
 
+/// fmi2Get<Type>: each variable of the master's array read into its value array.
+unsafe fn get_values<T>(
+    c: Component,
+    call: &str,
+    vr: *const c_uint,
+    nvr: usize,
+    value: *mut T,
+    get: impl Fn(&mut Instance, u32) -> Result<T, FmuError>,
+) -> c_int {
+    unsafe {
+        with(c, call, |s| {
+            let (vr, value) = (array(vr, nvr, "vr")?, array_mut(value, nvr, "value")?);
+            for (r, v) in vr.iter().zip(value) {
+                *v = get(&mut s.instance, *r)?;
+            }
+            Ok(())
+        })
+    }
+}
+
+/// fmi2Set<Type>: each value of the master's array set into its variable.
+unsafe fn set_values<T: Copy>(
+    c: Component,
+    call: &str,
+    vr: *const c_uint,
+    nvr: usize,
+    value: *const T,
+    to: impl Fn(T) -> Result<Scalar, FmuError>,
+) -> c_int {
+    unsafe {
+        with(c, call, |s| {
+            for (r, v) in array(vr, nvr, "vr")?
+                .iter()
+                .zip(array(value, nvr, "value")?)
+            {
+                s.instance.set(*r, to(*v)?)?;
+            }
+            Ok(())
+        })
+    }
+}
+
 #[no_mangle]
 pub unsafe extern "C" fn fmi2GetReal(
     c: Component,
@@ -358,15 +400,7 @@ pub unsafe extern "C" fn fmi2GetReal(
     nvr: usize,
     value: *mut f64,
 ) -> c_int {
-    unsafe {
-        with(c, "fmi2GetReal", |s| {
-            let (vr, value) = (array(vr, nvr, "vr")?, array_mut(value, nvr, "value")?);
-            for (r, v) in vr.iter().zip(value) {
-                *v = s.instance.get_real(*r)?;
-            }
-            Ok(())
-        })
-    }
+    unsafe { get_values(c, "fmi2GetReal", vr, nvr, value, Instance::get_real) }
 }
 
 #[no_mangle]
@@ -376,15 +410,7 @@ pub unsafe extern "C" fn fmi2GetInteger(
     nvr: usize,
     value: *mut c_int,
 ) -> c_int {
-    unsafe {
-        with(c, "fmi2GetInteger", |s| {
-            let (vr, value) = (array(vr, nvr, "vr")?, array_mut(value, nvr, "value")?);
-            for (r, v) in vr.iter().zip(value) {
-                *v = s.instance.get_integer(*r)?;
-            }
-            Ok(())
-        })
-    }
+    unsafe { get_values(c, "fmi2GetInteger", vr, nvr, value, Instance::get_integer) }
 }
 
 #[no_mangle]
@@ -395,12 +421,8 @@ pub unsafe extern "C" fn fmi2GetBoolean(
     value: *mut c_int,
 ) -> c_int {
     unsafe {
-        with(c, "fmi2GetBoolean", |s| {
-            let (vr, value) = (array(vr, nvr, "vr")?, array_mut(value, nvr, "value")?);
-            for (r, v) in vr.iter().zip(value) {
-                *v = c_int::from(s.instance.get_boolean(*r)?);
-            }
-            Ok(())
+        get_values(c, "fmi2GetBoolean", vr, nvr, value, |i, r| {
+            i.get_boolean(r).map(c_int::from)
         })
     }
 }
@@ -436,17 +458,7 @@ pub unsafe extern "C" fn fmi2SetReal(
     nvr: usize,
     value: *const f64,
 ) -> c_int {
-    unsafe {
-        with(c, "fmi2SetReal", |s| {
-            for (r, v) in array(vr, nvr, "vr")?
-                .iter()
-                .zip(array(value, nvr, "value")?)
-            {
-                s.instance.set(*r, Scalar::Real(*v))?;
-            }
-            Ok(())
-        })
-    }
+    unsafe { set_values(c, "fmi2SetReal", vr, nvr, value, |v| Ok(Scalar::Real(v))) }
 }
 
 #[no_mangle]
@@ -457,14 +469,8 @@ pub unsafe extern "C" fn fmi2SetInteger(
     value: *const c_int,
 ) -> c_int {
     unsafe {
-        with(c, "fmi2SetInteger", |s| {
-            for (r, v) in array(vr, nvr, "vr")?
-                .iter()
-                .zip(array(value, nvr, "value")?)
-            {
-                s.instance.set(*r, Scalar::Integer(*v))?;
-            }
-            Ok(())
+        set_values(c, "fmi2SetInteger", vr, nvr, value, |v| {
+            Ok(Scalar::Integer(v))
         })
     }
 }
@@ -477,14 +483,8 @@ pub unsafe extern "C" fn fmi2SetBoolean(
     value: *const c_int,
 ) -> c_int {
     unsafe {
-        with(c, "fmi2SetBoolean", |s| {
-            for (r, v) in array(vr, nvr, "vr")?
-                .iter()
-                .zip(array(value, nvr, "value")?)
-            {
-                s.instance.set(*r, Scalar::Boolean(*v != 0))?;
-            }
-            Ok(())
+        set_values(c, "fmi2SetBoolean", vr, nvr, value, |v| {
+            Ok(Scalar::Boolean(v != 0))
         })
     }
 }
@@ -497,15 +497,10 @@ pub unsafe extern "C" fn fmi2SetString(
     value: *const *const c_char,
 ) -> c_int {
     unsafe {
-        with(c, "fmi2SetString", |s| {
-            for (r, v) in array(vr, nvr, "vr")?
-                .iter()
-                .zip(array(value, nvr, "value")?)
-            {
-                let t = text(*v).ok_or(FmuError::NullArray("string"))?;
-                s.instance.set(*r, Scalar::String(t.to_string()))?;
-            }
-            Ok(())
+        set_values(c, "fmi2SetString", vr, nvr, value, |p| {
+            // SAFETY: each string of the master's array is NUL-terminated (FMI 2.0).
+            let t = text(p).ok_or(FmuError::NullArray("string"))?;
+            Ok(Scalar::String(t.to_string()))
         })
     }
 }
