@@ -28,30 +28,18 @@ class LosAutopilot(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        # Inputs (SI units, radians).
-        self.x = 0.0
-        self.y = 0.0
-        self.psi = 0.0
-        self.u_r = 0.0
-        self.r = 0.0
-        # Outputs.
-        self.thrust = 0.0
-        self.rudder = 0.0
-        # Parameters: the path (the paper line) and the gains.
-        self.psi_f = math.radians(40.0)
-        self.origin_x = 0.0
-        self.origin_y = 0.0
-        self.delta = 50.0
-        self.sigma = 4.0
-        self.u_d = 5.0
-        self.k_p = 0.5
-        self.k_d = 0.0
-        self.k_u = 0.1
-        self.m11 = 19.0
-        self.d11 = 4.0
-        self.thrust_max = 60.0
-        self.rudder_max = math.radians(35.0)
-        self.y_int = 0.0
+        # Inputs (SI units, radians), outputs, and the parameters: the path (the paper line)
+        # and the gains; y_int is the integral LOS state.
+        defaults = dict(
+            x=0.0, y=0.0, psi=0.0, u_r=0.0, r=0.0,
+            thrust=0.0, rudder=0.0,
+            psi_f=math.radians(40.0), origin_x=0.0, origin_y=0.0, delta=50.0, sigma=4.0,
+            u_d=5.0, k_p=0.5, k_d=0.0, k_u=0.1, m11=19.0, d11=4.0,
+            thrust_max=60.0, rudder_max=math.radians(35.0),
+            y_int=0.0,
+        )
+        for attr, value in defaults.items():
+            setattr(self, attr, value)
         inputs = [("measurement." + a, a) for a in ["x", "y", "psi", "u_r", "r"]]
         outputs = [("command.thrust", "thrust"), ("command.rudder", "rudder")]
         parameters = [

@@ -765,35 +765,23 @@ mod tests {
         // SAFETY (test): every pointer is a live CString or null; the component is freed once.
         unsafe {
             let wrong = CString::new("{00000000-0000-0000-0000-000000000000}").unwrap_or_default();
-            let none = fmi2Instantiate(
-                c"c".as_ptr(),
-                CO_SIMULATION,
-                wrong.as_ptr(),
-                uri.as_ptr(),
-                std::ptr::null(),
-                0,
-                0,
+            let make = |guid: &CString, kind: c_int| {
+                fmi2Instantiate(
+                    c"c".as_ptr(),
+                    kind,
+                    guid.as_ptr(),
+                    uri.as_ptr(),
+                    std::ptr::null(),
+                    0,
+                    0,
+                )
+            };
+            assert!(
+                make(&wrong, CO_SIMULATION).is_null(),
+                "a wrong GUID is refused"
             );
-            assert!(none.is_null(), "a wrong GUID is refused");
-            let me = fmi2Instantiate(
-                c"c".as_ptr(),
-                0,
-                guid.as_ptr(),
-                uri.as_ptr(),
-                std::ptr::null(),
-                0,
-                0,
-            );
-            assert!(me.is_null(), "model exchange is refused");
-            let c = fmi2Instantiate(
-                c"c".as_ptr(),
-                CO_SIMULATION,
-                guid.as_ptr(),
-                uri.as_ptr(),
-                std::ptr::null(),
-                0,
-                0,
-            );
+            assert!(make(&guid, 0).is_null(), "model exchange is refused");
+            let c = make(&guid, CO_SIMULATION);
             assert!(!c.is_null());
             let mut reference = match Instance::new(Role::Controller, &text, "paper-line.toml") {
                 Ok(i) => i,
