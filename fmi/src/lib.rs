@@ -3,15 +3,19 @@
 //! Owns: the FMU variables of a role (the scenario keys of its node as parameters, its
 //! messages' fields as inputs and outputs: [`fields`], [`units`]), the instance's state
 //! machine over the node library ([`instance`]), `modelDescription.xml`
-//! ([`description`]) and the `.fmu` archive ([`package`]).
+//! ([`description`]) and the `.fmu` archive ([`package`]); for a foreign FMU in a node role,
+//! its description read leniently ([`read`]) and checked against the role's mapping onto our
+//! fields ([`mapping`]).
 //! Must not: hold unsafe code or C types (the `cosim-fmu-export` crate beside it has the C
 //! entry points and nothing else), or depend on the runtime (zenoh, tokio).
 
 pub mod description;
 pub mod fields;
 pub mod instance;
+pub mod mapping;
 pub mod master;
 pub mod package;
+pub mod read;
 pub mod units;
 
 pub use instance::{Causality, Instance, Mode, Role, Scalar, Variable};
