@@ -252,8 +252,40 @@ fn substeps(d: &Description, h: f64) -> Result<u32, String> {
     }
 }
 
+/// The mapping by name: every FMU input named as a field the role reads, and every FMU
+/// output named as a field it writes (`measurement.psi`, `command.rudder`: our own FMUs, and
+/// any FMU whose variables carry our names). What `[nodes.<role>]` without `inputs` and
+/// `outputs` tables means.
+pub fn by_name(d: &Description, role: Role) -> Mapping {
+    let (reads, writes) = messages(role);
+    let pick = |causality: &str, msgs: &[&str]| -> Vec<(String, String)> {
+        d.variables
+            .iter()
+            .filter(|v| v.causality == causality)
+            .filter(|v| parse_field(&v.name).is_some_and(|f| msgs.contains(&f.message)))
+            .map(|v| (v.name.clone(), v.name.clone()))
+            .collect()
+    };
+    Mapping {
+        inputs: pick("input", reads),
+        outputs: pick("output", writes),
+        parameters: Vec::new(),
+    }
+}
+
 /// Check a role's mapping against an FMU's description: every problem, each with its fix.
+/// A mapping with neither inputs nor outputs maps [`by_name`].
 pub fn check(d: &Description, role: Role, m: &Mapping, h: f64) -> Result<Checked, Vec<String>> {
+    let named;
+    let m = if m.inputs.is_empty() && m.outputs.is_empty() {
+        named = Mapping {
+            parameters: m.parameters.clone(),
+            ..by_name(d, role)
+        };
+        &named
+    } else {
+        m
+    };
     let mut problems = Vec::new();
     if !d.fmi_version.starts_with("2.") {
         problems.push(format!(
@@ -340,28 +372,13 @@ mod tests {
         }
     }
 
-    /// Our own controller FMU maps by name onto the fields it has.
-    fn by_name(d: &Description, role: Role) -> Mapping {
-        let (reads, writes) = messages(role);
-        let pick = |causality: &str, msgs: &[&str]| -> Vec<(String, String)> {
-            d.variables
-                .iter()
-                .filter(|v| v.causality == causality)
-                .filter(|v| msgs.iter().any(|m| v.name.starts_with(&format!("{m}."))))
-                .map(|v| (v.name.clone(), v.name.clone()))
-                .collect()
-        };
-        Mapping {
-            inputs: pick("input", reads),
-            outputs: pick("output", writes),
-            parameters: vec![("guidance.delta".into(), Scalar::Real(60.0))],
-        }
-    }
-
     #[test]
     fn our_controller_fmu_maps_by_name_and_bad_mappings_name_their_fix() {
         let d = ours(Role::Controller);
-        let m = by_name(&d, Role::Controller);
+        let m = Mapping {
+            parameters: vec![("guidance.delta".into(), Scalar::Real(60.0))],
+            ..Mapping::default()
+        };
         let c = match check(&d, Role::Controller, &m, 0.05) {
             Ok(c) => c,
             Err(p) => panic!("{p:?}"),

@@ -1,14 +1,20 @@
 //! Our plant, observer and controller as FMI 2.0 co-simulation FMUs (`cosim fmu export`) in
 //! foreign masters: FMPy validates and runs each one; OSP libcosim (through libcosimpy) runs
 //! the three as the paper's loop, and computes exactly what a fixed-step master over our
-//! instances computes (`cosim_fmu::master`). The python packages come from the venv that
-//! `scripts/test` makes (fmpy, libcosimpy).
+//! instances computes (`cosim_fmu::master`). Our importer (`cosim-fmu-import`) runs our own
+//! controller FMU bit for bit as the library, and a controller written in Python and packed
+//! by pythonfmu steers our plant. The python packages come from the venv that `scripts/test`
+//! makes (fmpy, libcosimpy, pythonfmu).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use analysis::metrics::TimeToPath;
-use cosim_fmu::{master, Instance, Role};
+use cosim_fmu::fields::Fields;
+use cosim_fmu::mapping::{Field, Mapping};
+use cosim_fmu::{master, Instance, Role, Scalar};
+use cosim_fmu_import::Fmu;
 use cosim_tests::{assert_ok, cosim, output, python, scenario, Scratch};
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
@@ -200,4 +206,147 @@ fn a_bad_export_gets_one_line_and_exit_2() {
     assert!(err.contains("cannot read the FMU library"), "{err}");
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(!out.exists());
+}
+
+/// A field's value in our messages, as an FMU variable's.
+fn value_of(f: &Field, m: &protocol::Measurement, e: &protocol::Estimate) -> Scalar {
+    let (reals, bools) = match f.message {
+        "measurement" => (m.reals(), m.bools()),
+        _ => (e.reals(), e.bools()),
+    };
+    match f.unit {
+        Some(_) => Scalar::Real(reals[f.index]),
+        None => Scalar::Boolean(bools[f.index]),
+    }
+}
+
+/// Our exported controller, loaded by our importer (its C entry points called as any FMU's
+/// are, through dlopen), computes the library's commands and guidance bit for bit over the
+/// paper line.
+#[test]
+fn our_controller_fmu_through_the_importer_is_the_library_bit_for_bit() {
+    let dir = Scratch::new("import");
+    let fmus = export(&dir, "paper-line");
+    let text = scenario::Source::read(&scenario("paper-line"))
+        .unwrap()
+        .toml;
+    let s = scenario::Scenario::from_toml(&text, "paper-line").unwrap();
+    let mut fmu = Fmu::open(
+        &fmus[2],
+        Role::Controller,
+        &Mapping::default(),
+        s.h,
+        "controller",
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    fmu.initialize(0.0).unwrap_or_else(|e| panic!("{e}"));
+    let checked = fmu.checked().clone();
+    assert_eq!((checked.inputs.len(), checked.outputs.len()), (13, 16));
+    let mut plant = plant::Plant::new(&s.plant());
+    let mut observer = observer::Observer::start(&s.observer(), &plant.measurement());
+    let mut controller = controller::Controller::new(&s.controller()).unwrap();
+    let mut compared = 0;
+    for k in 0..s.steps() {
+        let t = k as f64 * s.h;
+        let (m, e) = (plant.measurement(), observer.estimate());
+        observer.update(&m);
+        let (g, c) = controller.step(&m, &e);
+        for (vr, f) in &checked.inputs {
+            fmu.set(*vr, &value_of(f, &m, &e)).unwrap();
+        }
+        fmu.do_step(t, s.h).unwrap_or_else(|e| panic!("{e}"));
+        for (vr, f) in checked.outputs.iter().filter(|(_, f)| f.unit.is_some()) {
+            let ours = match f.message {
+                "command" => c.reals()[f.index],
+                _ => g.reals()[f.index],
+            };
+            let got = fmu.get_real(*vr).unwrap();
+            assert_eq!(
+                got.to_bits(),
+                ours.to_bits(),
+                "{}.{} at step {k}",
+                f.message,
+                f.name
+            );
+            compared += 1;
+        }
+        plant.advance(&c, false);
+    }
+    assert_eq!(compared, 16000 * 14);
+    // A step the FMU refuses comes back as an error with the FMU's own words.
+    let e = fmu
+        .do_step(0.0, 0.1)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(e.contains("fmi2DoStep returned fmi2Error: the FMU says: [fmi2Error logStatusError] fmi2DoStep: a communication step of 0.1 s, but the FMU steps at h = 0.05 s"), "{e}");
+}
+
+/// One run of our plant (the library) steered by the LOS autopilot FMU, through the
+/// importer: the along-path cross-track error y_e per step.
+fn los_run(fmu_path: &Path, s: &scenario::Scenario) -> Vec<(f64, f64)> {
+    let mut fmu = Fmu::open(fmu_path, Role::Controller, &Mapping::default(), s.h, "los")
+        .unwrap_or_else(|e| panic!("{e}"));
+    fmu.initialize(0.0).unwrap_or_else(|e| panic!("{e}"));
+    let checked = fmu.checked().clone();
+    let path = vessel::Path::new(&s.path).unwrap();
+    let mut plant = plant::Plant::new(&s.plant());
+    let e0 = protocol::Estimate::default();
+    let mut out = Vec::new();
+    for k in 0..s.steps() {
+        let t = k as f64 * s.h;
+        let m = plant.measurement();
+        out.push((t, analysis::metrics::y_e(&path, (m.x, m.y))));
+        for (vr, f) in &checked.inputs {
+            fmu.set(*vr, &value_of(f, &m, &e0)).unwrap();
+        }
+        fmu.do_step(t, s.h).unwrap_or_else(|e| panic!("{e}"));
+        let mut c = protocol::Command::default();
+        for (vr, f) in &checked.outputs {
+            match f.name {
+                "thrust" => c.thrust = fmu.get_real(*vr).unwrap(),
+                "rudder" => c.rudder = fmu.get_real(*vr).unwrap(),
+                _ => {}
+            }
+        }
+        plant.advance(&c, false);
+    }
+    out
+}
+
+/// A controller written as a Python class, packed by pythonfmu (an FMU whose C++ runs an
+/// embedded Python), steers our plant to the paper line through the importer; a second
+/// run gives the same numbers.
+#[test]
+fn a_pythonfmu_autopilot_steers_our_plant_through_the_importer() {
+    let dir = Scratch::new("pythonfmu");
+    let o = output(
+        Command::new(python())
+            .args(["-m", "pythonfmu", "build", "-f"])
+            .arg(script("fmi/examples/los_autopilot.py"))
+            .arg("--dest")
+            .arg(&dir.0),
+        Duration::from_secs(120),
+    );
+    assert!(
+        o.status.success(),
+        "pythonfmu build: {} (scripts/test installs pythonfmu into its venv)",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let fmu = dir.path("LosAutopilot.fmu");
+    let text = scenario::Source::read(&scenario("paper-line"))
+        .unwrap()
+        .toml;
+    let s = scenario::Scenario::from_toml(&text, "paper-line").unwrap();
+    let first = los_run(&fmu, &s);
+    let t = TimeToPath::of(first.iter().copied());
+    let last = first.last().map_or(f64::NAN, |r| r.1.abs());
+    eprintln!("pythonfmu LOS through the importer: time to the path {t:?} s, final |y_e| {last} m");
+    assert!(t.is_some_and(|t| t < 400.0), "{t:?}");
+    assert!(last < 0.01, "{last}");
+    let again = los_run(&fmu, &s);
+    assert!(first
+        .iter()
+        .zip(&again)
+        .all(|(a, b)| a.1.to_bits() == b.1.to_bits()));
 }

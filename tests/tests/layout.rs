@@ -18,6 +18,7 @@ const PURE: &[&str] = &[
     "analysis",
     "cosim-fmu",
     "cosim-fmu-export",
+    "cosim-fmu-import",
 ];
 const NODE_LIBS: &[&str] = &["plant", "observer", "controller", "recorder"];
 const RUNTIME: &[&str] = &["zenoh", "tokio", "clap"];
@@ -206,10 +207,11 @@ fn sources(root: &std::path::Path, dir: &std::path::Path, out: &mut Vec<String>)
     }
 }
 
-/// The workspace denies unsafe code; the one crate that must have it (FMI's C entry points,
-/// `fmi/export`) allows it, and no other file does.
+/// The workspace denies unsafe code; the two crates that must have it allow it, each in its
+/// root file: FMI's C entry points (`fmi/export`, called by a master) and the FMU importer
+/// (`fmi/import`, calling into an FMU). No other file does.
 #[test]
-fn only_the_fmu_entry_points_allow_unsafe_code() {
+fn only_the_fmi_c_crates_allow_unsafe_code() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut files = Vec::new();
     sources(&root, &root, &mut files);
@@ -223,5 +225,7 @@ fn only_the_fmu_entry_points_allow_unsafe_code() {
                 .contains(needle)
         })
         .collect();
-    assert_eq!(allowing, ["fmi/export/src/lib.rs"]);
+    let mut allowing: Vec<&str> = allowing.iter().map(|s| s.as_str()).collect();
+    allowing.sort_unstable();
+    assert_eq!(allowing, ["fmi/export/src/lib.rs", "fmi/import/src/lib.rs"]);
 }
