@@ -353,89 +353,6 @@ fn ns(t: f64) -> u64 {
     (t.max(0.0) * 1e9).round() as u64
 }
 
-/// The run's metadata record: what ran (run id, scenario, law, file), with which software and
-/// wire version, the vessels, the step and the frames.
-fn run_metadata(info: &RunInfo) -> BTreeMap<String, String> {
-    let s = &info.scenario;
-    let mut meta = BTreeMap::new();
-    meta.insert("run_id".to_string(), info.run_id.clone());
-    meta.insert("scenario".to_string(), s.name.clone());
-    meta.insert("law".to_string(), s.law.name().to_string());
-    meta.insert("scenario_file".to_string(), info.scenario_origin.clone());
-    meta.insert(
-        "software_version".to_string(),
-        env!("CARGO_PKG_VERSION").to_string(),
-    );
-    meta.insert("wire_version".to_string(), WIRE_VERSION.to_string());
-    meta.insert(
-        "vessel".to_string(),
-        serde_json::to_string(&s.vessel).unwrap_or_default(),
-    );
-    meta.insert(
-        "controller_vessel".to_string(),
-        serde_json::to_string(&s.controller_vessel).unwrap_or_default(),
-    );
-    meta.insert("h_s".to_string(), s.h.to_string());
-    meta.insert("duration_s".to_string(), s.duration.to_string());
-    meta.insert(
-        "frames".to_string(),
-        "NED inside messages; /tf and /scene in ENU (x east, y north, z up)".to_string(),
-    );
-    meta
-}
-
-/// The channels every recording has from the start, with their schemas: /tf, /scene and the
-/// fault state. Their ids: (tf, scene, faults).
-fn add_fixed_channels(
-    writer: &mut mcap::Writer<BufWriter<File>>,
-) -> Result<(u16, u16, u16), mcap::McapError> {
-    let tf = scene::frame_transform_schema();
-    let su = scene::scene_update_schema();
-    let tf_schema = writer.add_schema(&tf.schema_name, &tf.schema_encoding, &tf.schema_data)?;
-    let su_schema = writer.add_schema(&su.schema_name, &su.schema_encoding, &su.schema_data)?;
-    let no_meta = BTreeMap::new();
-    let tf_channel =
-        writer.add_channel(tf_schema, scene::TF_TOPIC, &tf.message_encoding, &no_meta)?;
-    let scene_channel = writer.add_channel(
-        su_schema,
-        scene::SCENE_TOPIC,
-        &su.message_encoding,
-        &no_meta,
-    )?;
-
-    let faults_schema =
-        writer.add_schema("cosim.FaultState", "jsonschema", FAULTS_SCHEMA.as_bytes())?;
-    let faults_channel = writer.add_channel(faults_schema, FAULTS_TOPIC, "json", &no_meta)?;
-    Ok((tf_channel, scene_channel, faults_channel))
-}
-
-/// The fixed channels, advertised to a live client before their first message.
-fn advertise_fixed_channels(live: &mut dyn LiveSink) {
-    let tf = scene::frame_transform_schema();
-    let su = scene::scene_update_schema();
-    live.channel(
-        scene::TF_TOPIC,
-        &tf.message_encoding,
-        &tf.schema_name,
-        &tf.schema_encoding,
-        &tf.schema_data,
-    );
-    live.channel(
-        scene::SCENE_TOPIC,
-        &su.message_encoding,
-        &su.schema_name,
-        &su.schema_encoding,
-        &su.schema_data,
-    );
-    live.channel(
-        FAULTS_TOPIC,
-        "json",
-        "cosim.FaultState",
-        "jsonschema",
-        FAULTS_SCHEMA.as_bytes(),
-    );
-}
-
 impl McapRecorder {
     /// Create the file and write the run's metadata, the scenario attachment and the
     /// desired path. `path_polyline` is the desired path sampled in NED.
@@ -457,13 +374,62 @@ impl McapRecorder {
             .library(format!("cosim-recorder {}", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(mcap_err)?;
-        let (tf_channel, scene_channel, faults_channel) =
-            add_fixed_channels(&mut writer).map_err(mcap_err)?;
+        let tf = scene::frame_transform_schema();
+        let su = scene::scene_update_schema();
+        let tf_schema = writer
+            .add_schema(&tf.schema_name, &tf.schema_encoding, &tf.schema_data)
+            .map_err(mcap_err)?;
+        let su_schema = writer
+            .add_schema(&su.schema_name, &su.schema_encoding, &su.schema_data)
+            .map_err(mcap_err)?;
+        let no_meta = BTreeMap::new();
+        let tf_channel = writer
+            .add_channel(tf_schema, scene::TF_TOPIC, &tf.message_encoding, &no_meta)
+            .map_err(mcap_err)?;
+        let scene_channel = writer
+            .add_channel(
+                su_schema,
+                scene::SCENE_TOPIC,
+                &su.message_encoding,
+                &no_meta,
+            )
+            .map_err(mcap_err)?;
+
+        let faults_schema = writer
+            .add_schema("cosim.FaultState", "jsonschema", FAULTS_SCHEMA.as_bytes())
+            .map_err(mcap_err)?;
+        let faults_channel = writer
+            .add_channel(faults_schema, FAULTS_TOPIC, "json", &no_meta)
+            .map_err(mcap_err)?;
         let s = &info.scenario;
+        let mut meta = BTreeMap::new();
+        meta.insert("run_id".to_string(), info.run_id.clone());
+        meta.insert("scenario".to_string(), s.name.clone());
+        meta.insert("law".to_string(), s.law.name().to_string());
+        meta.insert("scenario_file".to_string(), info.scenario_origin.clone());
+        meta.insert(
+            "software_version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        );
+        meta.insert("wire_version".to_string(), WIRE_VERSION.to_string());
+        meta.insert(
+            "vessel".to_string(),
+            serde_json::to_string(&s.vessel).unwrap_or_default(),
+        );
+        meta.insert(
+            "controller_vessel".to_string(),
+            serde_json::to_string(&s.controller_vessel).unwrap_or_default(),
+        );
+        meta.insert("h_s".to_string(), s.h.to_string());
+        meta.insert("duration_s".to_string(), s.duration.to_string());
+        meta.insert(
+            "frames".to_string(),
+            "NED inside messages; /tf and /scene in ENU (x east, y north, z up)".to_string(),
+        );
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: RUN_METADATA.to_string(),
-                metadata: run_metadata(info),
+                metadata: meta,
             })
             .map_err(mcap_err)?;
         writer
@@ -508,7 +474,27 @@ impl McapRecorder {
             bytes_in: 0,
         };
         if let Some(live) = rec.live.as_mut() {
-            advertise_fixed_channels(live.as_mut());
+            live.channel(
+                scene::TF_TOPIC,
+                &tf.message_encoding,
+                &tf.schema_name,
+                &tf.schema_encoding,
+                &tf.schema_data,
+            );
+            live.channel(
+                scene::SCENE_TOPIC,
+                &su.message_encoding,
+                &su.schema_name,
+                &su.schema_encoding,
+                &su.schema_data,
+            );
+            live.channel(
+                FAULTS_TOPIC,
+                "json",
+                "cosim.FaultState",
+                "jsonschema",
+                FAULTS_SCHEMA.as_bytes(),
+            );
         }
         // Mirror channels exist from the start, so a live client sees them advertised before
         // their first message (the stop channel appears only if a stop is requested).
