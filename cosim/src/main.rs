@@ -65,7 +65,8 @@ enum Cmd {
     /// (`--tls-certs DIR` on every node). Keeps an existing CA in DIR.
     Certs(certs::CertsArgs),
     /// FMI co-simulation: `cosim fmu export <plant|observer|controller> --scenario S --out
-    /// F.fmu` packs a node as an FMI 2.0 co-simulation FMU (docs/fmi.md).
+    /// F.fmu` packs a node as an FMI 2.0 co-simulation FMU; `cosim fmu check F.fmu --role R`
+    /// checks a foreign FMU for a role before a run (docs/fmi.md).
     Fmu(fmu::FmuArgs),
 }
 

@@ -350,3 +350,76 @@ fn a_pythonfmu_autopilot_steers_our_plant_through_the_importer() {
         .zip(&again)
         .all(|(a, b)| a.1.to_bits() == b.1.to_bits()));
 }
+
+/// `cosim fmu check`: (exit status, standard error) of checking `fmu` as the controller.
+fn fmu_check(fmu: &Path, extra: &[&str]) -> (Option<i32>, String) {
+    let o = output(
+        cosim()
+            .args(["fmu", "check"])
+            .arg(fmu)
+            .args(["--role", "controller"])
+            .args(extra),
+        Duration::from_secs(30),
+    );
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr).to_string(),
+    )
+}
+
+/// Before a run, a foreign FMU that cannot take the role is refused in one line that names
+/// the problem, with exit 2: no such file, not a zip, model exchange only, a missing
+/// variable, a wrong causality, a unit of another dimension.
+#[test]
+fn bad_fmus_and_mappings_get_one_line_and_exit_2_before_the_run() {
+    let dir = Scratch::new("fmu-check");
+    let ours = &export(&dir, "paper-line")[2];
+    let o = output(
+        cosim()
+            .args(["fmu", "check"])
+            .arg(ours)
+            .args(["--role", "controller"]),
+        Duration::from_secs(30),
+    );
+    assert_ok(&o, "cosim fmu check");
+    assert!(String::from_utf8_lossy(&o.stdout).contains(
+        "as the controller: 13 inputs and 16 outputs mapped, 1 FMU step(s) per h = 0.05 s"
+    ));
+    let text = dir.path("text.fmu");
+    std::fs::write(&text, "not an archive").unwrap();
+    let me = dir.path("me.fmu");
+    let o = output(
+        Command::new(python()).args([
+            "-c",
+            "import sys, zipfile; zipfile.ZipFile(sys.argv[1], 'w').writestr('modelDescription.xml', \
+             '<fmiModelDescription fmiVersion=\"2.0\" guid=\"g\" modelName=\"m\"><ModelExchange modelIdentifier=\"m\"/><ModelVariables/></fmiModelDescription>')",
+        ]).arg(&me),
+        Duration::from_secs(30),
+    );
+    assert_ok(&o, "python zipfile");
+    let map = |input: &str| {
+        vec![
+            "--input".to_string(),
+            input.to_string(),
+            "--output".into(),
+            "command.thrust=command.thrust".into(),
+            "--output".into(),
+            "command.rudder=command.rudder".into(),
+        ]
+    };
+    let cases: Vec<(PathBuf, Vec<String>, String)> = vec![
+        (dir.path("none.fmu"), vec![], format!("error: cannot read the FMU {}: No such file", dir.path("none.fmu").display())),
+        (text.clone(), vec![], format!("error: {} is not an FMU: not a zip archive", text.display())),
+        (me.clone(), vec![], format!("error: {}: the FMU is for model exchange only: export it for co-simulation", me.display())),
+        (ours.clone(), map("heading=measurement.psi"), "no variable `heading` in the FMU (its inputs: ".into()),
+        (ours.clone(), map("command.rudder=measurement.r"), "`command.rudder` is a variable of causality output, but mapped as an input (measurement.r)".into()),
+        (ours.clone(), map("measurement.psi=measurement.x"), "`measurement.psi` is in rad, but measurement.x is in m: give the FMU variable in m, or map another".into()),
+    ];
+    for (fmu, extra, want) in cases {
+        let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+        let (code, err) = fmu_check(&fmu, &extra);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(err.contains(&want), "{err}\nwanted: {want}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    }
+}

@@ -33,6 +33,26 @@ enum FmuCmd {
         #[arg(long, value_name = "FILE")]
         library: Option<PathBuf>,
     },
+    /// Check a foreign FMU for a node role before a run, without loading its code: that it
+    /// is an FMI 2.0 co-simulation FMU with a binary for this machine, and that every mapped
+    /// variable exists with the right causality, type and unit. No --input and --output: the
+    /// variables named as our fields (`measurement.psi`) are mapped by name.
+    Check {
+        /// The .fmu file.
+        fmu: PathBuf,
+        /// plant, observer or controller.
+        #[arg(long)]
+        role: String,
+        /// An FMU input and the field it reads (repeatable): `psi=measurement.psi`.
+        #[arg(long, value_name = "VAR=FIELD")]
+        input: Vec<String>,
+        /// An FMU output and the field it writes (repeatable): `delta=command.rudder`.
+        #[arg(long, value_name = "VAR=FIELD")]
+        output: Vec<String>,
+        /// The run's step h, s.
+        #[arg(long, default_value_t = 0.05)]
+        h: f64,
+    },
 }
 
 /// The FMU library beside the running `cosim`.
@@ -48,18 +68,63 @@ fn default_library() -> Result<PathBuf> {
 }
 
 pub fn run(args: &FmuArgs) -> Result<ExitCode> {
-    let FmuCmd::Export {
-        role,
-        scenario,
-        out,
-        library,
-    } = &args.command;
-    let Some(r) = Role::parse(role) else {
-        bail!("no role {role:?}: export plant, observer or controller");
+    match &args.command {
+        FmuCmd::Export {
+            role,
+            scenario,
+            out,
+            library,
+        } => export(role, scenario, out, library.as_deref()),
+        FmuCmd::Check {
+            fmu,
+            role,
+            input,
+            output,
+            h,
+        } => check(fmu, role, input, output, *h),
+    }
+}
+
+fn role_of(role: &str, what: &str) -> Result<Role> {
+    Role::parse(role)
+        .ok_or_else(|| anyhow::anyhow!("no role {role:?}: {what} plant, observer or controller"))
+}
+
+/// `VAR=FIELD` pairs.
+fn pairs(list: &[String], flag: &str) -> Result<Vec<(String, String)>> {
+    list.iter()
+        .map(|p| match p.split_once('=') {
+            Some((v, f)) if !v.is_empty() && !f.is_empty() => Ok((v.to_string(), f.to_string())),
+            _ => bail!("--{flag} {p}: write VAR=FIELD, e.g. psi=measurement.psi"),
+        })
+        .collect()
+}
+
+fn check(fmu: &Path, role: &str, input: &[String], output: &[String], h: f64) -> Result<ExitCode> {
+    let r = role_of(role, "check it as")?;
+    let mapping = cosim_fmu::mapping::Mapping {
+        inputs: pairs(input, "input")?,
+        outputs: pairs(output, "output")?,
+        parameters: Vec::new(),
     };
+    let i = cosim_fmu_import::inspect(fmu, r, &mapping, h)?;
+    say!(
+        "{} as the {}: {} inputs and {} outputs mapped, {} FMU step(s) per h = {h} s, library {}",
+        fmu.display(),
+        r.name(),
+        i.checked.inputs.len(),
+        i.checked.outputs.len(),
+        i.checked.substeps,
+        i.library
+    )?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn export(role: &str, scenario: &Path, out: &Path, library: Option<&Path>) -> Result<ExitCode> {
+    let r = role_of(role, "export")?;
     let source = scenario::Source::read(scenario)?;
     let library = match library {
-        Some(l) => l.clone(),
+        Some(l) => l.to_path_buf(),
         None => default_library()?,
     };
     let bytes = std::fs::read(&library).with_context(|| {

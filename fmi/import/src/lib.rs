@@ -269,6 +269,83 @@ fn preload(pythonfmu: bool) -> Result<Vec<libloading::os::unix::Library>, String
         .collect()
 }
 
+/// An FMU read and checked against a role's mapping, not loaded: what the launcher does
+/// before a run (an FMU's code never runs in the launcher's process).
+#[derive(Debug, Clone)]
+pub struct Inspected {
+    pub description: Description,
+    pub checked: Checked,
+    /// Its shared library for this platform, inside the archive.
+    pub library: String,
+}
+
+/// Read an FMU's description, check the mapping against it, and find its library.
+pub fn inspect(
+    path: &Path,
+    role: Role,
+    mapping: &Mapping,
+    h: f64,
+) -> Result<Inspected, ImportError> {
+    read_checked(path, role, mapping, h).map(|(i, _)| i)
+}
+
+fn read_checked(
+    path: &Path,
+    role: Role,
+    mapping: &Mapping,
+    h: f64,
+) -> Result<(Inspected, zip::ZipArchive<std::fs::File>), ImportError> {
+    let shown = path.display().to_string();
+    let file = std::fs::File::open(path).map_err(|e| ImportError::Read {
+        path: shown.clone(),
+        reason: e.to_string(),
+    })?;
+    let not_fmu = |reason: String| ImportError::NotFmu {
+        path: shown.clone(),
+        reason,
+    };
+    let mut zip =
+        zip::ZipArchive::new(file).map_err(|e| not_fmu(format!("not a zip archive ({e})")))?;
+    let xml = {
+        let mut f = zip
+            .by_name("modelDescription.xml")
+            .map_err(|_| not_fmu("it has no modelDescription.xml".into()))?;
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut f, &mut s)
+            .map_err(|e| not_fmu(format!("modelDescription.xml: {e}")))?;
+        s
+    };
+    let d = description(&xml).map_err(|e| not_fmu(format!("modelDescription.xml: {e}")))?;
+    let checked = check(&d, role, mapping, h).map_err(|problems| ImportError::Mapping {
+        path: shown.clone(),
+        problems,
+    })?;
+    let id = d
+        .co_simulation
+        .as_ref()
+        .map(|c| c.model_identifier.clone())
+        .unwrap_or_default();
+    let (folder, suffix) = platform();
+    let library = format!("binaries/{folder}/{id}{suffix}");
+    if zip.by_name(&library).is_err() {
+        return Err(ImportError::Load {
+            path: shown,
+            library,
+            reason: format!(
+                "the FMU has no binary for this platform ({folder}): export it for {folder}"
+            ),
+        });
+    }
+    Ok((
+        Inspected {
+            description: d,
+            checked,
+            library,
+        },
+        zip,
+    ))
+}
+
 /// An FMU instance in a node role.
 pub struct Fmu {
     path: String,
@@ -297,30 +374,11 @@ impl Fmu {
         instance_name: &str,
     ) -> Result<Fmu, ImportError> {
         let shown = path.display().to_string();
-        let file = std::fs::File::open(path).map_err(|e| ImportError::Read {
-            path: shown.clone(),
-            reason: e.to_string(),
-        })?;
+        let (inspected, mut zip) = read_checked(path, role, mapping, h)?;
         let not_fmu = |reason: String| ImportError::NotFmu {
             path: shown.clone(),
             reason,
         };
-        let mut zip =
-            zip::ZipArchive::new(file).map_err(|e| not_fmu(format!("not a zip archive ({e})")))?;
-        let xml = {
-            let mut f = zip
-                .by_name("modelDescription.xml")
-                .map_err(|_| not_fmu("it has no modelDescription.xml".into()))?;
-            let mut s = String::new();
-            std::io::Read::read_to_string(&mut f, &mut s)
-                .map_err(|e| not_fmu(format!("modelDescription.xml: {e}")))?;
-            s
-        };
-        let d = description(&xml).map_err(|e| not_fmu(format!("modelDescription.xml: {e}")))?;
-        let checked = check(&d, role, mapping, h).map_err(|problems| ImportError::Mapping {
-            path: shown.clone(),
-            problems,
-        })?;
         static COUNT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
         let dir = Unpacked(std::env::temp_dir().join(format!(
             "cosim-fmu-{}-{}",
@@ -329,29 +387,19 @@ impl Fmu {
         )));
         zip.extract(&dir.0)
             .map_err(|e| not_fmu(format!("cannot unpack it: {e}")))?;
-        let id = d
-            .co_simulation
-            .as_ref()
-            .map(|c| c.model_identifier.clone())
-            .unwrap_or_default();
-        let (folder, suffix) = platform();
-        let library_path = dir
-            .0
-            .join("binaries")
-            .join(folder)
-            .join(format!("{id}{suffix}"));
+        let Inspected {
+            description: d,
+            checked,
+            library: library_name,
+        } = inspected;
+        let library_path = dir.0.join(&library_name);
         let load = |reason: String| ImportError::Load {
             path: shown.clone(),
-            library: format!("binaries/{folder}/{id}{suffix}"),
+            library: library_name.clone(),
             reason,
         };
         let pythonfmu = dir.0.join("resources").join("slavemodule.txt").is_file();
         let preloaded = preload(pythonfmu).map_err(load)?;
-        if !library_path.is_file() {
-            return Err(load(format!(
-                "the FMU has no binary for this platform ({folder}): export it for {folder}"
-            )));
-        }
         // SAFETY: loading runs the library's initialisers: an FMU's code, trusted as any FMU
         // is by its master, and run in this process (a node) only.
         let library =
