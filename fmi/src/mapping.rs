@@ -35,6 +35,49 @@ pub struct Field {
     pub unit: Option<&'static str>,
 }
 
+impl Field {
+    /// This field's value in `msg`, a message of this field's kind.
+    pub fn value_in<M: Fields>(&self, msg: &M) -> Scalar {
+        match self.unit {
+            Some(_) => Scalar::Real(msg.reals().get(self.index).copied().unwrap_or(f64::NAN)),
+            None => Scalar::Boolean(msg.bools().get(self.index).copied().unwrap_or(false)),
+        }
+    }
+}
+
+/// A message of kind `M` from the values read for its fields; a field not among them is not
+/// given: NaN (false for a flag).
+pub fn message_from<M: Fields>(values: &[(Field, Scalar)]) -> M {
+    let mut reals = vec![f64::NAN; M::REALS.len()];
+    let mut bools = vec![false; M::BOOLS.len()];
+    for (f, v) in values.iter().filter(|(f, _)| f.message == M::NAME) {
+        match (v, f.unit) {
+            (Scalar::Real(x), Some(_)) => {
+                if let Some(slot) = reals.get_mut(f.index) {
+                    *slot = *x;
+                }
+            }
+            (Scalar::Boolean(b), None) => {
+                if let Some(slot) = bools.get_mut(f.index) {
+                    *slot = *b;
+                }
+            }
+            _ => {}
+        }
+    }
+    M::from_values(&reals, &bools)
+}
+
+/// `VAR=FIELD`, as the command line and `[nodes.<role>.inputs]` write a mapping.
+pub fn parse_pair(p: &str) -> Result<(String, String), String> {
+    match p.split_once('=') {
+        Some((v, f)) if !v.trim().is_empty() && !f.trim().is_empty() => {
+            Ok((v.trim().to_string(), f.trim().to_string()))
+        }
+        _ => Err(format!("{p}: write VAR=FIELD, e.g. psi=measurement.psi")),
+    }
+}
+
 fn fields_of<M: Fields>() -> impl Iterator<Item = Field> {
     let reals = M::REALS.iter().enumerate().map(|(i, (n, u))| Field {
         message: M::NAME,

@@ -1,7 +1,7 @@
 //! `cosim fmu export`: our plant, observer or controller as an FMI 2.0 co-simulation FMU
 //! (`docs/fmi.md`).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use cosim_fmu::package::{package, platform};
 use cosim_fmu::Role;
 use std::path::{Path, PathBuf};
@@ -93,10 +93,7 @@ fn role_of(role: &str, what: &str) -> Result<Role> {
 /// `VAR=FIELD` pairs.
 fn pairs(list: &[String], flag: &str) -> Result<Vec<(String, String)>> {
     list.iter()
-        .map(|p| match p.split_once('=') {
-            Some((v, f)) if !v.is_empty() && !f.is_empty() => Ok((v.to_string(), f.to_string())),
-            _ => bail!("--{flag} {p}: write VAR=FIELD, e.g. psi=measurement.psi"),
-        })
+        .map(|p| cosim_fmu::mapping::parse_pair(p).map_err(|e| anyhow::anyhow!("--{flag} {e}")))
         .collect()
 }
 
