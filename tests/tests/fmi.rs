@@ -210,13 +210,9 @@ fn a_bad_export_gets_one_line_and_exit_2() {
 
 /// A field's value in our messages, as an FMU variable's.
 fn value_of(f: &Field, m: &protocol::Measurement, e: &protocol::Estimate) -> Scalar {
-    let (reals, bools) = match f.message {
-        "measurement" => (m.reals(), m.bools()),
-        _ => (e.reals(), e.bools()),
-    };
-    match f.unit {
-        Some(_) => Scalar::Real(reals[f.index]),
-        None => Scalar::Boolean(bools[f.index]),
+    match f.message {
+        "measurement" => f.value_in(m),
+        _ => f.value_in(e),
     }
 }
 

@@ -9,9 +9,8 @@
 //! Needs the FMU library built (`cargo build --release --workspace`) and, for the pythonfmu
 //! row, a python with pythonfmu (`COSIM_PYTHON`, as `scripts/test` sets up).
 
-use cosim_fmu::fields::Fields;
 use cosim_fmu::mapping::Mapping;
-use cosim_fmu::{Role, Scalar};
+use cosim_fmu::Role;
 use cosim_fmu_import::Fmu;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -58,13 +57,9 @@ fn fmu_round(
     let checked = f.checked().clone();
     for (k, (m, e)) in data.iter().enumerate() {
         for (vr, field) in &checked.inputs {
-            let (reals, bools) = match field.message {
-                "measurement" => (m.reals(), m.bools()),
-                _ => (e.reals(), e.bools()),
-            };
-            let v = match field.unit {
-                Some(_) => Scalar::Real(reals[field.index]),
-                None => Scalar::Boolean(bools[field.index]),
+            let v = match field.message {
+                "measurement" => field.value_in(m),
+                _ => field.value_in(e),
             };
             f.set(*vr, &v).unwrap_or_else(|e| panic!("{e}"));
         }
