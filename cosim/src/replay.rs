@@ -336,8 +336,14 @@ fn completed_at(steps: u64) -> protocol::EndOfRun {
     }
 }
 
-/// What node `me` publishes on the memory network, handed over from the transport's thread.
-fn watch_outputs(net: &MemoryNetwork, run: &RunId, me: Node) -> Result<mpsc::Receiver<bus::Frame>> {
+/// What node `me` publishes on the memory network, handed over from the transport's thread;
+/// the transport holds the subscriptions, and must be kept for as long as they are needed
+/// (dropping it removes them).
+fn watch_outputs(
+    net: &MemoryNetwork,
+    run: &RunId,
+    me: Node,
+) -> Result<(bus::MemoryTransport, mpsc::Receiver<bus::Frame>)> {
     let (tx, rx) = mpsc::channel::<bus::Frame>();
     let tx = Mutex::new(tx);
     let mut watch = net.transport();
@@ -354,7 +360,7 @@ fn watch_outputs(net: &MemoryNetwork, run: &RunId, me: Node) -> Result<mpsc::Rec
     ] {
         watch.subscribe(&topic.key(run, me), deliver.clone())?;
     }
-    Ok(rx)
+    Ok((watch, rx))
 }
 
 /// The replayed node's own loop on a thread, over the memory network with its fault layer,
@@ -412,7 +418,7 @@ fn incarnation(
     let run = RunId::new("replay")?;
     let net = MemoryNetwork::new();
     let me = node.node();
-    let rx = watch_outputs(&net, &run, me)?;
+    let (_watch, rx) = watch_outputs(&net, &run, me)?;
     let handle = start_node(&net, &run, s, node, from)?;
     let mut plant = Bus::without_fault_layer(Box::new(net.transport()), run.clone(), Node::Plant);
     plant.declare_alive()?;
