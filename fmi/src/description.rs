@@ -24,10 +24,14 @@ fn real(x: f64) -> String {
     }
 }
 
-/// The GUID of an FMU: a hash of its description without the GUID, written as
-/// {8-4-4-4-12} hex digits, so that the same export gives the same GUID.
-fn guid(body: &str) -> String {
-    let d = Sha256::digest(body.as_bytes());
+/// The GUID of an FMU: a hash of its description without the GUID and of `salt` (what else
+/// the archive holds: the library and the scenario), written as {8-4-4-4-12} hex digits, so
+/// that the same export gives the same GUID and any other gives another.
+fn guid(body: &str, salt: &[u8]) -> String {
+    let mut hasher = Sha256::new();
+    hasher.update(body.as_bytes());
+    hasher.update(salt);
+    let d = hasher.finalize();
     let h: String = d.iter().take(16).map(|b| format!("{b:02x}")).collect();
     format!(
         "{{{}-{}-{}-{}-{}}}",
@@ -40,10 +44,10 @@ fn guid(body: &str) -> String {
 }
 
 /// The description of an FMU of `instance`'s role and variables, stepping at its h for
-/// `duration` s by default; and its GUID.
-pub fn model_description(instance: &Instance, duration: f64) -> (String, String) {
+/// `duration` s by default; and its GUID (of the description and `salt`).
+pub fn model_description(instance: &Instance, duration: f64, salt: &[u8]) -> (String, String) {
     let body = variables_and_structure(instance, duration);
-    let id = guid(&body);
+    let id = guid(&body, salt);
     let role = instance.role();
     let what = match role {
         Role::Plant => "the true ship of Moe et al. (ACC 2014): the 3-DOF model under a zero-order-hold command, with the true current and the sensors",
@@ -142,16 +146,23 @@ fn variables_and_structure(instance: &Instance, duration: f64) -> String {
         let _ = writeln!(x, "      {element}\n    </ScalarVariable>");
     }
     x.push_str("  </ModelVariables>\n  <ModelStructure>\n    <Outputs>\n");
-    // Indices are 1-based. No output depends directly on an input of the same
-    // communication point: each is computed by the last fmi2DoStep (see `instance`).
+    // Indices are 1-based. The plant's and the controller's outputs depend on no input of
+    // the same communication point: each is computed by the last fmi2DoStep (see
+    // `instance`). The observer's do until its first step (it starts from its measurement
+    // input), so theirs name no dependencies: on every input.
     let outputs: Vec<usize> = vars
         .iter()
         .enumerate()
         .filter(|(_, v)| v.causality == Causality::Output)
         .map(|(i, _)| i + 1)
         .collect();
+    let none = if instance.role() == Role::Observer {
+        ""
+    } else {
+        r#" dependencies="""#
+    };
     for i in &outputs {
-        let _ = writeln!(x, r#"      <Unknown index="{i}" dependencies=""/>"#);
+        let _ = writeln!(x, r#"      <Unknown index="{i}"{none}/>"#);
     }
     x.push_str("    </Outputs>\n    <InitialUnknowns>\n");
     for i in &outputs {
@@ -176,9 +187,11 @@ mod tests {
             Ok(i) => i,
             Err(e) => panic!("{e}"),
         };
-        let (x, id) = model_description(&i, 800.0);
-        let (again, id2) = model_description(&i, 800.0);
+        let (x, id) = model_description(&i, 800.0, b"library");
+        let (again, id2) = model_description(&i, 800.0, b"library");
         assert_eq!((x.as_str(), id.as_str()), (again.as_str(), id2.as_str()));
+        // Another library (or scenario) in the archive is another FMU.
+        assert_ne!(model_description(&i, 800.0, b"other").1, id);
         assert_eq!(id.len(), 38);
         assert_eq!(x.matches("<ScalarVariable ").count(), i.variables().len());
         assert!(x.contains(r#"name="command.rudder" valueReference="#));

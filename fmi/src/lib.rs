@@ -43,7 +43,7 @@ pub enum FmuError {
     },
     #[error("not supported: {0}")]
     Unsupported(&'static str),
-    #[error("a null {0} array for a non-zero count")]
+    #[error("{0} is a null pointer (or text that is not UTF-8)")]
     NullArray(&'static str),
     #[error("{name} cannot be set: {why}")]
     NotSettable { name: String, why: &'static str },

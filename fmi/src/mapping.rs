@@ -208,8 +208,9 @@ fn check_variable(
     if let (Some(ours), Some(theirs)) = (field.unit, v.unit.as_deref()) {
         if !ours.is_empty() {
             let matches = match d.units.get(theirs) {
-                Some(base) => same_unit(ours, base),
-                None => theirs == ours,
+                Some(base) if !base.named_only => same_unit(ours, base),
+                // Known by name only: the names must agree.
+                _ => theirs == ours,
             };
             if !matches {
                 problems.push(format!(
@@ -271,27 +272,20 @@ fn check_parameter(
     Some(v.value_reference)
 }
 
-/// How many FMU steps make one step of `h`.
-fn substeps(d: &Description, h: f64) -> Result<u32, String> {
-    let can_vary = d
-        .co_simulation
-        .as_ref()
-        .is_some_and(|c| c.can_handle_variable_step);
+/// How many FMU steps make one step of `h`: the FMU's default step where it divides h (the
+/// step its authors chose), else one step of h. The default step is a suggestion, not a
+/// limit (FMI 2.0); an FMU that cannot vary its step still steps at any constant size.
+fn substeps(d: &Description, h: f64) -> u32 {
     match d.step_size {
-        None => Ok(1),
-        Some(s) if s <= 0.0 || !s.is_finite() => Ok(1),
-        Some(s) => {
+        Some(s) if s > 0.0 && s.is_finite() => {
             let n = h / s;
             if n >= 1.0 && (n - n.round()).abs() <= 1e-9 * n {
-                Ok(n.round() as u32)
-            } else if can_vary {
-                Ok(1)
+                n.round() as u32
             } else {
-                Err(format!(
-                    "the FMU steps at {s} s, which does not divide h = {h} s, and it cannot vary its step (canHandleVariableCommunicationStepSize is false): set time.h to a multiple of {s} s"
-                ))
+                1
             }
         }
+        _ => 1,
     }
 }
 
@@ -381,7 +375,7 @@ pub fn check(d: &Description, role: Role, m: &Mapping, h: f64) -> Result<Checked
             check_parameter(d, name, value, &mut problems).map(|vr| (vr, value.clone()))
         })
         .collect();
-    let substeps = substeps(d, h).map_err(|e| problems.push(e)).unwrap_or(1);
+    let substeps = substeps(d, h);
     if problems.is_empty() {
         Ok(Checked {
             inputs,
@@ -409,7 +403,7 @@ mod tests {
             Ok(i) => i,
             Err(e) => panic!("{e}"),
         };
-        match description(&crate::description::model_description(&i, 800.0).0) {
+        match description(&crate::description::model_description(&i, 800.0, b"").0) {
             Ok(d) => d,
             Err(e) => panic!("{e}"),
         }
@@ -512,9 +506,17 @@ mod tests {
         assert!(v3
             .err()
             .is_some_and(|p| p[0].starts_with("the FMU is FMI 3.0")));
+        // A default step that does not divide h is a suggestion: one step of h.
         let step = run(xml("2.0", "CoSimulation", "rad", "0.03"), 0.05);
-        assert!(step.err().is_some_and(
-            |p| p[0].starts_with("the FMU steps at 0.03 s, which does not divide h = 0.05 s")
-        ));
+        assert_eq!(step.map(|c| c.substeps), Ok(1));
+        // A unit known by its name only must be ours by name.
+        let named = xml("2.0", "CoSimulation", "radian", "0.05").replace(
+            r#"<Unit name="radian"><BaseUnit rad="1"/></Unit>"#,
+            r#"<Unit name="radian"/>"#,
+        );
+        assert_eq!(
+            run(named, 0.05).err(),
+            Some(vec!["`d` is in radian, but command.rudder is in rad: give the FMU variable in rad, or map another".to_string()])
+        );
     }
 }

@@ -71,7 +71,8 @@ pub fn package(
 ) -> Result<Exported, FmuError> {
     let instance = Instance::new(role, scenario_text, origin)?;
     let scenario = scenario::Scenario::from_toml(scenario_text, origin)?;
-    let (description, guid) = model_description(&instance, scenario.duration);
+    let salt = [library, scenario_text.as_bytes()].concat();
+    let (description, guid) = model_description(&instance, scenario.duration, &salt);
     let Some((platform, suffix)) = platform() else {
         return Err(FmuError::Archive(
             "FMI 2.0 names no platform folder for this machine (linux64, win64 and darwin64 are x86-64)".into(),

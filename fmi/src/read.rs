@@ -15,6 +15,8 @@ pub struct BaseUnit {
     /// Other base units (A, K, mol, cd) that none of our fields has: any non-zero one makes
     /// the unit foreign to every field.
     pub other: bool,
+    /// The unit has no `<BaseUnit>`: it is known by its name only.
+    pub named_only: bool,
     pub factor: f64,
     pub offset: f64,
 }
@@ -118,6 +120,7 @@ fn units(root: roxmltree::Node) -> BTreeMap<String, BaseUnit> {
                 s: attr_int(b, "s"),
                 rad: attr_int(b, "rad"),
                 other: ["A", "K", "mol", "cd"].iter().any(|k| attr_int(b, k) != 0),
+                named_only: false,
                 factor: attr_f64(b, "factor", 1.0),
                 offset: attr_f64(b, "offset", 0.0),
             },
@@ -127,7 +130,8 @@ fn units(root: roxmltree::Node) -> BTreeMap<String, BaseUnit> {
                 m: 0,
                 s: 0,
                 rad: 0,
-                other: true,
+                other: false,
+                named_only: true,
                 factor: 1.0,
                 offset: 0.0,
             },
@@ -255,7 +259,7 @@ mod tests {
             Ok(i) => i,
             Err(e) => panic!("{e}"),
         };
-        let (xml, guid) = crate::description::model_description(&i, 800.0);
+        let (xml, guid) = crate::description::model_description(&i, 800.0, b"");
         let d = match description(&xml) {
             Ok(d) => d,
             Err(e) => panic!("{e}"),
@@ -308,7 +312,7 @@ mod tests {
         assert_eq!(a.and_then(|v| v.unit.as_deref()), Some("deg"));
         assert_eq!(a.map(|v| v.value_reference), Some(3));
         assert_eq!(d.variable("b").map(|v| v.kind), Some(Type::Boolean));
-        assert!(d.units.get("K").is_some_and(|u| u.other));
+        assert!(d.units.get("K").is_some_and(|u| u.other && !u.named_only));
         assert_eq!(
             description("<a/>").err().as_deref(),
             Some("the root element is <a>, not <fmiModelDescription>")

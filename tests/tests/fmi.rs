@@ -46,6 +46,7 @@ fn script(path: &str) -> PathBuf {
 
 #[test]
 fn fmpy_validates_and_runs_each_exported_fmu() {
+    let _g = cosim_tests::serial();
     let dir = Scratch::new("fmpy");
     let fmus = export(&dir, "paper-line");
     let o = output(
@@ -93,6 +94,7 @@ fn rows(path: &Path) -> Vec<Vec<f64>> {
 
 #[test]
 fn osp_libcosim_runs_the_papers_loop_of_our_three_fmus() {
+    let _g = cosim_tests::serial();
     let dir = Scratch::new("osp");
     export(&dir, "paper-circle");
     std::fs::copy(
@@ -166,16 +168,35 @@ fn osp_libcosim_runs_the_papers_loop_of_our_three_fmus() {
     let to_path = |r: &[Vec<f64>]| TimeToPath::of(r.iter().map(|row| (row[0], row[13])));
     let (t_osp, t_ours) = (to_path(&osp), to_path(&ours));
     let (y_osp, y_ours) = (osp[15999][13].abs(), ours[16000][13].abs());
+    let worst = |r: &[Vec<f64>]| {
+        r.iter()
+            .filter(|row| (400.0..450.0).contains(&row[0]))
+            .map(|row| row[13].abs())
+            .fold(0.0, f64::max)
+    };
+    let (w_osp, w_ours) = (worst(&osp), worst(&ours));
     eprintln!(
-        "OSP libcosim: time to the path {t_osp:?} s, final |y_b/f| {y_osp} m; lockstep: {t_ours:?} s, {y_ours} m"
+        "OSP libcosim: time to the path {t_osp:?} s, final |y_b/f| {y_osp} m, largest over 400-450 s {w_osp} m; lockstep: {t_ours:?} s, {y_ours} m, {w_ours} m"
     );
-    assert!(t_osp.is_some_and(|t| t < 600.0), "{t_osp:?}");
-    assert!(y_osp < 0.2, "{y_osp}");
-    assert!(t_ours.is_some_and(|t| t < t_osp.unwrap_or(0.0)));
+    // The numbers of docs/fmi.md: the command one step late doubles the time to the path.
+    let near = |x: Option<f64>, want: f64| x.is_some_and(|x| (x - want).abs() < 0.01);
+    assert!(
+        near(t_osp, 450.75) && near(t_ours, 223.35),
+        "{t_osp:?} {t_ours:?}"
+    );
+    assert!(
+        (y_osp - 0.0964).abs() < 5e-5 && (y_ours - 0.0244).abs() < 5e-5,
+        "{y_osp} {y_ours}"
+    );
+    assert!(
+        (w_osp - 1.3).abs() < 0.05 && (w_ours - 0.06).abs() < 0.005,
+        "{w_osp} {w_ours}"
+    );
 }
 
 #[test]
 fn a_bad_export_gets_one_line_and_exit_2() {
+    let _g = cosim_tests::serial();
     let dir = Scratch::new("fmu-bad");
     let out = dir.path("x.fmu");
     let o = output(
@@ -221,6 +242,7 @@ fn value_of(f: &Field, m: &protocol::Measurement, e: &protocol::Estimate) -> Sca
 /// paper line.
 #[test]
 fn our_controller_fmu_through_the_importer_is_the_library_bit_for_bit() {
+    let _g = cosim_tests::serial();
     let dir = Scratch::new("import");
     let fmus = export(&dir, "paper-line");
     let text = scenario::Source::read(&scenario("paper-line"))
@@ -315,10 +337,11 @@ fn los_run(fmu_path: &Path, s: &scenario::Scenario) -> Vec<(f64, f64)> {
 /// run gives the same numbers.
 #[test]
 fn a_pythonfmu_autopilot_steers_our_plant_through_the_importer() {
+    let _g = cosim_tests::serial();
     let dir = Scratch::new("pythonfmu");
     let o = output(
         Command::new(python())
-            .args(["-m", "pythonfmu", "build", "-f"])
+            .args(["-B", "-m", "pythonfmu", "build", "-f"])
             .arg(script("fmi/examples/los_autopilot.py"))
             .arg("--dest")
             .arg(&dir.0),
@@ -338,7 +361,10 @@ fn a_pythonfmu_autopilot_steers_our_plant_through_the_importer() {
     let t = TimeToPath::of(first.iter().copied());
     let last = first.last().map_or(f64::NAN, |r| r.1.abs());
     eprintln!("pythonfmu LOS through the importer: time to the path {t:?} s, final |y_e| {last} m");
-    assert!(t.is_some_and(|t| t < 400.0), "{t:?}");
+    assert!(
+        t.is_some_and(|t| (t - 154.9).abs() < 0.01),
+        "{t:?} (docs/fmi.md says 154.9 s)"
+    );
     assert!(last < 0.01, "{last}");
     let again = los_run(&fmu, &s);
     assert!(first
@@ -368,6 +394,7 @@ fn fmu_check(fmu: &Path, extra: &[&str]) -> (Option<i32>, String) {
 /// variable, a wrong causality, a unit of another dimension.
 #[test]
 fn bad_fmus_and_mappings_get_one_line_and_exit_2_before_the_run() {
+    let _g = cosim_tests::serial();
     let dir = Scratch::new("fmu-check");
     let ours = &export(&dir, "paper-line")[2];
     let o = output(

@@ -126,11 +126,15 @@ fn export(role: &str, scenario: &Path, out: &Path, library: Option<&Path>) -> Re
     };
     let bytes = std::fs::read(&library).with_context(|| {
         format!(
-            "cannot read the FMU library {} (build it with `cargo build --release --workspace`, or give --library)",
+            "cannot read the FMU library {} (build it with `cargo build --workspace`, in the profile of this cosim, or give --library)",
             library.display()
         )
     })?;
-    let origin = scenario.display().to_string();
+    // The scenario's file name, not its path: the FMU travels to other machines.
+    let origin = scenario.file_name().map_or_else(
+        || scenario.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
     let exported = package(r, &source.toml, &origin, &bytes)?;
     cosim::record::write_atomic(out, &exported.bytes)
         .with_context(|| format!("cannot write {}", out.display()))?;

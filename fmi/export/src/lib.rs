@@ -528,11 +528,12 @@ pub unsafe extern "C" fn fmi2GetFMUstate(c: Component, state: *mut Component) ->
                 return Err(FmuError::NullArray("FMUstate"));
             }
             // SAFETY: `state` is the master's pointer to its FMUstate slot (FMI 2.0); a
-            // non-null slot holds a state this library made, which is replaced.
-            if !(*state).is_null() {
-                drop(Box::from_raw(*state as *mut Instance));
+            // non-null slot holds a state this library made and has not freed, which FMI
+            // says to update in place (the master may keep that pointer).
+            match (*state as *mut Instance).as_mut() {
+                Some(saved) => *saved = s.instance.clone(),
+                None => *state = Box::into_raw(Box::new(s.instance.clone())) as Component,
             }
-            *state = Box::into_raw(Box::new(s.instance.clone())) as Component;
             Ok(())
         })
     }
@@ -840,12 +841,20 @@ mod tests {
                 fmi2GetReal(c, std::ptr::null(), 0, std::ptr::null_mut()),
                 OK
             );
-            // The state is saved and restored.
+            // The state is saved and restored: the same step from it gives the same outputs;
+            // a second save updates the first in place (the master may keep the pointer).
             let mut state: Component = std::ptr::null_mut();
             assert_eq!(fmi2GetFMUstate(c, &mut state), OK);
+            let first = state;
+            assert_eq!(fmi2GetFMUstate(c, &mut state), OK);
+            assert_eq!(state, first);
+            let (mut once, mut twice) = ([0.0; 2], [0.0; 2]);
             assert_eq!(fmi2DoStep(c, 2.5, 0.05, 1), OK);
+            assert_eq!(fmi2GetReal(c, rudder.as_ptr(), 2, once.as_mut_ptr()), OK);
             assert_eq!(fmi2SetFMUstate(c, state), OK);
             assert_eq!(fmi2DoStep(c, 2.5, 0.05, 1), OK, "back at t = 2.5 s");
+            assert_eq!(fmi2GetReal(c, rudder.as_ptr(), 2, twice.as_mut_ptr()), OK);
+            assert_eq!(once.map(f64::to_bits), twice.map(f64::to_bits));
             assert_eq!(fmi2FreeFMUstate(c, &mut state), OK);
             assert!(state.is_null());
             assert_eq!(

@@ -121,7 +121,7 @@ fn main() {
     );
     let python = std::env::var("COSIM_PYTHON").unwrap_or_else(|_| "python3".into());
     let built = std::process::Command::new(&python)
-        .args(["-m", "pythonfmu", "build", "-f"])
+        .args(["-B", "-m", "pythonfmu", "build", "-f"])
         .arg(root().join("fmi/examples/los_autopilot.py"))
         .arg("--dest")
         .arg(&dir)

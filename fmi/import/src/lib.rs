@@ -247,7 +247,7 @@ fn preload(pythonfmu: bool) -> Result<Vec<libloading::os::unix::Library>, String
         let out = std::process::Command::new(&python)
             .args([
                 "-c",
-                "import os, sysconfig as s; print(os.path.join(s.get_config_var('LIBDIR'), s.get_config_var('LDLIBRARY')))",
+                "import os, sysconfig as s; d = s.get_config_var('LIBDIR') or ''; n = [s.get_config_var(k) for k in ('INSTSONAME', 'LDLIBRARY')]; print(next((os.path.join(d, x) for x in n if x and os.path.exists(os.path.join(d, x))), n[0] or ''))",
             ])
             .output()
             .map_err(|e| format!("a pythonfmu FMU needs Python's library, but {python} does not run ({e}): set COSIM_PYTHON"))?;
@@ -354,6 +354,9 @@ pub struct Fmu {
     checked: Checked,
     description: Description,
     initialized: bool,
+    /// The worst status a call returned (FMI 2.0: after fmi2Error only fmi2FreeInstance may
+    /// follow; after fmi2Fatal nothing).
+    worst: std::cell::Cell<c_int>,
     // Dropped in this order after `component` is freed (see Drop): the callbacks and the log
     // the FMU may still use, the library, then the folder.
     _callbacks: Box<CallbackFunctions>,
@@ -455,6 +458,7 @@ impl Fmu {
             checked,
             description: d,
             initialized: false,
+            worst: std::cell::Cell::new(0),
             _callbacks: callbacks,
             _env: env,
             log,
@@ -482,6 +486,7 @@ impl Fmu {
         if s <= 1 {
             return Ok(());
         }
+        self.worst.set(self.worst.get().max(s));
         Err(ImportError::Call {
             path: self.path.clone(),
             call,
@@ -522,7 +527,13 @@ impl Fmu {
                 }
             }
         };
-        self.status("fmi2Set", s)
+        let call = match value {
+            Scalar::Real(_) => "fmi2SetReal",
+            Scalar::Integer(_) => "fmi2SetInteger",
+            Scalar::Boolean(_) => "fmi2SetBoolean",
+            Scalar::String(_) => "fmi2SetString",
+        };
+        self.status(call, s)
     }
 
     pub fn get_real(&mut self, vr: u32) -> Result<f64, ImportError> {
@@ -561,10 +572,16 @@ impl Fmu {
 
 impl Drop for Fmu {
     fn drop(&mut self) {
+        let worst = self.worst.get();
         // SAFETY: the component is live until here and freed once; the library, callbacks
-        // and log outlive it (they are dropped after this).
+        // and log outlive it (they are dropped after this). After fmi2Error the only call FMI
+        // 2.0 allows is fmi2FreeInstance; after fmi2Fatal none (the instance is leaked: its
+        // process is about to end).
         unsafe {
-            if self.initialized {
+            if worst >= 4 {
+                return;
+            }
+            if self.initialized && worst < 3 {
                 (self.api.terminate)(self.component);
             }
             (self.api.free_instance)(self.component);
