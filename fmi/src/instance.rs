@@ -849,7 +849,7 @@ mod tests {
     }
 
     #[test]
-    fn a_parameter_changes_the_run_and_bad_calls_are_refused_with_the_reason() {
+    fn a_parameter_is_written_into_the_scenario_and_bad_calls_are_refused_with_the_reason() {
         let mut c = instance(Role::Controller, "paper-line.toml");
         let delta = vr(&c, "guidance.delta");
         assert!(c.set(delta, Scalar::Real(80.0)).is_ok());

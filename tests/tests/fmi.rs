@@ -9,7 +9,6 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use analysis::metrics::TimeToPath;
-use cosim_fmu::fields::Fields;
 use cosim_fmu::mapping::{Field, Mapping};
 use cosim_fmu::{master, Instance, Role, Scalar};
 use cosim_fmu_import::Fmu;
@@ -239,7 +238,7 @@ fn value_of(f: &Field, m: &protocol::Measurement, e: &protocol::Estimate) -> Sca
 
 /// Our exported controller, loaded by our importer (its C entry points called as any FMU's
 /// are, through dlopen), computes the library's commands and guidance bit for bit over the
-/// paper line.
+/// paper line: 14 real outputs and 2 flags.
 #[test]
 fn our_controller_fmu_through_the_importer_is_the_library_bit_for_bit() {
     let _g = cosim_tests::serial();
@@ -273,24 +272,29 @@ fn our_controller_fmu_through_the_importer_is_the_library_bit_for_bit() {
             fmu.set(*vr, &value_of(f, &m, &e)).unwrap();
         }
         fmu.do_step(t, s.h).unwrap_or_else(|e| panic!("{e}"));
-        for (vr, f) in checked.outputs.iter().filter(|(_, f)| f.unit.is_some()) {
+        for (vr, f) in &checked.outputs {
             let ours = match f.message {
-                "command" => c.reals()[f.index],
-                _ => g.reals()[f.index],
+                "command" => f.value_in(&c),
+                _ => f.value_in(&g),
             };
-            let got = fmu.get_real(*vr).unwrap();
-            assert_eq!(
-                got.to_bits(),
-                ours.to_bits(),
-                "{}.{} at step {k}",
-                f.message,
-                f.name
+            let got = match f.unit {
+                Some(_) => Scalar::Real(fmu.get_real(*vr).unwrap()),
+                None => Scalar::Boolean(fmu.get_boolean(*vr).unwrap()),
+            };
+            let same = match (&got, &ours) {
+                (Scalar::Real(a), Scalar::Real(b)) => a.to_bits() == b.to_bits(),
+                _ => got == ours,
+            };
+            assert!(
+                same,
+                "{}.{} at step {k}: {got:?} against {ours:?}",
+                f.message, f.name
             );
             compared += 1;
         }
         plant.advance(&c, false);
     }
-    assert_eq!(compared, 16000 * 14);
+    assert_eq!(compared, 16000 * 16);
     // A step the FMU refuses comes back as an error with the FMU's own words.
     let e = fmu
         .do_step(0.0, 0.1)
