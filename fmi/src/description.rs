@@ -178,11 +178,7 @@ mod tests {
 
     #[test]
     fn the_description_lists_every_variable_once_with_its_unit_and_a_stable_guid() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
-        let text = match scenario::Source::read(&dir.join("paper-line.toml")) {
-            Ok(s) => s.toml,
-            Err(e) => panic!("{e}"),
-        };
+        let text = crate::shipped("paper-line.toml");
         let i = match Instance::new(Role::Controller, &text, "paper-line.toml") {
             Ok(i) => i,
             Err(e) => panic!("{e}"),

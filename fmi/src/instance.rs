@@ -684,11 +684,7 @@ mod tests {
     use super::*;
 
     fn text(name: &str) -> String {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
-        match scenario::Source::read(&dir.join(name)) {
-            Ok(s) => s.toml,
-            Err(e) => panic!("{e}"),
-        }
+        crate::shipped(name)
     }
 
     fn instance(role: Role, name: &str) -> Instance {

@@ -61,3 +61,14 @@ pub enum FmuError {
     #[error("internal error: {0}")]
     Internal(String),
 }
+
+/// The shipped scenario `name` (`paper-line.toml`) with its `extends` chain resolved, for
+/// the tests.
+#[cfg(test)]
+pub(crate) fn shipped(name: &str) -> String {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    match scenario::Source::read(&dir.join(name)) {
+        Ok(s) => s.toml,
+        Err(e) => panic!("{e}"),
+    }
+}

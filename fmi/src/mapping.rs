@@ -394,11 +394,7 @@ mod tests {
     use crate::read::description;
 
     fn ours(role: Role) -> Description {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
-        let text = match scenario::Source::read(&dir.join("paper-line.toml")) {
-            Ok(s) => s.toml,
-            Err(e) => panic!("{e}"),
-        };
+        let text = crate::shipped("paper-line.toml");
         let i = match crate::Instance::new(role, &text, "paper-line.toml") {
             Ok(i) => i,
             Err(e) => panic!("{e}"),

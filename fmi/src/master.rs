@@ -87,11 +87,7 @@ mod tests {
     /// library loop with the command of step k applied over [t_k+1, t_k+2], bit for bit.
     #[test]
     fn a_fixed_step_master_applies_the_command_one_step_late() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
-        let text = match scenario::Source::read(&dir.join("paper-circle.toml")) {
-            Ok(s) => s.toml,
-            Err(e) => panic!("{e}"),
-        };
+        let text = crate::shipped("paper-circle.toml");
         let s = match Scenario::from_toml(&text, "paper-circle.toml") {
             Ok(s) => s,
             Err(e) => panic!("{e}"),

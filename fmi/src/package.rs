@@ -120,11 +120,7 @@ mod tests {
 
     #[test]
     fn the_archive_holds_the_description_the_library_and_the_resources() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
-        let text = match scenario::Source::read(&dir.join("paper-circle.toml")) {
-            Ok(s) => s.toml,
-            Err(e) => panic!("{e}"),
-        };
+        let text = crate::shipped("paper-circle.toml");
         let e = match package(Role::Plant, &text, "paper-circle.toml", b"not a library") {
             Ok(e) => e,
             Err(e) => panic!("{e}"),

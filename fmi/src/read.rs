@@ -250,11 +250,7 @@ mod tests {
 
     #[test]
     fn our_own_description_reads_back() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
-        let text = match scenario::Source::read(&dir.join("paper-line.toml")) {
-            Ok(s) => s.toml,
-            Err(e) => panic!("{e}"),
-        };
+        let text = crate::shipped("paper-line.toml");
         let i = match crate::Instance::new(crate::Role::Controller, &text, "paper-line.toml") {
             Ok(i) => i,
             Err(e) => panic!("{e}"),
