@@ -391,3 +391,40 @@ pub mod node_cli {
         );
     }
 }
+
+/// Where two traces (CSV text) differ, for a failure message: how many lines differ, and the
+/// first such line of each with its number (1 is the header).
+pub fn trace_difference(got: &[u8], want: &[u8]) -> String {
+    let (g, w) = (String::from_utf8_lossy(got), String::from_utf8_lossy(want));
+    let (gl, wl): (Vec<&str>, Vec<&str>) = (g.lines().collect(), w.lines().collect());
+    let differ: Vec<usize> = (0..gl.len().max(wl.len()))
+        .filter(|&i| gl.get(i) != wl.get(i))
+        .collect();
+    match differ.first() {
+        None => "the same lines".into(),
+        Some(&i) => format!(
+            "{} of {} lines differ; the first is line {}:\n  got:  {}\n  want: {}",
+            differ.len(),
+            wl.len(),
+            i + 1,
+            gl.get(i).copied().unwrap_or("(none)"),
+            wl.get(i).copied().unwrap_or("(none)")
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_trace_difference_names_the_first_line_and_the_count() {
+        let want = b"t,x\n0,1\n0.05,2\n0.1,3\n";
+        let got = b"t,x\n0,1\n0.05,2.5\n0.1,3\n";
+        assert_eq!(
+            super::trace_difference(got, want),
+            "1 of 4 lines differ; the first is line 3:\n  got:  0.05,2.5\n  want: 0.05,2"
+        );
+        assert_eq!(super::trace_difference(want, want), "the same lines");
+        assert!(super::trace_difference(b"t,x\n", want)
+            .starts_with("3 of 4 lines differ; the first is line 2:"));
+    }
+}

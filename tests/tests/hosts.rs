@@ -139,9 +139,10 @@ fn assert_same_trace(got: &Path, reference: &Path, what: &str) {
     );
     assert!(
         a == b,
-        "{what}: trace differs from the in-process one ({} vs {} bytes)",
+        "{what}: trace differs from the in-process one ({} vs {} bytes): {}",
         a.len(),
-        b.len()
+        b.len(),
+        cosim_tests::trace_difference(&a, &b)
     );
 }
 
