@@ -204,19 +204,20 @@ pub struct Instance {
 /// used (from the first), and whether its boolean fields are.
 type PortSpec = (&'static str, usize, bool);
 
-/// The messages of a role's inputs and outputs. The plant reads only T and δ of a command.
+/// The messages of a role's inputs and outputs ([`crate::mapping::messages`]), each with all
+/// its fields but the plant's command: the plant reads only T and δ of it.
 fn ports(role: Role) -> (Vec<PortSpec>, Vec<PortSpec>) {
-    let all = |name: &'static str, reals: usize| (name, reals, true);
-    let m = all(Measurement::NAME, Measurement::REALS.len());
-    let e = all(Estimate::NAME, Estimate::REALS.len());
-    let c = all(Command::NAME, Command::REALS.len());
-    let g = all(Guidance::NAME, Guidance::REALS.len());
-    let t = all(Truth::NAME, Truth::REALS.len());
-    match role {
-        Role::Plant => (vec![(Command::NAME, 2, false)], vec![m, t]),
-        Role::Observer => (vec![m], vec![e]),
-        Role::Controller => (vec![m, e], vec![c, g]),
-    }
+    let spec = |name: &&'static str| -> PortSpec {
+        if role == Role::Plant && *name == Command::NAME {
+            return (name, 2, false);
+        }
+        (name, fields_of(name).0.len(), true)
+    };
+    let (reads, writes) = crate::mapping::messages(role);
+    (
+        reads.iter().map(spec).collect(),
+        writes.iter().map(spec).collect(),
+    )
 }
 
 /// The fields of message `name`: (real fields with units, boolean fields).
