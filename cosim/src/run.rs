@@ -95,6 +95,12 @@ pub struct Outcome {
     pub stepping_wall_s: f64,
     /// Nodes that did not send their `Done` before the sink left.
     pub without_done: Vec<Node>,
+    /// Messages of the loop that did not reach the sink live and were fetched from the
+    /// publishers' caches ([`Run::repair`]).
+    pub recovered: u64,
+    /// Holes left in the loop's messages the sink received (given up, or never answered):
+    /// per key suffix, how many.
+    pub holes: BTreeMap<String, u64>,
 }
 
 /// The phases of a run.
@@ -129,6 +135,16 @@ const HANDOVER_WAIT: Duration = Duration::from_secs(5);
 const HANDOVER_ASK: Duration = Duration::from_millis(500);
 /// Longest wait of a process fault for the sink to hold the node's last outputs before it.
 const KILL_WAIT: Duration = Duration::from_secs(2);
+/// The sink repairs its holes this often while the run goes on ([`Run::repair`]): a cache
+/// holds the last 300 s of run, a lockstep run goes through that in a few seconds.
+const REPAIR_EVERY: Duration = Duration::from_secs(1);
+/// Rounds of the sink's repair once everything due is in: with [`REPAIR_BATCH`] a round,
+/// a whole cache ([`bus::cache::CACHE_DEPTH`]) per key.
+const REPAIR_ROUNDS: u32 = 5;
+/// Sequence numbers asked for per key and round.
+const REPAIR_BATCH: usize = 2000;
+/// How long one cache query may take.
+const REPAIR_TIMEOUT: Duration = Duration::from_millis(500);
 
 struct Run<'a> {
     bus: Bus,
@@ -164,6 +180,10 @@ struct Run<'a> {
     /// When the launcher saw the recorder's process fail, once the run was failing or its end
     /// was in ([`Run::listens_for_last_words`]).
     recorder_exit_seen: Option<Instant>,
+    /// When the sink last repaired ([`Run::repair`]).
+    last_repair: Option<Instant>,
+    /// Repair rounds done once everything due was in.
+    final_repairs: u32,
 }
 
 /// A process fault waiting to be issued ([`Run::fault_wait`]).
@@ -216,6 +236,52 @@ impl Run<'_> {
     /// (Not "every row complete": a real-time controller that skipped steps never sends them.)
     fn all_due_in(&self) -> bool {
         self.bus.dones_due(&self.sink.done_from).is_empty() && self.sink.has_all_due()
+    }
+
+    /// Ask the live publishers' caches for the holes in the loop's messages the sink
+    /// received: a copy towards the sink is dropped when its queue stayed full (one core
+    /// busy, a sink that stalled), and a lockstep trace built around the hole would hold the
+    /// previous estimate there. The nodes wait for the sink before they close, so their
+    /// caches are there. What a cache of the right numbering does not give back is given up
+    /// (its process restarted, or the message is older than the cache); a query that got no
+    /// answer is asked again in the next round.
+    fn repair(&mut self) {
+        self.last_repair = Some(Instant::now());
+        let run = self.bus.run_id().as_str().to_string();
+        for hole in self.sink.holes(REPAIR_BATCH) {
+            if hole.node == self.bus.node() || !self.bus.is_alive(hole.node) {
+                self.sink.give_up(&hole, None);
+                continue;
+            }
+            // A process this launcher stopped (SIGSTOP) answers once it goes on: not waited
+            // for now.
+            if self.paused.iter().any(|(n, _)| *n == hole.node) {
+                continue;
+            }
+            let req = protocol::CacheRequest {
+                key: hole.topic.key_suffix(hole.node),
+                seqs: hole.seqs.clone(),
+                from_step: None,
+            };
+            let Ok(Some(reply)) = self.bus.query_cache(hole.node, &req, REPAIR_TIMEOUT) else {
+                continue;
+            };
+            // Only the cache of the same numbering holds them (a process restarted since
+            // numbers from 0 again).
+            if reply.incarnation != hole.sender {
+                self.sink.give_up(&hole, None);
+                continue;
+            }
+            for frame in &reply.frames {
+                match protocol::Data::decode(hole.topic, frame) {
+                    Ok(data) if data.header().0 == run => {
+                        self.sink.take_recovered(hole.node, data);
+                    }
+                    _ => {}
+                }
+            }
+            self.sink.give_up(&hole, reply.oldest);
+        }
     }
 
     /// Issue the process faults whose time has come (sim time of the newest measurement) and
@@ -539,6 +605,9 @@ impl Run<'_> {
                     });
                 }
                 self.receive(POLL)?;
+                if self.last_repair.is_none_or(|t| t.elapsed() >= REPAIR_EVERY) {
+                    self.repair();
+                }
                 if self.sink.end.is_some() {
                     Phase::Draining {
                         since: Instant::now(),
@@ -550,6 +619,11 @@ impl Run<'_> {
             Phase::Draining { since } => {
                 self.note_late_failure();
                 let done = self.sink.end.is_some() && self.all_due_in();
+                if done && self.final_repairs < REPAIR_ROUNDS && !self.sink.holes(1).is_empty() {
+                    self.final_repairs += 1;
+                    self.repair();
+                    return Ok(phase);
+                }
                 let stopped_long_ago = self.stop_at.is_some_and(|t| t.elapsed() > STOP_GRACE);
                 // A failed end (the plant on a recorder that left with a full disk): the
                 // recorder's last words, which name the cause, may still be on their way.
@@ -669,6 +743,8 @@ pub fn collect(
         handover_wait: Duration::from_secs_f64(scenario.peer_timeout / 2.0).min(HANDOVER_WAIT),
         fault_wait: None,
         recorder_exit_seen: None,
+        last_repair: None,
+        final_repairs: 0,
     };
     run.sink.outages = scenario.faults.outages();
     let mut phase = Phase::Running;
@@ -714,6 +790,8 @@ pub fn collect(
             _ => 0.0,
         },
         without_done,
+        recovered: sink.recovered,
+        holes: sink.holes_left(),
     })
 }
 

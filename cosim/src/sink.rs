@@ -48,6 +48,73 @@ pub struct TraceSink {
     /// Nodes the scenario kills or restarts: while one is down its columns hold what it
     /// published last before (`[[faults]] kind = "kill"` / `"restart"`).
     pub outages: Vec<scenario::Outage>,
+    /// Per (topic, node, sender numbering) of the loop's data ([`REPAIRED`]): the sequence
+    /// numbers that arrived. Publishers drop a copy towards a sink whose queue stayed full
+    /// (`CongestionControl::Drop`), so a hole is possible where a later message arrived.
+    arrived: BTreeMap<(Topic, Node, u64), Arrived>,
+    /// Holes asked for and not given back: not asked for again.
+    given_up: BTreeSet<(Topic, Node, u64, u64)>,
+    /// Sequence numbers fetched from a publication cache: their late live copy is not taken
+    /// again (a truth would be counted twice).
+    recovered_seqs: BTreeSet<(Topic, Node, u64, u64)>,
+    /// Messages fetched from the publishers' caches ([`TraceSink::take_recovered`]).
+    pub recovered: u64,
+}
+
+/// The topics whose holes the sink repairs from the publishers' caches: those its rows and
+/// counts are made of.
+pub const REPAIRED: &[Topic] = &[
+    Topic::Measurement,
+    Topic::Truth,
+    Topic::Estimate,
+    Topic::Guidance,
+    Topic::Command,
+];
+
+/// The sequence numbers of one sender on one key that arrived, from the first one this sink
+/// saw (what was published before it subscribed is not its hole).
+#[derive(Debug)]
+struct Arrived {
+    /// Every number from the first seen up to (not including) it arrived.
+    contiguous: u64,
+    /// Numbers above `contiguous` that arrived.
+    ahead: BTreeSet<u64>,
+}
+
+impl Arrived {
+    fn new(first: u64) -> Arrived {
+        Arrived {
+            contiguous: first.saturating_add(1),
+            ahead: BTreeSet::new(),
+        }
+    }
+
+    fn insert(&mut self, seq: u64) {
+        if seq == self.contiguous {
+            self.contiguous += 1;
+            while self.ahead.remove(&self.contiguous) {
+                self.contiguous += 1;
+            }
+        } else if seq > self.contiguous {
+            self.ahead.insert(seq);
+        }
+    }
+
+    /// The holes below the highest number that arrived, ascending.
+    fn holes(&self) -> impl Iterator<Item = u64> + '_ {
+        let top = self.ahead.last().copied().unwrap_or(self.contiguous);
+        (self.contiguous..top).filter(|s| !self.ahead.contains(s))
+    }
+}
+
+/// Holes of one sender on one key ([`TraceSink::holes`]): what to ask its cache for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Hole {
+    pub topic: Topic,
+    pub node: Node,
+    /// Whose numbering: only a cache of that numbering holds them.
+    pub sender: u64,
+    pub seqs: Vec<u64>,
 }
 
 fn put<T>(slots: &mut [Option<T>], step: u64, value: T) {
@@ -91,6 +158,75 @@ impl TraceSink {
             first_measurement_at: None,
             end_received_at: None,
             outages: Vec::new(),
+            arrived: BTreeMap::new(),
+            given_up: BTreeSet::new(),
+            recovered_seqs: BTreeSet::new(),
+            recovered: 0,
+        }
+    }
+
+    /// The holes of every sender on the repaired topics ([`REPAIRED`]) not given up on, at most
+    /// `limit` sequence numbers per key.
+    pub fn holes(&self, limit: usize) -> Vec<Hole> {
+        self.arrived
+            .iter()
+            .filter_map(|(&(topic, node, sender), a)| {
+                let seqs: Vec<u64> = a
+                    .holes()
+                    .filter(|&s| !self.given_up.contains(&(topic, node, sender, s)))
+                    .take(limit)
+                    .collect();
+                (!seqs.is_empty()).then_some(Hole {
+                    topic,
+                    node,
+                    sender,
+                    seqs,
+                })
+            })
+            .collect()
+    }
+
+    /// Every hole left (given up on or not), counted per key suffix (`observer/estimate`);
+    /// keys without one are absent.
+    pub fn holes_left(&self) -> BTreeMap<String, u64> {
+        let mut left = BTreeMap::new();
+        for (&(topic, node, _), a) in &self.arrived {
+            let n = a.holes().count() as u64;
+            if n > 0 {
+                *left.entry(topic.key_suffix(node)).or_insert(0) += n;
+            }
+        }
+        left
+    }
+
+    /// Keep a message fetched from `from`'s publication cache for a hole; `false` (nothing
+    /// kept) if it fills none.
+    pub fn take_recovered(&mut self, from: Node, data: Data) -> bool {
+        let (topic, sender, seq) = (data.topic(), data.sender(), data.header().1);
+        let hole = self
+            .arrived
+            .get(&(topic, from, sender))
+            .is_some_and(|a| a.holes().any(|s| s == seq));
+        if !hole {
+            return false;
+        }
+        self.take(from, data);
+        self.recovered_seqs.insert((topic, from, sender, seq));
+        self.recovered += 1;
+        true
+    }
+
+    /// The holes asked for in `hole` that its cache did not give back, and every hole of
+    /// that sender's key older than the oldest message its cache still holds (`oldest`):
+    /// lost for good.
+    pub fn give_up(&mut self, hole: &Hole, oldest: Option<u64>) {
+        let mut lost = hole.seqs.clone();
+        if let Some(a) = self.arrived.get(&(hole.topic, hole.node, hole.sender)) {
+            let oldest = oldest.unwrap_or(u64::MAX);
+            lost.extend(a.holes().take_while(|&s| s < oldest));
+        }
+        for s in lost {
+            self.given_up.insert((hole.topic, hole.node, hole.sender, s));
         }
     }
 
@@ -98,8 +234,21 @@ impl TraceSink {
     pub fn take(&mut self, from: Node, data: Data) {
         let topic = data.topic();
         let suffix = topic.key_suffix(from);
-        let next = data.header().1.saturating_add(1);
+        let seq = data.header().1;
+        let next = seq.saturating_add(1);
         let sender = data.sender();
+        if REPAIRED.contains(&topic) {
+            // The late live copy of a message already fetched from the cache.
+            if self.recovered_seqs.remove(&(topic, from, sender, seq)) {
+                return;
+            }
+            match self.arrived.get_mut(&(topic, from, sender)) {
+                Some(a) => a.insert(seq),
+                None => {
+                    self.arrived.insert((topic, from, sender), Arrived::new(seq));
+                }
+            }
+        }
         let of = self
             .newest
             .entry(from)
@@ -400,5 +549,82 @@ mod tests {
             count(&sink),
             Some((2, vec![("observer/estimate".to_string(), 1)]))
         );
+    }
+
+    /// A copy dropped on the way to the sink is a hole below the newest number that arrived
+    /// (not before the first one the sink saw); filled from a cache, its row is the sender's
+    /// again, and the late live copy is not taken twice.
+    #[test]
+    fn a_hole_is_found_filled_from_the_cache_and_its_late_copy_ignored() {
+        let est = |seq: u64, x_hat: f64| {
+            Data::Estimate(Envelope {
+                seq,
+                ..env(
+                    seq,
+                    Estimate {
+                        x_hat,
+                        ..Estimate::default()
+                    },
+                )
+            })
+        };
+        let truth = |seq: u64| {
+            Data::Truth(Envelope {
+                seq,
+                ..env(
+                    seq,
+                    protocol::Truth {
+                        thrust_saturated: true,
+                        ..protocol::Truth::default()
+                    },
+                )
+            })
+        };
+        let mut sink = TraceSink::new(8, Topic::ALL);
+        for seq in [2, 3, 5, 7] {
+            sink.take(Node::Observer, est(seq, seq as f64));
+        }
+        for seq in [0, 2] {
+            sink.take(Node::Plant, truth(seq));
+        }
+        let holes = sink.holes(10);
+        let of = |topic| holes.iter().find(|h| h.topic == topic).map(|h| h.seqs.clone());
+        // Not 0 and 1: published before the first one this sink saw.
+        assert_eq!(of(Topic::Estimate), Some(vec![4, 6]));
+        assert_eq!(of(Topic::Truth), Some(vec![1]));
+        assert_eq!(sink.holes(1).iter().map(|h| h.seqs.len()).sum::<usize>(), 2);
+        assert!(sink.take_recovered(Node::Observer, est(4, 4.0)));
+        assert!(!sink.take_recovered(Node::Observer, est(3, 30.0)), "not a hole");
+        assert!(!sink.take_recovered(Node::Controller, est(6, 6.0)), "another node's");
+        assert!(sink.take_recovered(Node::Plant, truth(1)));
+        assert_eq!(sink.recovered, 2);
+        assert_eq!(sink.plant_saturated_steps, 3);
+        // The live copy of truth 1, late: not counted again.
+        sink.take(Node::Plant, truth(1));
+        assert_eq!(sink.plant_saturated_steps, 3);
+        assert_eq!(sink.estimates[4].map(|(_, e)| e.x_hat), Some(4.0));
+        assert_eq!(sink.estimates[3].map(|(_, e)| e.x_hat), Some(3.0));
+        // 6 asked for and not given back: given up, still counted as left.
+        let left = sink.holes(10);
+        assert_eq!(left.len(), 1);
+        sink.give_up(&left[0], Some(6));
+        assert!(sink.holes(10).is_empty());
+        assert_eq!(
+            sink.holes_left().into_iter().collect::<Vec<_>>(),
+            vec![("observer/estimate".to_string(), 1)]
+        );
+        // Holes older than the oldest message of the cache are given up with the ones asked.
+        for seq in [9, 12, 14] {
+            sink.take(Node::Observer, est(seq, seq as f64));
+        }
+        let asked = Hole {
+            seqs: vec![13],
+            ..sink.holes(10)[0].clone()
+        };
+        assert_eq!(sink.holes(10)[0].seqs, vec![8, 10, 11, 13]);
+        sink.give_up(&asked, Some(11));
+        assert_eq!(sink.holes(10)[0].seqs, vec![11]);
+        sink.give_up(&asked, None);
+        assert!(sink.holes(10).is_empty(), "no cache: every hole is lost");
     }
 }

@@ -219,6 +219,135 @@ fn nodes_started_by_hand_complete_the_scenario() {
     assert!(s["final_y_bf"].as_f64().unwrap().abs() < 0.1);
 }
 
+/// Bytes a process has received on its established TCP connections (`ss -tinp`), 0 once it
+/// is gone.
+fn bytes_received(pid: u32) -> u64 {
+    let Ok(out) = Command::new("ss")
+        .args(["-tinpH", "state", "established"])
+        .output()
+    else {
+        return 0;
+    };
+    let text = String::from_utf8_lossy(&out.stdout);
+    let owner = format!("pid={pid},");
+    let mut lines = text.lines();
+    let mut total = 0;
+    while let Some(line) = lines.next() {
+        if !line.contains(&owner) {
+            continue;
+        }
+        let info = lines.next().unwrap_or("");
+        total += info
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix("bytes_received:")?.parse::<u64>().ok())
+            .unwrap_or(0);
+    }
+    total
+}
+
+/// A trace sink that stalls mid-run (SIGSTOP for 2 s; every node's TCP buffers kept small)
+/// misses the copies its publishers drop towards it (`CongestionControl::Drop`): it fetches
+/// them from their publication caches as the run goes on, says how many, and the lockstep
+/// trace still equals the in-process one byte for byte. (Without the repair such a trace
+/// lacked about 1 000 rows per second of stall and held old estimates; a lockstep run goes
+/// through a cache's 300 s of run in seconds, so a repair at the end alone found them gone.
+/// The 1-byte difference of a hosts run with one core busy was this.)
+#[test]
+fn a_stalled_trace_sink_fetches_what_it_missed_from_the_caches() {
+    let _g = serial();
+    let dir = Scratch::new("stall");
+    let run = run_id("stall");
+    let port = free_port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let line = scenario("paper-line");
+    // A lease well past the stall (the others drop a peer silent for longer), and small TCP
+    // buffers: what the stall holds up overflows the publishers' queues within the stall.
+    let cfg = dir.path("small-buffers.json5");
+    std::fs::write(
+        &cfg,
+        "{ transport: { link: { tx: { lease: 20000 }, tcp: { so_rcvbuf: 8192, so_sndbuf: 8192 } } } }",
+    )
+    .unwrap();
+    let spawn = |name: &str, extra: &[&str]| {
+        Command::new(bin(name))
+            .args(["--run-id", &run])
+            .args(extra)
+            .arg("--zenoh-config")
+            .arg(&cfg)
+            .stdin(Stdio::null())
+            .stderr(std::fs::File::create(dir.path(&format!("{name}.log"))).unwrap())
+            .spawn()
+            .unwrap()
+    };
+    let mut plant = spawn(
+        "plant",
+        &[
+            "--scenario",
+            line.to_str().unwrap(),
+            "--listen",
+            &listen,
+            "--require",
+            "trace",
+        ],
+    );
+    let mut observer = spawn("observer", &["--connect", &listen]);
+    let mut controller = spawn("controller", &["--connect", &listen]);
+    let trace = dir.path("stall.csv");
+    let sink_log = dir.path("trace.log");
+    let mut sink = cosim()
+        .args(["trace", "--run-id", &run, "--connect", &listen, "--quiet"])
+        .arg("--zenoh-config")
+        .arg(&cfg)
+        .arg("--trace")
+        .arg(&trace)
+        .stdin(Stdio::null())
+        .stderr(std::fs::File::create(&sink_log).unwrap())
+        .spawn()
+        .unwrap();
+    // Stall it once the loop's traffic flows (1 MB in: some 1 500 of the 16 001 steps).
+    let pid = sink.id();
+    let start = Instant::now();
+    while bytes_received(pid) < 1_000_000 && start.elapsed() < RUN_TIMEOUT {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(start.elapsed() < RUN_TIMEOUT, "the sink never received the run");
+    signal(pid, 19); // SIGSTOP
+    std::thread::sleep(Duration::from_secs(2));
+    signal(pid, 18); // SIGCONT
+    let st = wait_timeout(&mut sink, RUN_TIMEOUT);
+    let log = std::fs::read_to_string(&sink_log).unwrap();
+    assert_eq!(st.code(), Some(0), "cosim trace: {log}");
+    for (name, child) in [
+        ("plant", &mut plant),
+        ("observer", &mut observer),
+        ("controller", &mut controller),
+    ] {
+        let st = wait_timeout(child, Duration::from_secs(30));
+        assert_eq!(st.code(), Some(0), "{name} exit status");
+    }
+    // It missed copies and fetched them: the count it names is of messages really taken.
+    let fetched: u64 = log
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("trace sink: ")?
+                .split(' ')
+                .next()?
+                .parse()
+                .ok()
+        })
+        .unwrap_or_else(|| panic!("the sink fetched nothing: {log}"));
+    assert!(fetched > 0, "{log}");
+    assert!(!log.contains("warning"), "{log}");
+    let reference = dir.path("ref.csv");
+    run_trace(&["run", line.to_str().unwrap(), "--in-process"], &reference);
+    let (a, b) = (std::fs::read(&trace).unwrap(), std::fs::read(&reference).unwrap());
+    assert!(
+        a == b,
+        "stalled sink's trace differs from the in-process one: {}",
+        trace_difference(&a, &b)
+    );
+}
+
 /// Real time at RTF 20: 800 s of simulation take 40 s ± 10 %.
 #[test]
 fn realtime_20_takes_40_seconds() {

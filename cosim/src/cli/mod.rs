@@ -109,6 +109,28 @@ pub fn add_records(
 }
 
 /// Finish the trace, write the summary JSON and print the summary.
+/// Say what the trace sink fetched from the publishers' caches, and warn of the holes it
+/// could not fill (their rows hold the values before them, or are left out).
+pub fn report_repair(outcome: &cosim::run::Outcome) {
+    if outcome.recovered > 0 {
+        bus::eline!(
+            "trace sink: {} messages of the loop that did not arrive live were fetched from the publishers' caches",
+            outcome.recovered
+        );
+    }
+    if !outcome.holes.is_empty() {
+        let holes: Vec<String> = outcome
+            .holes
+            .iter()
+            .map(|(key, n)| format!("{key} {n}"))
+            .collect();
+        bus::eline!(
+            "warning: trace sink: messages of the loop never arrived and no cache gave them back ({}): their rows are left out of the trace, or hold the estimate before them",
+            holes.join(", ")
+        );
+    }
+}
+
 pub fn finish_outputs(
     summary_json: Option<&Path>,
     trace: Option<TraceWriter>,

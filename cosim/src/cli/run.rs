@@ -334,6 +334,7 @@ fn conclude(
         opts.run_id,
         children::status_report(&outcome.children)
     );
+    super::report_repair(outcome);
     if !outcome.events.is_empty() {
         let ev: Vec<String> = outcome
             .events

@@ -30,6 +30,7 @@ pub fn run(args: &TraceArgs) -> Result<ExitCode> {
     let start = Instant::now();
     let (s, outcome) =
         cosim::distributed::sink_only(scenario.as_ref(), &run_id, &args.zenoh, args.outputs.quiet)?;
+    super::report_repair(&outcome);
     let mut trace = open_trace(args.outputs.trace.as_deref())?;
     let mut summary = SummaryBuilder::new(&s, "distributed-trace-sink");
     summary.true_current(outcome.final_current);
