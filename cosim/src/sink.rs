@@ -226,7 +226,8 @@ impl TraceSink {
             lost.extend(a.holes().take_while(|&s| s < oldest));
         }
         for s in lost {
-            self.given_up.insert((hole.topic, hole.node, hole.sender, s));
+            self.given_up
+                .insert((hole.topic, hole.node, hole.sender, s));
         }
     }
 
@@ -245,7 +246,8 @@ impl TraceSink {
             match self.arrived.get_mut(&(topic, from, sender)) {
                 Some(a) => a.insert(seq),
                 None => {
-                    self.arrived.insert((topic, from, sender), Arrived::new(seq));
+                    self.arrived
+                        .insert((topic, from, sender), Arrived::new(seq));
                 }
             }
         }
@@ -588,14 +590,25 @@ mod tests {
             sink.take(Node::Plant, truth(seq));
         }
         let holes = sink.holes(10);
-        let of = |topic| holes.iter().find(|h| h.topic == topic).map(|h| h.seqs.clone());
+        let of = |topic| {
+            holes
+                .iter()
+                .find(|h| h.topic == topic)
+                .map(|h| h.seqs.clone())
+        };
         // Not 0 and 1: published before the first one this sink saw.
         assert_eq!(of(Topic::Estimate), Some(vec![4, 6]));
         assert_eq!(of(Topic::Truth), Some(vec![1]));
         assert_eq!(sink.holes(1).iter().map(|h| h.seqs.len()).sum::<usize>(), 2);
         assert!(sink.take_recovered(Node::Observer, est(4, 4.0)));
-        assert!(!sink.take_recovered(Node::Observer, est(3, 30.0)), "not a hole");
-        assert!(!sink.take_recovered(Node::Controller, est(6, 6.0)), "another node's");
+        assert!(
+            !sink.take_recovered(Node::Observer, est(3, 30.0)),
+            "not a hole"
+        );
+        assert!(
+            !sink.take_recovered(Node::Controller, est(6, 6.0)),
+            "another node's"
+        );
         assert!(sink.take_recovered(Node::Plant, truth(1)));
         assert_eq!(sink.recovered, 2);
         assert_eq!(sink.plant_saturated_steps, 3);

@@ -310,7 +310,10 @@ fn a_stalled_trace_sink_fetches_what_it_missed_from_the_caches() {
     while bytes_received(pid) < 1_000_000 && start.elapsed() < RUN_TIMEOUT {
         std::thread::sleep(Duration::from_millis(10));
     }
-    assert!(start.elapsed() < RUN_TIMEOUT, "the sink never received the run");
+    assert!(
+        start.elapsed() < RUN_TIMEOUT,
+        "the sink never received the run"
+    );
     signal(pid, 19); // SIGSTOP
     std::thread::sleep(Duration::from_secs(2));
     signal(pid, 18); // SIGCONT
@@ -340,7 +343,10 @@ fn a_stalled_trace_sink_fetches_what_it_missed_from_the_caches() {
     assert!(!log.contains("warning"), "{log}");
     let reference = dir.path("ref.csv");
     run_trace(&["run", line.to_str().unwrap(), "--in-process"], &reference);
-    let (a, b) = (std::fs::read(&trace).unwrap(), std::fs::read(&reference).unwrap());
+    let (a, b) = (
+        std::fs::read(&trace).unwrap(),
+        std::fs::read(&reference).unwrap(),
+    );
     assert!(
         a == b,
         "stalled sink's trace differs from the in-process one: {}",
