@@ -5,8 +5,9 @@
 
 use bus::{Bus, BusError, Follow, Incoming, PlantWatch};
 use controller::Controller;
-use protocol::{Data, EndOfRun, Estimate, EventKind, Measurement, Topic};
+use protocol::{Command, Data, EndOfRun, Estimate, EventKind, Guidance, Measurement, Topic};
 use std::collections::BTreeMap;
+use std::convert::Infallible;
 use std::time::{Duration, Instant};
 
 /// After the end of run, how long the controller waits at most for the inputs of the steps
@@ -29,6 +30,53 @@ pub struct Options {
     pub outages: Vec<scenario::Outage>,
 }
 
+/// What computes the controller's commands: our library ([`Controller`]), or a foreign
+/// model (an FMU in the `fmu-node` process). The loop calls it in the order of the step
+/// protocol; the library's implementation delegates, so the loop over it is the loop as
+/// before.
+pub trait ControllerModel {
+    type Error: std::error::Error + Send + Sync + 'static;
+    /// Command and guidance of step `k` from measurement k and estimate k.
+    fn step(
+        &mut self,
+        k: u64,
+        m: &Measurement,
+        e: &Estimate,
+    ) -> Result<(Guidance, Command), Self::Error>;
+    /// A restarted controller's first step `k`: take s from the measured position.
+    fn reacquire(&mut self, k: u64, m: &Measurement) -> Result<(), Self::Error>;
+    /// Steps skipped to catch up in real time: advance s over them.
+    fn coast(&mut self, steps: u64) -> Result<(), Self::Error>;
+    /// The path variable s, m, if the model tells it (for the rejoin event's text).
+    fn s(&self) -> Option<f64>;
+}
+
+impl ControllerModel for Controller {
+    type Error = Infallible;
+    #[inline]
+    fn step(
+        &mut self,
+        _k: u64,
+        m: &Measurement,
+        e: &Estimate,
+    ) -> Result<(Guidance, Command), Infallible> {
+        Ok(Controller::step(self, m, e))
+    }
+    #[inline]
+    fn reacquire(&mut self, _k: u64, m: &Measurement) -> Result<(), Infallible> {
+        Controller::reacquire(self, m);
+        Ok(())
+    }
+    #[inline]
+    fn coast(&mut self, steps: u64) -> Result<(), Infallible> {
+        Controller::coast(self, steps);
+        Ok(())
+    }
+    fn s(&self) -> Option<f64> {
+        Some(Controller::s(self))
+    }
+}
+
 /// Why the controller's run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ControllerError {
@@ -36,6 +84,8 @@ pub enum ControllerError {
     Bus(#[from] BusError),
     #[error("debug crash at step {0} (--debug-crash-at-step)")]
     DebugCrash(u64),
+    #[error("the controller model: {0}")]
+    Model(Box<dyn std::error::Error + Send + Sync>),
     #[error("no input for {secs:.1} s (waiting for measurement and estimate of step {step} on {measurement_key} and {estimate_key}): are the plant and observer running with run id `{run}`?")]
     NoInput {
         secs: f64,
@@ -260,10 +310,16 @@ impl Rejoin {
     }
 }
 
+impl ControllerError {
+    fn model(e: impl std::error::Error + Send + Sync + 'static) -> ControllerError {
+        ControllerError::Model(Box::new(e))
+    }
+}
+
 /// Run the controller until the plant's end of run; returns it.
-pub fn run(
+pub fn run<C: ControllerModel>(
     mut bus: Bus,
-    mut controller: Controller,
+    mut controller: C,
     opts: &Options,
 ) -> Result<EndOfRun, ControllerError> {
     bus.declare_alive()?;
@@ -431,16 +487,19 @@ pub fn run(
                 deadline = Instant::now() + opts.follow.step_timeout;
                 continue;
             };
-            controller.reacquire(&m);
+            controller
+                .reacquire(k, &m)
+                .map_err(ControllerError::model)?;
             rejoin = rejoin.done();
-            bus.event(
-                EventKind::Recovered,
-                k,
-                t_k,
-                format!("restarted controller rejoined at step {k}: s = {:.3} m from the measured position", controller.s()),
-            )?;
+            let said = match controller.s() {
+                Some(s) => format!("restarted controller rejoined at step {k}: s = {s:.3} m from the measured position"),
+                None => format!("restarted controller rejoined at step {k}"),
+            };
+            bus.event(EventKind::Recovered, k, t_k, said)?;
         } else if k > inputs.next {
-            controller.coast(k - inputs.next);
+            controller
+                .coast(k - inputs.next)
+                .map_err(ControllerError::model)?;
             bus.event(
                 EventKind::StaleMessage,
                 k,
@@ -483,7 +542,7 @@ pub fn run(
             }
             _ => {}
         }
-        let (guidance, command) = controller.step(&m, &e);
+        let (guidance, command) = controller.step(k, &m, &e).map_err(ControllerError::model)?;
         if !opts.debug_delay.is_zero() && k % opts.debug_delay_every.max(1) == 0 {
             std::thread::sleep(opts.debug_delay);
         }
