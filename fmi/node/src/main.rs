@@ -1,0 +1,81 @@
+//! `fmu-node`: a foreign FMU in a node role, as its own process. Parses the command line,
+//! opens zenoh, fetches the scenario, opens the FMU (checked against the mapping) and runs our
+//! node's loop over it. An FMU's crash ends this process only; the launcher's supervisor
+//! rules then apply. Only the controller role is built yet.
+
+use anyhow::{bail, Result};
+use bus::NodeArgs;
+use clap::Parser;
+use cosim_fmu::mapping::{parse_pair, Mapping};
+use cosim_fmu::Role;
+use cosim_fmu_import::Fmu;
+use protocol::Node;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+#[derive(Parser)]
+#[command(
+    name = "fmu-node",
+    version,
+    about = "A foreign FMU as a node (docs/fmi.md)"
+)]
+struct Args {
+    #[command(flatten)]
+    node: NodeArgs,
+    /// The FMU (FMI 2.0 co-simulation).
+    #[arg(long)]
+    fmu: PathBuf,
+    /// The node role it takes.
+    #[arg(long, default_value = "controller")]
+    role: String,
+    /// An FMU input and the field it reads (repeatable); none: by name.
+    #[arg(long, value_name = "VAR=FIELD")]
+    input: Vec<String>,
+    /// An FMU output and the field it writes (repeatable); none: by name.
+    #[arg(long, value_name = "VAR=FIELD")]
+    output: Vec<String>,
+}
+
+fn main() -> ExitCode {
+    bus::exit_code("fmu-node", run(Args::parse()))
+}
+
+fn run(args: Args) -> Result<ExitCode> {
+    if Role::parse(&args.role) != Some(Role::Controller) {
+        bail!(
+            "--role {}: only the controller role is built yet (docs/fmi-import-design.md)",
+            args.role
+        );
+    }
+    let pairs = |list: &[String]| -> Result<Vec<(String, String)>> {
+        list.iter()
+            .map(|p| parse_pair(p).map_err(anyhow::Error::msg))
+            .collect()
+    };
+    let mapping = Mapping {
+        inputs: pairs(&args.input)?,
+        outputs: pairs(&args.output)?,
+        parameters: Vec::new(),
+    };
+    let mut bus = args.node.open(Node::Controller)?;
+    controller_node::subscribe(&mut bus)?;
+    let (_, scenario) = args.node.scenario(&mut bus)?;
+    bus.install_faults(&scenario.faults, scenario.h);
+    let fmu = Fmu::open(
+        &args.fmu,
+        Role::Controller,
+        &mapping,
+        scenario.h,
+        "controller",
+    )?;
+    let model = fmu_node::FmuController::new(fmu, scenario.h);
+    let opts = controller_node::Options {
+        follow: bus::Follow::of(&scenario).with_args(&args.node),
+        debug_delay: Duration::ZERO,
+        debug_delay_every: 1,
+        outages: scenario.faults.outages(),
+    };
+    let end = controller_node::run(bus, model, &opts)?;
+    Ok(bus::end_exit_code(&end))
+}
