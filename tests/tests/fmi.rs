@@ -450,3 +450,141 @@ fn bad_fmus_and_mappings_get_one_line_and_exit_2_before_the_run() {
         assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     }
 }
+
+/// A run whose controller is `fmu-node` with `fmu`, the other nodes ours, each a process over
+/// zenoh in lockstep, started by hand with a standalone trace sink: its trace.
+fn run_with_fmu_controller(dir: &Scratch, scenario_name: &str, fmu: &Path, tag: &str) -> Vec<u8> {
+    use cosim_tests::{bin, free_port, run_id, wait_timeout};
+    let run = run_id(tag);
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let s = scenario(scenario_name);
+    let spawn = |name: &str, extra: &[&str]| {
+        Command::new(bin(name))
+            .args(["--run-id", &run])
+            .args(extra)
+            .stdin(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut nodes = [
+        (
+            "plant",
+            spawn(
+                "plant",
+                &[
+                    "--scenario",
+                    s.to_str().unwrap(),
+                    "--listen",
+                    &listen,
+                    "--require",
+                    "trace",
+                ],
+            ),
+        ),
+        ("observer", spawn("observer", &["--connect", &listen])),
+        (
+            "fmu-node",
+            spawn(
+                "fmu-node",
+                &["--connect", &listen, "--fmu", fmu.to_str().unwrap()],
+            ),
+        ),
+    ];
+    let trace = dir.path(&format!("{tag}.csv"));
+    let sink = output(
+        cosim()
+            .args([
+                "trace",
+                "--run-id",
+                &run,
+                "--connect",
+                &listen,
+                "--quiet",
+                "--trace",
+            ])
+            .arg(&trace),
+        Duration::from_secs(300),
+    );
+    assert_ok(&sink, "cosim trace");
+    for (name, child) in &mut nodes {
+        let st = wait_timeout(child, Duration::from_secs(30));
+        assert_eq!(st.code(), Some(0), "{name} exit status");
+    }
+    std::fs::read(&trace).unwrap()
+}
+
+/// Our exported controller, imported as the controller node (the fmu-node process) over
+/// zenoh in lockstep, gives the built-in controller's trace byte for byte: the paper line
+/// and circle.
+#[test]
+fn our_controller_fmu_as_the_controller_node_gives_the_built_in_trace_byte_for_byte() {
+    let _g = cosim_tests::serial();
+    for name in ["paper-line", "paper-circle"] {
+        let dir = Scratch::new("fmu-node");
+        let fmus = export(&dir, name);
+        let got = run_with_fmu_controller(&dir, name, &fmus[2], name);
+        let reference = dir.path("ref.csv");
+        let o = output(
+            cosim()
+                .args(["run", "--in-process", "--quiet"])
+                .arg(scenario(name))
+                .arg("--trace")
+                .arg(&reference),
+            Duration::from_secs(60),
+        );
+        assert_ok(&o, "cosim run");
+        assert!(
+            got == std::fs::read(&reference).unwrap(),
+            "{name}: the FMU node's trace differs"
+        );
+    }
+}
+
+/// A controller written as a Python class and packed by pythonfmu runs as the controller
+/// node over zenoh (the fmu-node process, lockstep): the vessel reaches the paper line, and
+/// a second run gives the same trace.
+#[test]
+fn a_pythonfmu_controller_node_over_zenoh_reaches_the_line_repeatably() {
+    let _g = cosim_tests::serial();
+    let dir = Scratch::new("py-node");
+    let o = output(
+        Command::new(python())
+            .args(["-m", "pythonfmu", "build", "-f"])
+            .arg(script("fmi/examples/los_autopilot.py"))
+            .arg("--dest")
+            .arg(&dir.0),
+        Duration::from_secs(120),
+    );
+    assert!(
+        o.status.success(),
+        "pythonfmu build: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let fmu = dir.path("LosAutopilot.fmu");
+    let first = run_with_fmu_controller(&dir, "paper-line", &fmu, "los-a");
+    let again = run_with_fmu_controller(&dir, "paper-line", &fmu, "los-b");
+    assert!(first == again, "two runs of the pythonfmu node differ");
+    let text = scenario::Source::read(&scenario("paper-line"))
+        .unwrap()
+        .toml;
+    let s = scenario::Scenario::from_toml(&text, "paper-line").unwrap();
+    let path = vessel::Path::new(&s.path).unwrap();
+    let rows: Vec<(f64, f64)> = String::from_utf8_lossy(&first)
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l
+                .split(',')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect();
+            (v[0], analysis::metrics::y_e(&path, (v[1], v[2])))
+        })
+        .collect();
+    let t = TimeToPath::of(rows.iter().copied());
+    let last = rows.last().map_or(f64::NAN, |r| r.1.abs());
+    eprintln!(
+        "pythonfmu controller node over zenoh: time to the path {t:?} s, final |y_e| {last} m"
+    );
+    assert!(t.is_some_and(|t| t < 400.0), "{t:?}");
+    assert!(last < 0.01, "{last}");
+}
