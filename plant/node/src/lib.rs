@@ -12,7 +12,11 @@ use bus::{Bus, BusError, Incoming};
 use plant::hold::{Hold, Late};
 use plant::peers::{Leaving, Left, Peers, Tolerated};
 use plant::Plant;
-use protocol::{Checkpoint, Command, Data, EndOfRun, EndReason, EventKind, Node, Topic};
+use protocol::{
+    Checkpoint, Command, Data, EndOfRun, EndReason, EventKind, Measurement, Node, ShipState, Topic,
+    Truth,
+};
+use std::convert::Infallible;
 use std::time::{Duration, Instant};
 
 /// Flow control in lockstep: every this many steps the plant asks the recorder how many of
@@ -143,6 +147,8 @@ impl Options {
 pub enum PlantError {
     #[error(transparent)]
     Bus(#[from] BusError),
+    #[error("the plant model: {0}")]
+    Model(Box<dyn std::error::Error + Send + Sync>),
     #[error("no command for step {step} within {secs:.1} s on {key}: is the controller running with run id `{run}`?")]
     NoCommand {
         step: u64,
@@ -215,10 +221,57 @@ enum Phase {
     },
 }
 
-struct Stepper<'a> {
+/// What simulates the ship: our library ([`Plant`]), or a foreign model (an FMU in the
+/// `fmu-node` process). The loop calls it in the order of the step protocol; the library's
+/// implementation delegates, so the loop over it is the loop as before.
+pub trait PlantModel {
+    type Error: std::error::Error + Send + Sync + 'static;
+    /// What the sensors read at the current step.
+    fn measurement(&self) -> Measurement;
+    /// The truth at the current step.
+    fn truth(&self) -> Truth;
+    /// Apply `command` over one step (`held`: repeated from an earlier step).
+    fn advance(&mut self, command: &Command, held: bool) -> Result<(), Self::Error>;
+    /// The ship's state, for a checkpoint.
+    fn snapshot(&self) -> ShipState;
+    /// Go on from a checkpoint's state at `step`.
+    fn restore(&mut self, step: u64, s: &ShipState) -> Result<(), Self::Error>;
+}
+
+impl PlantModel for Plant {
+    type Error = Infallible;
+    #[inline]
+    fn measurement(&self) -> Measurement {
+        Plant::measurement(self)
+    }
+    #[inline]
+    fn truth(&self) -> Truth {
+        Plant::truth(self)
+    }
+    #[inline]
+    fn advance(&mut self, command: &Command, held: bool) -> Result<(), Infallible> {
+        Plant::advance(self, command, held);
+        Ok(())
+    }
+    fn snapshot(&self) -> ShipState {
+        Plant::snapshot(self)
+    }
+    fn restore(&mut self, step: u64, s: &ShipState) -> Result<(), Infallible> {
+        Plant::restore(self, step, s);
+        Ok(())
+    }
+}
+
+impl PlantError {
+    fn model(e: impl std::error::Error + Send + Sync + 'static) -> PlantError {
+        PlantError::Model(Box::new(e))
+    }
+}
+
+struct Stepper<'a, P: PlantModel> {
     bus: Bus,
     opts: &'a Options,
-    plant: Plant,
+    plant: P,
     /// What to apply at a step without its command (`plant::hold`).
     hold: Hold,
     /// Who left, who may reconnect, who came back (`plant::peers`).
@@ -237,7 +290,7 @@ struct Stepper<'a> {
     recorder_answered: bool,
 }
 
-impl Stepper<'_> {
+impl<P: PlantModel> Stepper<'_, P> {
     /// Wait for command k until `deadline` (real time) or the step timeout (lockstep).
     fn wait_command(&mut self, k: u64, deadline: Option<Instant>) -> Result<Wait, PlantError> {
         if let Some(node) = self.peers.overdue(Instant::now(), self.opts.reconnect) {
@@ -541,7 +594,9 @@ impl Stepper<'_> {
                 )?;
             }
         }
-        self.plant.advance(&command, held);
+        self.plant
+            .advance(&command, held)
+            .map_err(PlantError::model)?;
         if let Some(d) = deadline {
             // Pace: measurement k+1 goes out at its wall time.
             let now = Instant::now();
@@ -553,7 +608,7 @@ impl Stepper<'_> {
     }
 }
 
-impl Stepper<'_> {
+impl<P: PlantModel> Stepper<'_, P> {
     /// Lockstep flow control: a recorder that lags more than [`RECORDER_LAG_LIMIT`] of the
     /// plant's messages behind (starved of CPU: nothing else slows the loop for it) is waited
     /// for, so that what it misses on the wire stays within the publishers' caches. Waiting
@@ -644,13 +699,14 @@ impl Stepper<'_> {
     }
 
     /// Go on from checkpoint `c` of step k.
-    fn restore(&mut self, k: u64, c: &Checkpoint) {
-        self.plant.restore(k, &c.ship);
+    fn restore(&mut self, k: u64, c: &Checkpoint) -> Result<(), PlantError> {
+        self.plant.restore(k, &c.ship).map_err(PlantError::model)?;
         self.hold
             .restore(c.last_command, c.last_command_step, c.holding, c.safe);
         self.misses = c.deadline_misses;
         self.published = c.published;
         self.bus.continue_numbering(&c.sent);
+        Ok(())
     }
 
     /// A planned restart at step k: the checkpoint of step k is out; wait for the launcher to
@@ -694,7 +750,7 @@ impl Stepper<'_> {
                 });
             }
         }
-        self.restore(env.step, &env.body);
+        self.restore(env.step, &env.body)?;
         // The new process goes on with the old one's numbering (one sender for the
         // recorder), and holds the checkpoint, the old one's last message, for a recorder
         // that missed it.
@@ -794,7 +850,9 @@ impl Stepper<'_> {
         let mut sent = self.bus.tally().published;
         while let Some(command) = commands.get(&k) {
             self.hold.fresh(k, *command);
-            self.plant.advance(command, false);
+            self.plant
+                .advance(command, false)
+                .map_err(PlantError::model)?;
             self.published = k + 1;
             k += 1;
         }
@@ -853,7 +911,7 @@ const SETTLE_TIMEOUT: Duration = Duration::from_secs(5);
 /// Run the plant until the end of the scenario, a stop request or a failure. Returns the end
 /// of run it published; a failed run returns its error (the end of run, reason `failed`, was
 /// published if it could be).
-pub fn run(mut bus: Bus, plant: Plant, opts: &Options) -> Result<EndOfRun, PlantError> {
+pub fn run<P: PlantModel>(mut bus: Bus, plant: P, opts: &Options) -> Result<EndOfRun, PlantError> {
     bus.declare_alive()?;
     let mut stepper = Stepper {
         bus,
