@@ -451,9 +451,10 @@ fn bad_fmus_and_mappings_get_one_line_and_exit_2_before_the_run() {
     }
 }
 
-/// A run whose controller is `fmu-node` with `fmu`, the other nodes ours, each a process over
-/// zenoh in lockstep, started by hand with a standalone trace sink: its trace.
-fn run_with_fmu_controller(dir: &Scratch, scenario_name: &str, fmu: &Path, tag: &str) -> Vec<u8> {
+/// A run in which `fmu-node` with `fmu` takes `role` (plant or controller), the other nodes
+/// ours, each a process over zenoh in lockstep, started by hand with a standalone trace sink:
+/// its trace.
+fn run_with_fmu(dir: &Scratch, scenario_name: &str, role: Role, fmu: &Path, tag: &str) -> Vec<u8> {
     use cosim_tests::{bin, free_port, run_id, wait_timeout};
     let run = run_id(tag);
     let listen = format!("tcp/127.0.0.1:{}", free_port());
@@ -466,30 +467,45 @@ fn run_with_fmu_controller(dir: &Scratch, scenario_name: &str, fmu: &Path, tag: 
             .spawn()
             .unwrap()
     };
-    let mut nodes = [
-        (
-            "plant",
-            spawn(
-                "plant",
-                &[
-                    "--scenario",
-                    s.to_str().unwrap(),
-                    "--listen",
-                    &listen,
-                    "--require",
-                    "trace",
-                ],
-            ),
-        ),
-        ("observer", spawn("observer", &["--connect", &listen])),
-        (
-            "fmu-node",
-            spawn(
-                "fmu-node",
-                &["--connect", &listen, "--fmu", fmu.to_str().unwrap()],
-            ),
-        ),
+    let as_plant = [
+        "--scenario",
+        s.to_str().unwrap(),
+        "--listen",
+        &listen,
+        "--require",
+        "trace",
     ];
+    let connect = ["--connect", listen.as_str()];
+    let fmu_args = |own: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = own.iter().map(|x| x.to_string()).collect();
+        a.extend([
+            "--role".into(),
+            role.name().into(),
+            "--fmu".into(),
+            fmu.display().to_string(),
+        ]);
+        a
+    };
+    let mut nodes = match role {
+        Role::Plant => {
+            let a = fmu_args(&as_plant);
+            let a: Vec<&str> = a.iter().map(String::as_str).collect();
+            vec![
+                ("fmu-node", spawn("fmu-node", &a)),
+                ("observer", spawn("observer", &connect)),
+                ("controller", spawn("controller", &connect)),
+            ]
+        }
+        _ => {
+            let a = fmu_args(&connect);
+            let a: Vec<&str> = a.iter().map(String::as_str).collect();
+            vec![
+                ("plant", spawn("plant", &as_plant)),
+                ("observer", spawn("observer", &connect)),
+                ("fmu-node", spawn("fmu-node", &a)),
+            ]
+        }
+    };
     let trace = dir.path(&format!("{tag}.csv"));
     let sink = output(
         cosim()
@@ -514,15 +530,14 @@ fn run_with_fmu_controller(dir: &Scratch, scenario_name: &str, fmu: &Path, tag: 
 }
 
 /// Our exported controller, imported as the controller node (the fmu-node process) over
-/// zenoh in lockstep, gives the built-in controller's trace byte for byte: the paper line
-/// and circle.
+/// zenoh in lockstep, gives the built-in controller's trace byte for byte, and so does our
+/// exported plant as the plant node: the paper line and circle.
 #[test]
-fn our_controller_fmu_as_the_controller_node_gives_the_built_in_trace_byte_for_byte() {
+fn our_fmus_as_nodes_give_the_built_in_trace_byte_for_byte() {
     let _g = cosim_tests::serial();
     for name in ["paper-line", "paper-circle"] {
         let dir = Scratch::new("fmu-node");
         let fmus = export(&dir, name);
-        let got = run_with_fmu_controller(&dir, name, &fmus[2], name);
         let reference = dir.path("ref.csv");
         let o = output(
             cosim()
@@ -533,10 +548,15 @@ fn our_controller_fmu_as_the_controller_node_gives_the_built_in_trace_byte_for_b
             Duration::from_secs(60),
         );
         assert_ok(&o, "cosim run");
-        assert!(
-            got == std::fs::read(&reference).unwrap(),
-            "{name}: the FMU node's trace differs"
-        );
+        let reference = std::fs::read(&reference).unwrap();
+        for (role, fmu) in [(Role::Controller, &fmus[2]), (Role::Plant, &fmus[0])] {
+            let got = run_with_fmu(&dir, name, role, fmu, &format!("{name}-{}", role.name()));
+            assert!(
+                got == reference,
+                "{name}: the {} FMU node's trace differs",
+                role.name()
+            );
+        }
     }
 }
 
@@ -561,8 +581,8 @@ fn a_pythonfmu_controller_node_over_zenoh_reaches_the_line_repeatably() {
         String::from_utf8_lossy(&o.stderr)
     );
     let fmu = dir.path("LosAutopilot.fmu");
-    let first = run_with_fmu_controller(&dir, "paper-line", &fmu, "los-a");
-    let again = run_with_fmu_controller(&dir, "paper-line", &fmu, "los-b");
+    let first = run_with_fmu(&dir, "paper-line", Role::Controller, &fmu, "los-a");
+    let again = run_with_fmu(&dir, "paper-line", Role::Controller, &fmu, "los-b");
     assert!(first == again, "two runs of the pythonfmu node differ");
     let text = scenario::Source::read(&scenario("paper-line"))
         .unwrap()

@@ -8,7 +8,36 @@ use controller_node::ControllerModel;
 use cosim_fmu::mapping::{message_from, Field};
 use cosim_fmu::Scalar;
 use cosim_fmu_import::{Fmu, ImportError};
-use protocol::{Command, Estimate, Guidance, Measurement};
+use plant_node::PlantModel;
+use protocol::{Command, Estimate, Guidance, Measurement, ShipState, Truth};
+
+/// Why an FMU node's model failed.
+#[derive(Debug, thiserror::Error)]
+pub enum FmuNodeError {
+    #[error(transparent)]
+    Import(#[from] ImportError),
+    #[error("an FMU plant cannot go on from a checkpoint (FMI 2.0 gives no state to restore across processes): run it without plant restarts")]
+    NoRestore,
+}
+
+/// The values of every mapped output, read after a step.
+fn read_outputs(
+    fmu: &mut Fmu,
+    outputs: &[(u32, Field)],
+) -> Result<Vec<(Field, Scalar)>, ImportError> {
+    outputs
+        .iter()
+        .map(|(vr, f)| {
+            Ok((
+                *f,
+                match f.unit {
+                    Some(_) => Scalar::Real(fmu.get_real(*vr)?),
+                    None => Scalar::Boolean(fmu.get_boolean(*vr)?),
+                },
+            ))
+        })
+        .collect()
+}
 
 /// An FMU as the controller. Its time starts at the first step it computes (a restarted
 /// node's rejoin step) and advances h with each step it computes, as the FMU's own clock.
@@ -35,14 +64,14 @@ impl FmuController {
 }
 
 impl ControllerModel for FmuController {
-    type Error = ImportError;
+    type Error = FmuNodeError;
 
     fn step(
         &mut self,
         k: u64,
         m: &Measurement,
         e: &Estimate,
-    ) -> Result<(Guidance, Command), ImportError> {
+    ) -> Result<(Guidance, Command), FmuNodeError> {
         let (start, done) = match self.clock {
             Some(c) => c,
             None => {
@@ -60,28 +89,97 @@ impl ControllerModel for FmuController {
         }
         self.fmu.do_step(start + done as f64 * self.h, self.h)?;
         self.clock = Some((start, done + 1));
-        let mut values = Vec::with_capacity(self.outputs.len());
-        for (vr, f) in &self.outputs {
-            let v = match f.unit {
-                Some(_) => Scalar::Real(self.fmu.get_real(*vr)?),
-                None => Scalar::Boolean(self.fmu.get_boolean(*vr)?),
-            };
-            values.push((*f, v));
-        }
+        let values = read_outputs(&mut self.fmu, &self.outputs)?;
         Ok((message_from(&values), message_from(&values)))
     }
 
     /// An FMU cannot be told to re-acquire s: it goes on from its own state.
-    fn reacquire(&mut self, _k: u64, _m: &Measurement) -> Result<(), ImportError> {
+    fn reacquire(&mut self, _k: u64, _m: &Measurement) -> Result<(), FmuNodeError> {
         Ok(())
     }
 
     /// Nor to coast: its clock advances only with the steps it computes.
-    fn coast(&mut self, _steps: u64) -> Result<(), ImportError> {
+    fn coast(&mut self, _steps: u64) -> Result<(), FmuNodeError> {
         Ok(())
     }
 
     fn s(&self) -> Option<f64> {
         None
+    }
+}
+
+/// An FMU as the plant, from t = 0. Its outputs are read after initialisation and after each
+/// step; the truth says whether the command was held (the node's knowledge, not the FMU's).
+pub struct FmuPlant {
+    fmu: Fmu,
+    inputs: Vec<(u32, Field)>,
+    outputs: Vec<(u32, Field)>,
+    h: f64,
+    steps: u64,
+    measurement: Measurement,
+    truth: Truth,
+}
+
+impl FmuPlant {
+    pub fn new(mut fmu: Fmu, h: f64) -> Result<FmuPlant, ImportError> {
+        let c = fmu.checked().clone();
+        fmu.initialize(0.0)?;
+        let values = read_outputs(&mut fmu, &c.outputs)?;
+        Ok(FmuPlant {
+            fmu,
+            inputs: c.inputs,
+            outputs: c.outputs,
+            h,
+            steps: 0,
+            measurement: message_from(&values),
+            truth: message_from(&values),
+        })
+    }
+}
+
+impl PlantModel for FmuPlant {
+    type Error = FmuNodeError;
+
+    fn measurement(&self) -> Measurement {
+        self.measurement
+    }
+
+    fn truth(&self) -> Truth {
+        self.truth
+    }
+
+    fn advance(&mut self, command: &Command, held: bool) -> Result<(), FmuNodeError> {
+        for (vr, f) in &self.inputs {
+            self.fmu.set(*vr, &f.value_in(command))?;
+        }
+        self.fmu.do_step(self.steps as f64 * self.h, self.h)?;
+        self.steps += 1;
+        let values = read_outputs(&mut self.fmu, &self.outputs)?;
+        self.measurement = message_from(&values);
+        self.truth = Truth {
+            command_held: held,
+            ..message_from(&values)
+        };
+        Ok(())
+    }
+
+    /// What the FMU says of the ship (its truth), for the checkpoint's record; the
+    /// Gauss–Markov state is not known (NaN).
+    fn snapshot(&self) -> ShipState {
+        let t = &self.truth;
+        ShipState {
+            eta_nu: [t.x, t.y, t.psi, t.u_r, t.v_r, t.r],
+            current: [t.current_x, t.current_y],
+            markov: [f64::NAN; 2],
+            tau_env: [t.disturbance_x, t.disturbance_y, t.disturbance_n],
+            applied: [t.thrust, t.rudder],
+            thrust_saturated: t.thrust_saturated,
+            rudder_saturated: t.rudder_saturated,
+            command_held: t.command_held,
+        }
+    }
+
+    fn restore(&mut self, _step: u64, _s: &ShipState) -> Result<(), FmuNodeError> {
+        Err(FmuNodeError::NoRestore)
     }
 }

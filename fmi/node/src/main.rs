@@ -1,7 +1,7 @@
 //! `fmu-node`: a foreign FMU in a node role, as its own process. Parses the command line,
 //! opens zenoh, fetches the scenario, opens the FMU (checked against the mapping) and runs our
 //! node's loop over it. An FMU's crash ends this process only; the launcher's supervisor
-//! rules then apply. Only the controller role is built yet.
+//! rules then apply. The controller and plant roles are built.
 
 use anyhow::{bail, Result};
 use bus::NodeArgs;
@@ -26,7 +26,7 @@ struct Args {
     /// The FMU (FMI 2.0 co-simulation).
     #[arg(long)]
     fmu: PathBuf,
-    /// The node role it takes.
+    /// The node role it takes: controller or plant.
     #[arg(long, default_value = "controller")]
     role: String,
     /// An FMU input and the field it reads (repeatable); none: by name.
@@ -35,6 +35,9 @@ struct Args {
     /// An FMU output and the field it writes (repeatable); none: by name.
     #[arg(long, value_name = "VAR=FIELD")]
     output: Vec<String>,
+    /// As the plant: the nodes besides the plant, observer and controller it waits for.
+    #[arg(long, value_delimiter = ',', value_name = "NODE")]
+    require: Vec<String>,
 }
 
 fn main() -> ExitCode {
@@ -42,12 +45,13 @@ fn main() -> ExitCode {
 }
 
 fn run(args: Args) -> Result<ExitCode> {
-    if Role::parse(&args.role) != Some(Role::Controller) {
-        bail!(
-            "--role {}: only the controller role is built yet (docs/fmi-import-design.md)",
+    let role = match Role::parse(&args.role) {
+        Some(r @ (Role::Controller | Role::Plant)) => r,
+        _ => bail!(
+            "--role {}: the controller and plant roles are built (docs/fmi-import-design.md)",
             args.role
-        );
-    }
+        ),
+    };
     let pairs = |list: &[String]| -> Result<Vec<(String, String)>> {
         list.iter()
             .map(|p| parse_pair(p).map_err(anyhow::Error::msg))
@@ -58,6 +62,9 @@ fn run(args: Args) -> Result<ExitCode> {
         outputs: pairs(&args.output)?,
         parameters: Vec::new(),
     };
+    if role == Role::Plant {
+        return run_plant(&args, &mapping);
+    }
     let mut bus = args.node.open(Node::Controller)?;
     controller_node::subscribe(&mut bus)?;
     let (_, scenario) = args.node.scenario(&mut bus)?;
@@ -78,4 +85,39 @@ fn run(args: Args) -> Result<ExitCode> {
     };
     let end = controller_node::run(bus, model, &opts)?;
     Ok(bus::end_exit_code(&end))
+}
+
+/// The FMU as the plant: the clock of the run, as the `plant` binary runs our library.
+fn run_plant(args: &Args, mapping: &Mapping) -> Result<ExitCode> {
+    if args.node.rejoin || args.node.rejoin_step.is_some() {
+        bail!(
+            "--rejoin: an FMU plant cannot go on from a checkpoint; run it without plant restarts"
+        );
+    }
+    let mut required = vec![Node::Plant, Node::Observer, Node::Controller];
+    for name in &args.require {
+        let node = Node::from_name(name).ok_or_else(|| {
+            anyhow::anyhow!("--require {name}: unknown node (use trace or recorder)")
+        })?;
+        if !required.contains(&node) {
+            required.push(node);
+        }
+    }
+    let mut bus = args.node.open(Node::Plant)?;
+    plant_node::subscribe(&mut bus)?;
+    let (text, scenario) = args.node.scenario(&mut bus)?;
+    bus.install_faults(&scenario.faults, scenario.h);
+    if args.node.scenario.is_some() {
+        bus.serve_scenario(&text)?;
+    }
+    let opts = plant_node::Options::of(&scenario, required, args.node.realtime);
+    let fmu = Fmu::open(&args.fmu, Role::Plant, mapping, scenario.h, "plant")?;
+    let model = fmu_node::FmuPlant::new(fmu, scenario.h)?;
+    let end = plant_node::run(bus, model, &opts)?;
+    bus::eline!(
+        "fmu-node (plant): {} measurements, {:?}",
+        end.steps,
+        end.reason
+    );
+    Ok(ExitCode::SUCCESS)
 }
