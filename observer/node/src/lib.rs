@@ -3,8 +3,9 @@
 //! the `protocol` crate says. It ends when the plant ends the run.
 
 use bus::{Bus, BusError, Incoming, PlantWatch};
-use observer::Observer;
-use protocol::{Data, EndOfRun, EventKind, Measurement, ObserverConfig, Topic};
+use observer::{Observer, Update};
+use protocol::{Data, EndOfRun, Estimate, EventKind, Measurement, ObserverConfig, Topic};
+use std::convert::Infallible;
 use std::time::{Duration, Instant};
 
 /// How long the observer waits for one message before it checks its timeouts again.
@@ -20,6 +21,8 @@ pub enum ObserverError {
     Bus(#[from] BusError),
     #[error("debug crash at step {0} (--debug-crash-at-step)")]
     DebugCrash(u64),
+    #[error("the observer model: {0}")]
+    Model(Box<dyn std::error::Error + Send + Sync>),
     #[error("no measurement for {secs:.1} s (waiting for step {step} on {key}): is the plant running with run id `{run}`?")]
     NoMeasurement {
         secs: f64,
@@ -38,26 +41,82 @@ pub fn subscribe(bus: &mut Bus) -> Result<(), BusError> {
 }
 
 /// The observer's state between messages.
-struct Follower {
-    config: ObserverConfig,
-    observer: Option<Observer>,
+/// What starts an observer at its first measurement: our configuration (the library's
+/// [`Observer::start`]), or a foreign model (an FMU in the `fmu-node` process).
+pub trait ObserverStart {
+    type Model: ObserverModel;
+    /// The observer at step `k` from its first measurement; estimate k is its estimate.
+    fn start(
+        &mut self,
+        k: u64,
+        first: &Measurement,
+    ) -> Result<Self::Model, <Self::Model as ObserverModel>::Error>;
+}
+
+/// What estimates the current: our library ([`Observer`]) or a foreign model. The loop calls
+/// it in the order of the step protocol; the library's implementation delegates, so the loop
+/// over it is the loop as before.
+pub trait ObserverModel {
+    type Error: std::error::Error + Send + Sync + 'static;
+    /// The estimate now.
+    fn estimate(&self) -> Estimate;
+    /// One step with measurement m (what it could use of it).
+    fn update(&mut self, m: &Measurement) -> Result<Update, Self::Error>;
+    /// One step without a measurement.
+    fn predict(&mut self) -> Result<(), Self::Error>;
+}
+
+impl ObserverStart for ObserverConfig {
+    type Model = Observer;
+    #[inline]
+    fn start(&mut self, _k: u64, first: &Measurement) -> Result<Observer, Infallible> {
+        Ok(Observer::start(self, first))
+    }
+}
+
+impl ObserverModel for Observer {
+    type Error = Infallible;
+    #[inline]
+    fn estimate(&self) -> Estimate {
+        Observer::estimate(self)
+    }
+    #[inline]
+    fn update(&mut self, m: &Measurement) -> Result<Update, Infallible> {
+        Ok(Observer::update(self, m))
+    }
+    #[inline]
+    fn predict(&mut self) -> Result<(), Infallible> {
+        Observer::predict(self);
+        Ok(())
+    }
+}
+
+impl ObserverError {
+    fn model(e: impl std::error::Error + Send + Sync + 'static) -> ObserverError {
+        ObserverError::Model(Box::new(e))
+    }
+}
+
+struct Follower<S: ObserverStart> {
+    start: S,
+    observer: Option<S::Model>,
     /// The next measurement expected.
     expected: u64,
     /// Since which step the observer predicts without measurements.
     degraded_since: Option<u64>,
 }
 
-impl Follower {
+impl<S: ObserverStart> Follower<S> {
     /// Measurement k will not come (the fault layer lost it): prediction only over
     /// [t_k, t_k+1], estimate k+1 out. A lost measurement of a past step changes nothing.
-    fn lost(&mut self, bus: &mut Bus, opts: &Options, k: u64) -> Result<bool, BusError> {
+    fn lost(&mut self, bus: &mut Bus, opts: &Options, k: u64) -> Result<bool, ObserverError> {
         if k != self.expected || k >= opts.steps {
             return Ok(false);
         }
         let Some(observer) = &mut self.observer else {
             return Ok(false);
         };
-        observer.predict();
+        observer.predict().map_err(ObserverError::model)?;
         let estimate = observer.estimate();
         self.degrade(
             bus,
@@ -102,37 +161,36 @@ impl Follower {
         k: u64,
         t: f64,
         m: &Measurement,
-    ) -> Result<bool, BusError> {
+    ) -> Result<bool, ObserverError> {
         if k > opts.steps {
-            return bus
-                .event(
-                    EventKind::StaleMessage,
-                    self.expected,
-                    t,
-                    format!("measurement {k} is past the run's last step {}", opts.steps),
-                )
-                .map(|()| false);
+            bus.event(
+                EventKind::StaleMessage,
+                self.expected,
+                t,
+                format!("measurement {k} is past the run's last step {}", opts.steps),
+            )?;
+            return Ok(false);
         }
         if k < self.expected && self.observer.is_none() {
             // A restarted observer: the steps before its rejoin are not its own.
             return Ok(false);
         }
         if k < self.expected {
-            return bus
-                .event(
-                    EventKind::StaleMessage,
-                    k,
-                    t,
-                    format!("measurement {k} after {}", self.expected),
-                )
-                .map(|()| false);
+            bus.event(
+                EventKind::StaleMessage,
+                k,
+                t,
+                format!("measurement {k} after {}", self.expected),
+            )?;
+            return Ok(false);
         }
         let observer = match &mut self.observer {
             Some(o) => o,
             None => {
                 // Estimate k is its initial state (x̂ = x_k, ŷ = y_k, V̂ = 0): at step 0, or
                 // at the step a restarted observer rejoins at.
-                let o = self.observer.insert(Observer::start(&self.config, m));
+                let started = self.start.start(k, m).map_err(ObserverError::model)?;
+                let o = self.observer.insert(started);
                 bus.publish(k, t, &o.estimate())?;
                 o
             }
@@ -140,9 +198,9 @@ impl Follower {
         if k < opts.steps {
             // The full step, the step without a position fix (a slower GNSS: the rest of the
             // measurement is used, not a fault), or a prediction.
-            let used = observer.update(m);
+            let used = observer.update(m).map_err(ObserverError::model)?;
             let estimate = observer.estimate();
-            if used != observer::Update::Predicted {
+            if used != Update::Predicted {
                 self.recover(bus, k, opts.h)?;
             } else {
                 self.degrade(
@@ -163,14 +221,14 @@ impl Follower {
 }
 
 /// Run the observer until the plant's end of run; returns it.
-pub fn run(
+pub fn run<S: ObserverStart>(
     mut bus: Bus,
-    config: ObserverConfig,
+    start: S,
     opts: &Options,
 ) -> Result<EndOfRun, ObserverError> {
     bus.declare_alive()?;
     let mut f = Follower {
-        config,
+        start,
         observer: None,
         expected: opts.start_step,
         degraded_since: None,
