@@ -451,7 +451,7 @@ fn bad_fmus_and_mappings_get_one_line_and_exit_2_before_the_run() {
     }
 }
 
-/// A run in which `fmu-node` with `fmu` takes `role` (plant or controller), the other nodes
+/// A run in which `fmu-node` with `fmu` takes `role`, the other nodes
 /// ours, each a process over zenoh in lockstep, started by hand with a standalone trace sink:
 /// its trace.
 fn run_with_fmu(dir: &Scratch, scenario_name: &str, role: Role, fmu: &Path, tag: &str) -> Vec<u8> {
@@ -496,7 +496,16 @@ fn run_with_fmu(dir: &Scratch, scenario_name: &str, role: Role, fmu: &Path, tag:
                 ("controller", spawn("controller", &connect)),
             ]
         }
-        _ => {
+        Role::Observer => {
+            let a = fmu_args(&connect);
+            let a: Vec<&str> = a.iter().map(String::as_str).collect();
+            vec![
+                ("plant", spawn("plant", &as_plant)),
+                ("fmu-node", spawn("fmu-node", &a)),
+                ("controller", spawn("controller", &connect)),
+            ]
+        }
+        Role::Controller => {
             let a = fmu_args(&connect);
             let a: Vec<&str> = a.iter().map(String::as_str).collect();
             vec![
@@ -529,9 +538,9 @@ fn run_with_fmu(dir: &Scratch, scenario_name: &str, role: Role, fmu: &Path, tag:
     std::fs::read(&trace).unwrap()
 }
 
-/// Our exported controller, imported as the controller node (the fmu-node process) over
-/// zenoh in lockstep, gives the built-in controller's trace byte for byte, and so does our
-/// exported plant as the plant node: the paper line and circle.
+/// Each of our exported FMUs, imported as its node (the fmu-node process) over zenoh in
+/// lockstep with our other two nodes, gives the built-in trace byte for byte: the plant, the
+/// observer and the controller, on the paper line and circle.
 #[test]
 fn our_fmus_as_nodes_give_the_built_in_trace_byte_for_byte() {
     let _g = cosim_tests::serial();
@@ -549,7 +558,8 @@ fn our_fmus_as_nodes_give_the_built_in_trace_byte_for_byte() {
         );
         assert_ok(&o, "cosim run");
         let reference = std::fs::read(&reference).unwrap();
-        for (role, fmu) in [(Role::Controller, &fmus[2]), (Role::Plant, &fmus[0])] {
+        for (role, fmu) in Role::ALL.iter().zip(&fmus) {
+            let role = *role;
             let got = run_with_fmu(&dir, name, role, fmu, &format!("{name}-{}", role.name()));
             assert!(
                 got == reference,

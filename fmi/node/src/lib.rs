@@ -8,6 +8,7 @@ use controller_node::ControllerModel;
 use cosim_fmu::mapping::{message_from, Field};
 use cosim_fmu::Scalar;
 use cosim_fmu_import::{Fmu, ImportError};
+use observer_node::{ObserverModel, ObserverStart};
 use plant_node::PlantModel;
 use protocol::{Command, Estimate, Guidance, Measurement, ShipState, Truth};
 
@@ -16,6 +17,8 @@ use protocol::{Command, Estimate, Guidance, Measurement, ShipState, Truth};
 pub enum FmuNodeError {
     #[error(transparent)]
     Import(#[from] ImportError),
+    #[error("the FMU observer was started twice: a node starts its observer once")]
+    StartedTwice,
     #[error("an FMU plant cannot go on from a checkpoint (FMI 2.0 gives no state to restore across processes): run it without plant restarts")]
     NoRestore,
 }
@@ -181,5 +184,101 @@ impl PlantModel for FmuPlant {
 
     fn restore(&mut self, _step: u64, _s: &ShipState) -> Result<(), FmuNodeError> {
         Err(FmuNodeError::NoRestore)
+    }
+}
+
+/// An FMU as the observer, started at the first measurement the node takes (a restarted
+/// node's rejoin step): initialised there, given that measurement, and its outputs read as
+/// the estimate of that step.
+pub struct FmuObserverStart {
+    fmu: Option<Fmu>,
+    h: f64,
+}
+
+impl FmuObserverStart {
+    pub fn new(fmu: Fmu, h: f64) -> FmuObserverStart {
+        FmuObserverStart { fmu: Some(fmu), h }
+    }
+}
+
+/// A started FMU observer.
+pub struct FmuObserver {
+    fmu: Fmu,
+    inputs: Vec<(u32, Field)>,
+    outputs: Vec<(u32, Field)>,
+    h: f64,
+    start: f64,
+    steps: u64,
+    estimate: Estimate,
+}
+
+impl FmuObserver {
+    fn give(&mut self, m: &Measurement) -> Result<(), ImportError> {
+        for (vr, f) in &self.inputs {
+            self.fmu.set(*vr, &f.value_in(m))?;
+        }
+        Ok(())
+    }
+
+    fn step(&mut self) -> Result<(), ImportError> {
+        self.fmu
+            .do_step(self.start + self.steps as f64 * self.h, self.h)?;
+        self.steps += 1;
+        self.estimate = message_from(&read_outputs(&mut self.fmu, &self.outputs)?);
+        Ok(())
+    }
+}
+
+impl ObserverStart for FmuObserverStart {
+    type Model = FmuObserver;
+
+    fn start(&mut self, k: u64, first: &Measurement) -> Result<FmuObserver, FmuNodeError> {
+        let mut fmu = self.fmu.take().ok_or(FmuNodeError::StartedTwice)?;
+        let c = fmu.checked().clone();
+        let start = k as f64 * self.h;
+        fmu.initialize(start)?;
+        let mut o = FmuObserver {
+            fmu,
+            inputs: c.inputs,
+            outputs: c.outputs,
+            h: self.h,
+            start,
+            steps: 0,
+            estimate: Estimate::default(),
+        };
+        o.give(first)?;
+        o.estimate = message_from(&read_outputs(&mut o.fmu, &o.outputs)?);
+        Ok(o)
+    }
+}
+
+impl ObserverModel for FmuObserver {
+    type Error = FmuNodeError;
+
+    fn estimate(&self) -> Estimate {
+        self.estimate
+    }
+
+    /// The FMU does not say what it used of the measurement: a full step.
+    fn update(&mut self, m: &Measurement) -> Result<observer::Update, FmuNodeError> {
+        self.give(m)?;
+        self.step()?;
+        Ok(observer::Update::Full)
+    }
+
+    /// A step with the measurement inputs not available (NaN): our observer FMU then
+    /// predicts, as the library does.
+    fn predict(&mut self) -> Result<(), FmuNodeError> {
+        let none = Measurement {
+            x: f64::NAN,
+            y: f64::NAN,
+            psi: f64::NAN,
+            u_r: f64::NAN,
+            v_r: f64::NAN,
+            r: f64::NAN,
+        };
+        self.give(&none)?;
+        self.step()?;
+        Ok(())
     }
 }

@@ -1,7 +1,7 @@
 //! `fmu-node`: a foreign FMU in a node role, as its own process. Parses the command line,
 //! opens zenoh, fetches the scenario, opens the FMU (checked against the mapping) and runs our
 //! node's loop over it. An FMU's crash ends this process only; the launcher's supervisor
-//! rules then apply. The controller and plant roles are built.
+//! rules then apply.
 
 use anyhow::{bail, Result};
 use bus::NodeArgs;
@@ -26,7 +26,7 @@ struct Args {
     /// The FMU (FMI 2.0 co-simulation).
     #[arg(long)]
     fmu: PathBuf,
-    /// The node role it takes: controller or plant.
+    /// The node role it takes: plant, observer or controller.
     #[arg(long, default_value = "controller")]
     role: String,
     /// An FMU input and the field it reads (repeatable); none: by name.
@@ -45,12 +45,8 @@ fn main() -> ExitCode {
 }
 
 fn run(args: Args) -> Result<ExitCode> {
-    let role = match Role::parse(&args.role) {
-        Some(r @ (Role::Controller | Role::Plant)) => r,
-        _ => bail!(
-            "--role {}: the controller and plant roles are built (docs/fmi-import-design.md)",
-            args.role
-        ),
+    let Some(role) = Role::parse(&args.role) else {
+        bail!("--role {}: plant, observer or controller", args.role);
     };
     let pairs = |list: &[String]| -> Result<Vec<(String, String)>> {
         list.iter()
@@ -62,8 +58,10 @@ fn run(args: Args) -> Result<ExitCode> {
         outputs: pairs(&args.output)?,
         parameters: Vec::new(),
     };
-    if role == Role::Plant {
-        return run_plant(&args, &mapping);
+    match role {
+        Role::Plant => return run_plant(&args, &mapping),
+        Role::Observer => return run_observer(&args, &mapping),
+        Role::Controller => {}
     }
     let mut bus = args.node.open(Node::Controller)?;
     controller_node::subscribe(&mut bus)?;
@@ -120,4 +118,20 @@ fn run_plant(args: &Args, mapping: &Mapping) -> Result<ExitCode> {
         end.reason
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The FMU as the observer.
+fn run_observer(args: &Args, mapping: &Mapping) -> Result<ExitCode> {
+    let mut bus = args.node.open(Node::Observer)?;
+    observer_node::subscribe(&mut bus)?;
+    let (_, scenario) = args.node.scenario(&mut bus)?;
+    bus.install_faults(&scenario.faults, scenario.h);
+    let fmu = Fmu::open(&args.fmu, Role::Observer, mapping, scenario.h, "observer")?;
+    let follow = bus::Follow::of(&scenario).with_args(&args.node);
+    let end = observer_node::run(
+        bus,
+        fmu_node::FmuObserverStart::new(fmu, scenario.h),
+        &follow,
+    )?;
+    Ok(bus::end_exit_code(&end))
 }
