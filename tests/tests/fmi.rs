@@ -579,7 +579,7 @@ fn a_pythonfmu_controller_node_over_zenoh_reaches_the_line_repeatably() {
     let dir = Scratch::new("py-node");
     let o = output(
         Command::new(python())
-            .args(["-m", "pythonfmu", "build", "-f"])
+            .args(["-B", "-m", "pythonfmu", "build", "-f"])
             .arg(script("fmi/examples/los_autopilot.py"))
             .arg("--dest")
             .arg(&dir.0),
