@@ -33,6 +33,17 @@ pub struct Options {
     /// Keep the trace sink's rows when recording (default: the recording's, which proves
     /// it holds every row).
     pub trace_from_sink: bool,
+    /// Roles taken by a foreign FMU (`[nodes.<role>]`), with the FMU's absolute path: their
+    /// process is `fmu-node --role <role> --fmu <path>`, which reads the mapping from the
+    /// scenario it fetches.
+    pub fmus: Vec<(Node, PathBuf)>,
+}
+
+impl Options {
+    /// The FMU taking `node`'s role, if one does.
+    pub fn fmu(&self, node: Node) -> Option<&PathBuf> {
+        self.fmus.iter().find(|(n, _)| *n == node).map(|(_, p)| p)
+    }
 }
 
 /// Run a scenario as separate processes; blocks until every child has exited.
@@ -45,7 +56,14 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
     nodes.extend([Node::Plant, Node::Observer, Node::Controller]);
     let binaries: Vec<(Node, PathBuf)> = nodes
         .into_iter()
-        .map(|n| node_binary(&opts.bin_dir, n.name()).map(|p| (n, p)))
+        .map(|n| {
+            let name = if opts.fmu(n).is_some() {
+                "fmu-node"
+            } else {
+                n.name()
+            };
+            node_binary(&opts.bin_dir, name).map(|p| (n, p))
+        })
         .collect::<Result<_>>()?;
     let stop = bus::stop_flag();
 
@@ -73,6 +91,14 @@ pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<O
     let mut children = Processes::default();
     for (node, binary) in &binaries {
         let mut args = common.clone();
+        if let Some(fmu) = opts.fmu(*node) {
+            args.extend([
+                "--role".to_string(),
+                node.name().to_string(),
+                "--fmu".to_string(),
+                fmu.display().to_string(),
+            ]);
+        }
         match node {
             Node::Plant => {
                 let mut require = vec!["trace".to_string()];

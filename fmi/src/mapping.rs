@@ -237,7 +237,7 @@ fn check_parameter(
     name: &str,
     value: &Scalar,
     problems: &mut Vec<String>,
-) -> Option<u32> {
+) -> Option<(u32, Scalar)> {
     let v: &ScalarVariable = match d.variable(name) {
         Some(v) => v,
         None => {
@@ -254,6 +254,11 @@ fn check_parameter(
         ));
         return None;
     }
+    // A whole number written for a real parameter (`kp = 1`) is that real.
+    let value = match (v.kind, value) {
+        (Type::Real, Scalar::Integer(i)) => &Scalar::Real(f64::from(*i)),
+        _ => value,
+    };
     let fits = matches!(
         (v.kind, value),
         (Type::Real, Scalar::Real(_))
@@ -269,7 +274,51 @@ fn check_parameter(
         ));
         return None;
     }
-    Some(v.value_reference)
+    Some((v.value_reference, value.clone()))
+}
+
+/// The mapping a scenario's `[nodes.<role>]` writes (tables left out: empty, i.e. by name).
+pub fn from_scenario(node: &scenario::nodes::FmuNode) -> Result<Mapping, String> {
+    let parameters = node
+        .parameters
+        .iter()
+        .map(|(name, v)| {
+            let value = match v {
+                toml::Value::Float(f) => Scalar::Real(*f),
+                toml::Value::Integer(i) => Scalar::Integer(i32::try_from(*i).map_err(|_| {
+                    format!("parameter `{name}` = {i} does not fit an FMI Integer (32 bits)")
+                })?),
+                toml::Value::Boolean(b) => Scalar::Boolean(*b),
+                toml::Value::String(t) => Scalar::String(t.clone()),
+                _ => return Err(format!("parameter `{name}`: not a scalar")),
+            };
+            Ok((name.clone(), value))
+        })
+        .collect::<Result<_, String>>()?;
+    Ok(Mapping {
+        inputs: node.inputs.clone(),
+        outputs: node.outputs.clone(),
+        parameters,
+    })
+}
+
+/// A `NAME=VALUE` of the command line as a parameter: `true`/`false` a Boolean, a whole
+/// number an Integer, a number a Real, anything else a String.
+pub fn parse_parameter(p: &str) -> Result<(String, Scalar), String> {
+    let Some((name, v)) = p.split_once('=').filter(|(n, _)| !n.trim().is_empty()) else {
+        return Err(format!("{p}: write NAME=VALUE, e.g. kp=0.8"));
+    };
+    let v = v.trim();
+    let value = if let Ok(b) = v.parse::<bool>() {
+        Scalar::Boolean(b)
+    } else if let Ok(i) = v.parse::<i32>() {
+        Scalar::Integer(i)
+    } else if let Ok(f) = v.parse::<f64>() {
+        Scalar::Real(f)
+    } else {
+        Scalar::String(v.to_string())
+    };
+    Ok((name.trim().to_string(), value))
 }
 
 /// How many FMU steps make one step of `h`: the FMU's default step where it divides h (the
@@ -371,9 +420,7 @@ pub fn check(d: &Description, role: Role, m: &Mapping, h: f64) -> Result<Checked
     let parameters = m
         .parameters
         .iter()
-        .filter_map(|(name, value)| {
-            check_parameter(d, name, value, &mut problems).map(|vr| (vr, value.clone()))
-        })
+        .filter_map(|(name, value)| check_parameter(d, name, value, &mut problems))
         .collect();
     let substeps = substeps(d, h);
     if problems.is_empty() {

@@ -12,6 +12,7 @@
 pub mod assumptions;
 pub mod faults;
 pub mod keys;
+pub mod nodes;
 pub mod source;
 
 pub use faults::{CorruptMode, Fault, FaultKind, FaultPlan, Outage, Quantity};
@@ -94,6 +95,9 @@ pub struct Scenario {
     /// The `[[faults]]` entries and the `[fault_layer]` settings.
     #[serde(skip)]
     pub faults: FaultPlan,
+    /// Roles taken by a foreign FMU (`[nodes.<role>]`; none: our three nodes).
+    #[serde(default, skip_serializing_if = "nodes::Nodes::is_empty")]
+    pub nodes: nodes::Nodes,
 }
 
 /// Default `[runtime] checkpoint_every` when the plant may restart: 100 steps (5 s at the
@@ -272,6 +276,8 @@ struct ScenarioFile {
     faults: Vec<faults::FaultEntry>,
     sensors: Option<SensorsSection>,
     disturbance: Option<DisturbanceSection>,
+    #[serde(default)]
+    nodes: nodes::NodesSection,
 }
 
 #[derive(Debug, Deserialize)]
@@ -710,9 +716,9 @@ impl Default for RuntimeSection {
     }
 }
 
-type Bad = (String, String);
+pub(crate) type Bad = (String, String);
 
-fn bad(key: &str, msg: impl Into<String>) -> Bad {
+pub(crate) fn bad(key: &str, msg: impl Into<String>) -> Bad {
     (key.to_string(), msg.into())
 }
 
@@ -1035,6 +1041,7 @@ impl ScenarioFile {
             },
             checkpoint_every,
             faults,
+            nodes: self.nodes.resolve()?,
         })
     }
 }

@@ -104,6 +104,17 @@ impl Source {
         Scenario::from_toml(&self.toml, &self.origin).map_err(|e| self.locate(e))
     }
 
+    /// An error about the value of dotted `key` found after parsing (an FMU that does not fit
+    /// its mapping): the file of the chain, the line and the key where it was written.
+    pub fn error_at(&self, key: &str, message: impl Into<String>) -> ScenarioError {
+        self.locate(ScenarioError {
+            origin: self.origin.clone(),
+            line: crate::line_of_key(&self.toml, key),
+            key: key.to_string(),
+            message: message.into(),
+        })
+    }
+
     /// Where in the chain the merged text's line `e.line` was written.
     fn locate(&self, e: ScenarioError) -> ScenarioError {
         if self.layers.len() < 2 || e.line == 0 {

@@ -618,3 +618,164 @@ fn a_pythonfmu_controller_node_over_zenoh_reaches_the_line_repeatably() {
     assert!(t.is_some_and(|t| t < 400.0), "{t:?}");
     assert!(last < 0.01, "{last}");
 }
+
+/// `cosim run` of a scenario whose `[nodes.controller]` is our exported controller FMU (its
+/// tables left out: by name), with one parameter set from the scenario: the launcher checks
+/// the FMU, starts fmu-node for the controller, records the run, and the trace equals the
+/// in-process run of the built-in controller with that parameter written in the scenario, byte
+/// for byte (so the FMU ran, and took the parameter). The recording is complete.
+#[test]
+fn cosim_run_starts_an_fmu_node_for_the_scenarios_controller() {
+    let _g = cosim_tests::serial();
+    let dir = Scratch::new("fmu-run");
+    let fmus = export(&dir, "paper-line");
+    assert!(fmus[2].ends_with("controller.fmu"));
+    let base = std::fs::canonicalize(scenario("paper-line")).unwrap();
+    let with_fmu = dir.path("fmu-line.toml");
+    std::fs::write(
+        &with_fmu,
+        format!(
+            "extends = {:?}\n[nodes.controller]\nfmu = \"controller.fmu\"\n[nodes.controller.parameters]\n\"guidance.delta\" = 60\n",
+            base.display().to_string()
+        ),
+    )
+    .unwrap();
+    let built_in = dir.path("built-in-line.toml");
+    std::fs::write(
+        &built_in,
+        format!(
+            "extends = {:?}\n[guidance]\ndelta = 60.0\n",
+            base.display().to_string()
+        ),
+    )
+    .unwrap();
+    let reference = dir.path("ref.csv");
+    let o = output(
+        cosim()
+            .args(["run", "--in-process", "--quiet"])
+            .arg(&built_in)
+            .arg("--trace")
+            .arg(&reference),
+        Duration::from_secs(60),
+    );
+    assert_ok(&o, "cosim run --in-process");
+    let unchanged = dir.path("unchanged.csv");
+    let o = output(
+        cosim()
+            .args(["run", "--in-process", "--quiet"])
+            .arg(scenario("paper-line"))
+            .arg("--trace")
+            .arg(&unchanged),
+        Duration::from_secs(60),
+    );
+    assert_ok(&o, "cosim run --in-process");
+    let trace = dir.path("fmu.csv");
+    let mcap = dir.path("fmu.mcap");
+    let o = output(
+        cosim()
+            .args(["run", "--quiet"])
+            .arg(&with_fmu)
+            .arg("--trace")
+            .arg(&trace)
+            .arg("--out")
+            .arg(&mcap),
+        Duration::from_secs(300),
+    );
+    assert_ok(&o, "cosim run with an FMU controller");
+    let (got, want) = (
+        std::fs::read(&trace).unwrap(),
+        std::fs::read(&reference).unwrap(),
+    );
+    assert!(
+        got == want,
+        "the FMU controller's trace differs from the built-in one with delta = 60: {}",
+        cosim_tests::trace_difference(&got, &want)
+    );
+    assert!(
+        got != std::fs::read(&unchanged).unwrap(),
+        "delta = 60 changes nothing: the parameter test proves nothing"
+    );
+    let report = output(
+        cosim().arg("report").arg(&mcap).arg("--json"),
+        Duration::from_secs(60),
+    );
+    assert_ok(&report, "cosim report");
+    let json: serde_json::Value = serde_json::from_slice(&report.stdout).unwrap();
+    assert_eq!(json["finished"], true, "{json}");
+    assert_eq!(json["summary"]["steps"], 16001, "{json}");
+    for t in json["topics"].as_array().unwrap() {
+        assert_eq!(t["missing"], 0, "{t}");
+    }
+}
+
+/// A scenario's FMU node that cannot run is refused before anything starts, in one line
+/// naming the file, the line and the key, exit 2: no such file, a mapping the FMU does not
+/// have, a parameter it does not have; and an FMU node cannot run --in-process or
+/// --in-memory (its code runs in a process of its own).
+#[test]
+fn a_scenarios_bad_fmu_node_is_refused_before_the_run() {
+    let dir = Scratch::new("fmu-bad-run");
+    let fmus = export(&dir, "paper-line");
+    let base = std::fs::canonicalize(scenario("paper-line")).unwrap();
+    let write = |name: &str, nodes: &str| {
+        let p = dir.path(name);
+        std::fs::write(
+            &p,
+            format!("extends = {:?}\n{nodes}", base.display().to_string()),
+        )
+        .unwrap();
+        p
+    };
+    assert!(fmus[0].ends_with("plant.fmu"));
+    let cases = [
+        (
+            write("gone.toml", "[nodes.controller]\nfmu = \"autopilot.fmu\"\n"),
+            vec![],
+            "gone.toml:3: key `nodes.controller.fmu`: ".to_string(),
+            "autopilot.fmu",
+        ),
+        (
+            write(
+                "unmapped.toml",
+                "[nodes.controller]\nfmu = \"controller.fmu\"\n[nodes.controller.inputs]\nheading = \"measurement.psi\"\n",
+            ),
+            vec![],
+            "unmapped.toml:3: key `nodes.controller.fmu`: ".to_string(),
+            "no variable `heading` in the FMU",
+        ),
+        (
+            write(
+                "param.toml",
+                "[nodes.plant]\nfmu = \"plant.fmu\"\n[nodes.plant.parameters]\nkp = 0.5\n",
+            ),
+            vec![],
+            "param.toml:3: key `nodes.plant.fmu`: ".to_string(),
+            "no parameter `kp` in the FMU",
+        ),
+        (
+            write("inproc.toml", "[nodes.controller]\nfmu = \"controller.fmu\"\n"),
+            vec!["--in-process"],
+            "its controller is an FMU ([nodes.controller])".to_string(),
+            "drop --in-process",
+        ),
+        (
+            write("inmem.toml", "[nodes.observer]\nfmu = \"observer.fmu\"\n"),
+            vec!["--in-memory"],
+            "its observer is an FMU ([nodes.observer])".to_string(),
+            "drop --in-memory",
+        ),
+    ];
+    for (file, flags, head, tail) in cases {
+        let o = output(
+            cosim().arg("run").arg(&file).args(&flags).arg("--quiet"),
+            Duration::from_secs(60),
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains(&head) && err.contains(tail),
+            "{err}\nwanted: {head} … {tail}"
+        );
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    }
+}

@@ -6,6 +6,7 @@ use cosim::progress::Progress;
 use cosim::record::TraceWriter;
 use cosim::summary::SummaryBuilder;
 use cosim::{children, distributed};
+use protocol::Node;
 use scenario::{assumptions, Scenario};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -100,6 +101,35 @@ impl RunMode {
     /// The mode the flags ask for, or why they do not fit together or with scenario `s`.
     pub fn of(args: &RunArgs, s: &Scenario) -> Result<RunMode> {
         let scenario = args.scenario.display();
+        if let Some((node, _)) = s.nodes.iter().next() {
+            let flag = if args.in_process {
+                Some("--in-process")
+            } else if args.in_memory {
+                Some("--in-memory")
+            } else {
+                None
+            };
+            if let Some(flag) = flag {
+                anyhow::bail!(
+                    "{scenario}: its {node} is an FMU ([nodes.{node}]), whose code runs in a process of its own (fmu-node): drop {flag}"
+                );
+            }
+            let debug = match node {
+                Node::Controller => {
+                    args.debug_controller_delay_ms.is_some()
+                        || args.debug_controller_delay_every.is_some()
+                }
+                _ => false,
+            } || args
+                .debug_crash
+                .iter()
+                .any(|c| c.starts_with(&format!("{node}@")));
+            if debug {
+                anyhow::bail!(
+                    "{scenario}: the --debug-… flags act on our own {node}, and the scenario's {node} is an FMU ([nodes.{node}]): drop them"
+                );
+            }
+        }
         if args.in_process {
             if args.realtime.is_some() {
                 anyhow::bail!(
@@ -154,10 +184,39 @@ pub fn run(args: &RunArgs) -> Result<ExitCode> {
     let source = scenario::Source::read(&args.scenario)?;
     let s = source.parse()?;
     assumptions::require(&s)?;
-    match RunMode::of(args, &s)? {
+    let mode = RunMode::of(args, &s)?;
+    let fmus = fmu_nodes(&source, &s, &args.scenario)?;
+    match mode {
         RunMode::InProcess => in_process(args, &s),
-        mode => nodes(args, &s, source.into(), mode),
+        mode => nodes(args, &s, source.into(), mode, fmus),
     }
+}
+
+/// The FMUs of the scenario's `[nodes.<role>]` (`fmu` relative to the scenario file), each
+/// checked against its mapping before anything starts, without loading its code (that runs
+/// in the fmu-node process only): per role, the FMU's absolute path.
+fn fmu_nodes(
+    source: &scenario::Source,
+    s: &Scenario,
+    file: &std::path::Path,
+) -> Result<Vec<(Node, PathBuf)>> {
+    let dir = file.parent().unwrap_or(std::path::Path::new("."));
+    s.nodes
+        .iter()
+        .map(|(node, f)| {
+            let key = format!("nodes.{node}.fmu");
+            let role = cosim_fmu::Role::parse(node.name())
+                .ok_or_else(|| source.error_at(&key, format!("{node}: not an FMU role")))?;
+            let mapping = cosim_fmu::mapping::from_scenario(f)
+                .map_err(|e| source.error_at(&format!("nodes.{node}.parameters"), e))?;
+            let path = dir.join(&f.fmu);
+            cosim_fmu_import::inspect(&path, role, &mapping, s.h)
+                .map_err(|e| source.error_at(&key, e.to_string()))?;
+            let path = std::fs::canonicalize(&path)
+                .map_err(|e| source.error_at(&key, format!("{}: {e}", path.display())))?;
+            Ok((node, path))
+        })
+        .collect()
 }
 
 fn in_process(args: &RunArgs, s: &Scenario) -> Result<ExitCode> {
@@ -260,6 +319,7 @@ fn nodes(
     s: &Scenario,
     text: protocol::ScenarioText,
     mode: RunMode,
+    fmus: Vec<(Node, PathBuf)>,
 ) -> Result<ExitCode> {
     let run_id = protocol::RunId::new(&args.run_id.clone().unwrap_or_else(|| default_run_id(s)))?;
     let node_args = NodeArgs::of(args)?;
@@ -282,11 +342,21 @@ fn nodes(
         live: args.live,
         quiet: args.outputs.quiet,
         trace_from_sink: args.trace_from_sink,
+        fmus,
     };
     if mode != RunMode::InMemory {
         // Fail before anything starts if a binary is missing.
         let recorder: &[&str] = if record.is_some() { &["recorder"] } else { &[] };
-        for n in ["plant", "observer", "controller"].iter().chain(recorder) {
+        let fmu: &[&str] = if opts.fmus.is_empty() {
+            &[]
+        } else {
+            &["fmu-node"]
+        };
+        for n in ["plant", "observer", "controller"]
+            .iter()
+            .chain(recorder)
+            .chain(fmu)
+        {
             children::node_binary(&opts.bin_dir, n)?;
         }
     }
