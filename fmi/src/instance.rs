@@ -141,6 +141,12 @@ impl Scalar {
     }
 }
 
+/// The controller's Boolean input that re-acquires s before a step (`Controller::reacquire`):
+/// what a node does for a restarted controller. Names `cosim.*` are ours, never a field.
+pub const REACQUIRE: &str = "cosim.reacquire";
+/// The controller's Integer input: steps to coast over before a step (`Controller::coast`).
+pub const COAST_STEPS: &str = "cosim.coast_steps";
+
 /// One FMU variable. Its value reference is its index in [`Instance::variables`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Variable {
@@ -357,6 +363,24 @@ impl Instance {
         };
         let inputs = add(&ins, Causality::Input);
         let outputs = add(&outs, Causality::Output);
+        if role == Role::Controller {
+            // After every field, so that the fields' value references are the same with and
+            // without them; a master that leaves them alone leaves them false and 0.
+            variables.push(Variable {
+                name: REACQUIRE.into(),
+                causality: Causality::Input,
+                start: Scalar::Boolean(false),
+                unit: "",
+                description: "true for one step: re-acquire s from this step's measured position before the step (a restarted controller rejoining)".into(),
+            });
+            variables.push(Variable {
+                name: COAST_STEPS.into(),
+                causality: Causality::Input,
+                start: Scalar::Integer(0),
+                unit: "",
+                description: "steps the controller did not compute before this one (skipped to catch up): its path variable s coasts over them first".into(),
+            });
+        }
         let values = variables.iter().map(|v| v.start.clone()).collect();
         Ok(Instance {
             role,
@@ -435,6 +459,12 @@ impl Instance {
         self.model
             .as_mut()
             .ok_or_else(|| FmuError::Internal("the model was just built".into()))
+    }
+
+    /// The value of the variable called `name`.
+    fn named(&self, name: &str) -> Option<&Scalar> {
+        let i = self.variables.iter().position(|v| v.name == name)?;
+        self.values.get(i)
     }
 
     fn read<M: Fields>(&self, port: Port) -> M {
@@ -634,8 +664,19 @@ impl Instance {
             Role::Controller => {
                 let m: Measurement = self.read(first);
                 let e: Estimate = second.map(|p| self.read(p)).unwrap_or_default();
+                let reacquire = self.named(REACQUIRE) == Some(&Scalar::Boolean(true));
+                let coast = match self.named(COAST_STEPS) {
+                    Some(Scalar::Integer(n)) => u64::try_from(*n).unwrap_or(0),
+                    _ => 0,
+                };
                 let mut out = None;
                 if let Model::Controller(c) = self.model()? {
+                    if coast > 0 {
+                        c.coast(coast);
+                    }
+                    if reacquire {
+                        c.reacquire(&m);
+                    }
                     out = Some(c.step(&m, &e));
                 }
                 if let Some((g, cmd)) = out {

@@ -779,3 +779,51 @@ fn a_scenarios_bad_fmu_node_is_refused_before_the_run() {
         assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     }
 }
+
+/// The fault catalogue's drop and controller-restart scenarios with our controller FMU as the
+/// controller node (`[nodes.controller]`): the run survives as it does with the built-in
+/// controller, and in lockstep gives its trace byte for byte. The restarted fmu-node
+/// initialises a new FMU instance at its rejoin step and re-acquires s there through the
+/// FMU's `cosim.reacquire` input, as our node does for our library.
+#[test]
+fn the_fault_catalogue_with_an_fmu_controller_gives_the_built_in_trace() {
+    let _g = cosim_tests::serial();
+    let dir = Scratch::new("fmu-faults");
+    let fmus = export(&dir, "paper-circle");
+    for name in ["drop", "restart-controller"] {
+        let base = std::fs::canonicalize(scenario(&format!("faults/{name}"))).unwrap();
+        let with_fmu = dir.path(&format!("{name}-fmu.toml"));
+        std::fs::write(
+            &with_fmu,
+            format!(
+                "extends = {:?}\n[nodes.controller]\nfmu = {:?}\n",
+                base.display().to_string(),
+                fmus[2].display().to_string()
+            ),
+        )
+        .unwrap();
+        let mut traces = Vec::new();
+        for (what, file) in [("built-in", base.as_path()), ("FMU", with_fmu.as_path())] {
+            let trace = dir.path(&format!("{name}-{what}.csv"));
+            let o = output(
+                cosim()
+                    .args(["run", "--quiet", "--no-record"])
+                    .arg(file)
+                    .arg("--trace")
+                    .arg(&trace),
+                Duration::from_secs(300),
+            );
+            assert_ok(&o, &format!("{name} with the {what} controller"));
+            let err = String::from_utf8_lossy(&o.stderr);
+            if name == "restart-controller" {
+                assert!(err.contains("recovered 2"), "{what}: {err}");
+            }
+            traces.push(std::fs::read(&trace).unwrap());
+        }
+        assert!(
+            traces[0] == traces[1],
+            "{name}: the FMU controller's trace differs from the built-in one: {}",
+            cosim_tests::trace_difference(&traces[1], &traces[0])
+        );
+    }
+}

@@ -51,18 +51,52 @@ pub struct FmuController {
     h: f64,
     /// (start time, steps done) once initialised.
     clock: Option<(f64, u64)>,
+    /// The FMU's `cosim.reacquire` (Boolean) and `cosim.coast_steps` (Integer) inputs, where
+    /// it has them (our exported controller does): the node's re-acquire and coast reach it
+    /// as these inputs of the next step.
+    reacquire_vr: Option<u32>,
+    coast_vr: Option<u32>,
+    /// Asked for, for the next step.
+    reacquire: bool,
+    coast: u64,
+}
+
+/// The value reference of the FMU's input `name` of FMI type `kind`, if it has one.
+fn control_input(fmu: &Fmu, name: &str, kind: &str) -> Option<u32> {
+    fmu.description()
+        .variable(name)
+        .filter(|v| v.causality == "input" && v.kind.name() == kind)
+        .map(|v| v.value_reference)
 }
 
 impl FmuController {
     pub fn new(fmu: Fmu, h: f64) -> FmuController {
         let c = fmu.checked().clone();
         FmuController {
+            reacquire_vr: control_input(&fmu, cosim_fmu::instance::REACQUIRE, "Boolean"),
+            coast_vr: control_input(&fmu, cosim_fmu::instance::COAST_STEPS, "Integer"),
             fmu,
             inputs: c.inputs,
             outputs: c.outputs,
             h,
             clock: None,
+            reacquire: false,
+            coast: 0,
         }
+    }
+
+    /// Set the control inputs for this step (and back to false and 0 for the next).
+    fn control(&mut self) -> Result<(), ImportError> {
+        if let Some(vr) = self.reacquire_vr {
+            self.fmu.set(vr, &Scalar::Boolean(self.reacquire))?;
+        }
+        if let Some(vr) = self.coast_vr {
+            let n = i32::try_from(self.coast).unwrap_or(i32::MAX);
+            self.fmu.set(vr, &Scalar::Integer(n))?;
+        }
+        self.reacquire = false;
+        self.coast = 0;
+        Ok(())
     }
 }
 
@@ -90,19 +124,24 @@ impl ControllerModel for FmuController {
             };
             self.fmu.set(*vr, &v)?;
         }
+        self.control()?;
         self.fmu.do_step(start + done as f64 * self.h, self.h)?;
         self.clock = Some((start, done + 1));
         let values = read_outputs(&mut self.fmu, &self.outputs)?;
         Ok((message_from(&values), message_from(&values)))
     }
 
-    /// An FMU cannot be told to re-acquire s: it goes on from its own state.
+    /// Re-acquire s at the next step, through `cosim.reacquire`; an FMU without it goes on
+    /// from its own state.
     fn reacquire(&mut self, _k: u64, _m: &Measurement) -> Result<(), FmuNodeError> {
+        self.reacquire = true;
         Ok(())
     }
 
-    /// Nor to coast: its clock advances only with the steps it computes.
-    fn coast(&mut self, _steps: u64) -> Result<(), FmuNodeError> {
+    /// Coast over skipped steps, through `cosim.coast_steps`; an FMU without it does not
+    /// (its clock advances only with the steps it computes).
+    fn coast(&mut self, steps: u64) -> Result<(), FmuNodeError> {
+        self.coast = self.coast.saturating_add(steps);
         Ok(())
     }
 
