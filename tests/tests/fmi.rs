@@ -827,3 +827,112 @@ fn the_fault_catalogue_with_an_fmu_controller_gives_the_built_in_trace() {
         );
     }
 }
+
+/// An FMU controller that fails during the run (tests/fmus/faulty_autopilot.py: the LOS
+/// autopilot failing once at t = 100 s): an fmi2Error/fmi2Fatal ends its node with the FMU's
+/// own words, and the run as the supervisor says (by default it fails, exit 1); what was
+/// recorded until then is in the file, nothing missing. An FMU that crashes its process
+/// (abort) is restarted under `restart = { controller = "on-failure" }`, a new FMU instance
+/// rejoins, and the run completes.
+#[test]
+fn an_fmu_that_fails_or_crashes_ends_or_restarts_its_node_as_the_supervisor_says() {
+    let _g = cosim_tests::serial();
+    let dir = Scratch::new("fmu-fail");
+    let o = output(
+        Command::new(python())
+            .args(["-B", "-m", "pythonfmu", "build", "-f"])
+            .arg(script("tests/fmus/faulty_autopilot.py"))
+            .arg(script("fmi/examples/los_autopilot.py"))
+            .arg("--dest")
+            .arg(&dir.0)
+            .env("PYTHONPATH", script("fmi/examples")),
+        Duration::from_secs(120),
+    );
+    assert!(
+        o.status.success(),
+        "pythonfmu build: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let base = std::fs::canonicalize(scenario("paper-line")).unwrap();
+    let write = |name: &str, extra: &str, how: u32| {
+        let p = dir.path(name);
+        std::fs::write(
+            &p,
+            format!(
+                "extends = {:?}\n{extra}[nodes.controller]\nfmu = \"FaultyAutopilot.fmu\"\n[nodes.controller.parameters]\nfail_at = 100.0\nfail_how = {how}.0\n",
+                base.display().to_string()
+            ),
+        )
+        .unwrap();
+        p
+    };
+    let run = |file: &Path, mcap: &Path| {
+        output(
+            cosim()
+                .args(["run", "--quiet"])
+                .arg(file)
+                .arg("--out")
+                .arg(mcap),
+            Duration::from_secs(300),
+        )
+    };
+    let report = |mcap: &Path| -> serde_json::Value {
+        let r = output(
+            cosim().arg("report").arg(mcap).arg("--json"),
+            Duration::from_secs(60),
+        );
+        assert_ok(&r, "cosim report");
+        serde_json::from_slice(&r.stdout).unwrap()
+    };
+    // fmi2Error/Fatal, no supervisor: the run fails naming the controller; the FMU's words
+    // are on the node's line.
+    let mcap = dir.path("error.mcap");
+    let o = run(&write("error.toml", "", 1), &mcap);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("fmi2DoStep returned fmi2")
+            && err.contains("injected failure at t = 100.00 s"),
+        "{err}"
+    );
+    assert!(
+        err.contains("error: controller exited with exit status: 1 before the run ended"),
+        "{err}"
+    );
+    let json = report(&mcap);
+    for t in json["topics"].as_array().unwrap() {
+        assert_eq!(t["missing"], 0, "{t}");
+    }
+    // The plant stepped to the failure (t = 100 s: step 2000) and no further.
+    let steps = json["summary"]["steps"].as_u64().unwrap();
+    assert!((2000..=2002).contains(&steps), "{steps}: {json}");
+    // A crash of the FMU's code, restarted on failure: the run completes.
+    let mcap = dir.path("crash.mcap");
+    let o = run(
+        &write(
+            "crash.toml",
+            "[supervisor]\nrestart = { controller = \"on-failure\" }\n",
+            2,
+        ),
+        &mcap,
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("controller exited with signal: 6 (SIGABRT)")
+            && err.contains("restart 1 of at most 3"),
+        "{err}"
+    );
+    let json = report(&mcap);
+    assert_eq!(json["finished"], true, "{json}");
+    // Every measurement; a row for every step but the one the crash left unanswered (the
+    // new process rejoins at the next).
+    let steps = json["summary"]["steps"].as_u64().unwrap();
+    assert!((15_990..=16_000).contains(&steps), "{steps}: {json}");
+    for t in json["topics"].as_array().unwrap() {
+        assert_eq!(t["missing"], 0, "{t}");
+        if t["key"].as_str().unwrap().ends_with("/plant/measurement") {
+            assert_eq!(t["received"], 16001, "{t}");
+        }
+    }
+}

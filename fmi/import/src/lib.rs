@@ -115,6 +115,9 @@ extern "C" {
     fn libc_free(p: *mut c_void);
 }
 
+/// Log messages kept for a failed call's error.
+const LOG_KEPT: usize = 20;
+
 /// Where the logger's messages go: kept until the next call's error takes them.
 unsafe extern "C" fn sink(
     data: *mut c_void,
@@ -132,9 +135,14 @@ unsafe extern "C" fn sink(
         )
     };
     if let Ok(mut l) = log.lock() {
-        if l.len() < 100 {
-            l.push(format!("[{} {category}] {message}", status_name(status)));
+        // The newest LOG_KEPT: an FMU that logs as it steps must not push out the words of
+        // the call that failed.
+        if l.len() >= LOG_KEPT {
+            l.remove(0);
         }
+        // One line: an error names it in one.
+        let message = message.split_whitespace().collect::<Vec<_>>().join(" ");
+        l.push(format!("[{} {category}] {message}", status_name(status)));
     }
 }
 
@@ -436,7 +444,8 @@ impl Fmu {
                 uri.as_ptr(),
                 &*callbacks,
                 0,
-                0,
+                // loggingOn: pythonfmu says why a call failed only with it on.
+                1,
             )
         };
         if component.is_null() {
