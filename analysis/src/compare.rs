@@ -114,7 +114,16 @@ pub fn metrics(run: &Run, s: &Scenario) -> Result<Metrics, vessel::PathError> {
         .count() as u64;
     Ok(Metrics {
         run: run.name.clone(),
-        law: s.law.name().to_string(),
+        // A controller FMU steers by its own law: name its file.
+        law: match &s.nodes.controller {
+            Some(f) => format!(
+                "FMU {}",
+                std::path::Path::new(&f.fmu)
+                    .file_name()
+                    .map_or_else(|| f.fmu.clone(), |n| n.to_string_lossy().into_owned())
+            ),
+            None => s.law.name().to_string(),
+        },
         time_to_path_s,
         overshoot_m,
         rms_after_m,

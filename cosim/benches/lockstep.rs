@@ -96,12 +96,13 @@ fn ping() -> Result<(f64, f64)> {
     Ok((ROUND_TRIPS as f64 / wall, lat[lat.len() / 2]))
 }
 
+const CIRCLE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../scenarios/paper-circle.toml"
+);
+
 fn circle() -> Result<(Scenario, ScenarioText)> {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../scenarios/paper-circle.toml"
-    );
-    let source = scenario::Source::read(std::path::Path::new(path))?;
+    let source = scenario::Source::read(std::path::Path::new(CIRCLE))?;
     let scenario = source.parse()?;
     let text: ScenarioText = source.into();
     Ok((scenario, text))
@@ -124,6 +125,15 @@ fn lockstep(record: Option<PathBuf>) -> Result<(u64, f64, f64)> {
 }
 
 fn lockstep_with(record: Option<PathBuf>, zenoh: ZenohArgs) -> Result<(u64, f64, f64)> {
+    lockstep_fmus(record, zenoh, Vec::new())
+}
+
+/// A lockstep run with `fmus` taking their roles (fmu-node processes).
+fn lockstep_fmus(
+    record: Option<PathBuf>,
+    zenoh: ZenohArgs,
+    fmus: Vec<(Node, PathBuf)>,
+) -> Result<(u64, f64, f64)> {
     let (scenario, text) = circle()?;
     let opts = cosim::distributed::Options {
         bin_dir: bin_dir(),
@@ -137,6 +147,7 @@ fn lockstep_with(record: Option<PathBuf>, zenoh: ZenohArgs) -> Result<(u64, f64,
         record,
         live: None,
         quiet: true,
+        fmus,
     };
     let t = Instant::now();
     let out = cosim::distributed::run(&scenario, &text, &opts)?;
@@ -149,7 +160,14 @@ fn main() -> Result<()> {
     if let Some(i) = args.iter().position(|a| a == "--pong") {
         return pong(args[i + 1].parse()?, &args[i + 2]);
     }
-    for n in ["plant", "observer", "controller", "recorder"] {
+    for n in [
+        "plant",
+        "observer",
+        "controller",
+        "recorder",
+        "fmu-node",
+        "cosim",
+    ] {
         cosim::children::node_binary(&bin_dir(), n)?;
     }
     let (rt_per_s, p50) = ping()?;
@@ -231,6 +249,38 @@ fn main() -> Result<()> {
         "| lockstep paper circle over mutual TLS in QUIC (median of 3) | {tls_rate:.0} steps/s |"
     );
     println!("| ratio TLS (QUIC) / TCP | {:.3} |", tls_rate / tcp_rate);
+    // Our controller as an FMU in the fmu-node process (`cosim fmu export controller`)
+    // against the built-in controller, alternating.
+    let fmu = std::env::temp_dir().join(format!("cosim-bench-{}.fmu", std::process::id()));
+    let export = std::process::Command::new(bin_dir().join("cosim"))
+        .args(["fmu", "export", "controller", "--scenario", CIRCLE, "--out"])
+        .arg(&fmu)
+        .output()
+        .context("run cosim fmu export")?;
+    anyhow::ensure!(
+        export.status.success(),
+        "cosim fmu export: {}",
+        String::from_utf8_lossy(&export.stderr)
+    );
+    let (mut builtin_runs, mut fmu_runs) = (Vec::new(), Vec::new());
+    for _ in 0..3 {
+        builtin_runs.push(lockstep(None)?);
+        fmu_runs.push(lockstep_fmus(
+            None,
+            ZenohArgs::default(),
+            vec![(Node::Controller, fmu.clone())],
+        )?);
+    }
+    let _ = std::fs::remove_file(&fmu);
+    let (bsteps, bstepping, _) = median(&mut builtin_runs);
+    let (fsteps, fstepping, _) = median(&mut fmu_runs);
+    let (builtin_rate, fmu_rate) = (bsteps as f64 / bstepping, fsteps as f64 / fstepping);
+    println!("| lockstep paper circle, built-in controller (median of 3, alternating with the FMU) | {builtin_rate:.0} steps/s |");
+    println!("| lockstep paper circle, our controller FMU in fmu-node (median of 3) | {fmu_rate:.0} steps/s ({fsteps} steps) |");
+    println!(
+        "| ratio FMU controller / built-in | {:.3} (target ≥ 0.9) |",
+        fmu_rate / builtin_rate
+    );
     let (msteps, mwall) = in_memory()?;
     println!(
         "| lockstep paper circle, node loops on threads over the in-memory transport | {:.0} steps/s ({msteps} steps in {mwall:.2} s) |",

@@ -936,3 +936,84 @@ fn an_fmu_that_fails_or_crashes_ends_or_restarts_its_node_as_the_supervisor_says
         }
     }
 }
+
+/// The shipped example, fmi/examples/los-line.toml (the pythonfmu LOS autopilot as the
+/// controller node, by `[nodes.controller]`), runs under `cosim run` and is recorded
+/// completely; `cosim compare` sets it beside the Moe law on the same line. Measured: the LOS
+/// autopilot reaches the path sooner (154.9 s against 229.35 s) but overshoots it (25 m
+/// against 0) and moves the rudder more.
+#[test]
+fn the_example_los_scenario_runs_and_compares_with_the_moe_law() {
+    let _g = cosim_tests::serial();
+    let dir = Scratch::new("los-example");
+    let o = output(
+        Command::new(python())
+            .args(["-B", "-m", "pythonfmu", "build", "-f"])
+            .arg(script("fmi/examples/los_autopilot.py"))
+            .arg("--dest")
+            .arg(&dir.0),
+        Duration::from_secs(120),
+    );
+    assert!(
+        o.status.success(),
+        "pythonfmu build: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let example = std::fs::canonicalize(script("fmi/examples/los-line.toml")).unwrap();
+    let los_file = dir.path("los.toml");
+    std::fs::write(
+        &los_file,
+        format!(
+            "extends = {:?}\n[nodes.controller]\nfmu = {:?}\n",
+            example.display().to_string(),
+            dir.path("LosAutopilot.fmu").display().to_string()
+        ),
+    )
+    .unwrap();
+    let mcap = dir.path("los.mcap");
+    let o = output(
+        cosim()
+            .args(["run", "--quiet"])
+            .arg(&los_file)
+            .arg("--out")
+            .arg(&mcap),
+        Duration::from_secs(300),
+    );
+    assert_ok(&o, "cosim run of the LOS example");
+    let r = output(
+        cosim().arg("report").arg(&mcap).arg("--json"),
+        Duration::from_secs(60),
+    );
+    assert_ok(&r, "cosim report");
+    let json: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(json["summary"]["steps"], 16001, "{json}");
+    for t in json["topics"].as_array().unwrap() {
+        assert_eq!(t["missing"], 0, "{t}");
+    }
+    let c = output(
+        cosim()
+            .arg("compare")
+            .arg(scenario("paper-line"))
+            .arg(&mcap)
+            .arg("--json"),
+        Duration::from_secs(60),
+    );
+    assert_ok(&c, "cosim compare");
+    let rows: serde_json::Value = serde_json::from_slice(&c.stdout).unwrap();
+    let (moe, los) = (&rows[0], &rows[1]);
+    eprintln!("Moe law: {moe}\nLOS FMU: {los}");
+    assert_eq!(moe["law"], "moe2014");
+    assert_eq!(los["law"], "FMU LosAutopilot.fmu");
+    let t = |r: &serde_json::Value| r["time_to_path_s"].as_f64().unwrap();
+    assert!((t(moe) - 229.35).abs() < 0.01, "{moe}");
+    assert!((100.0..229.0).contains(&t(los)), "{los}");
+    assert!(los["overshoot_m"].as_f64().unwrap() > moe["overshoot_m"].as_f64().unwrap());
+    // A scenario with an FMU node cannot be run in-process by compare: one line.
+    let c = output(
+        cosim().arg("compare").arg(&los_file).arg(&mcap),
+        Duration::from_secs(60),
+    );
+    let err = String::from_utf8_lossy(&c.stderr);
+    assert_eq!(c.status.code(), Some(2), "{err}");
+    assert!(err.contains("record the run"), "{err}");
+}

@@ -36,6 +36,13 @@ fn load_run(file: &Path) -> Result<(Scenario, cosim::compare::Run)> {
         return Ok((rec.scenario, run));
     }
     let s = load(file)?;
+    if let Some((node, _)) = s.nodes.iter().next() {
+        anyhow::bail!(
+            "{}: its {node} is an FMU ([nodes.{node}]), which runs in a process of its own: record the run (`cosim run {} --out RUN.mcap`) and compare RUN.mcap",
+            file.display(),
+            file.display()
+        );
+    }
     let (mut rows, mut truth, mut final_current) = (Vec::new(), Vec::new(), None);
     cosim::inprocess::run(&s, |r, t| {
         rows.push(*r);
