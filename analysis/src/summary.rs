@@ -1,5 +1,6 @@
 //! Run summary: what the acceptance numbers of the paper scenarios are measured on (with the
-//! definitions of [`crate::metrics`], on the controller's y_b/f).
+//! definitions of [`crate::metrics`], on the controller's y_b/f; for a controller that gives
+//! none, a controller FMU without guidance outputs, on y_e of the measured position).
 
 use crate::metrics::{current_error, TimeToPath};
 use crate::record::StepRecord;
@@ -46,6 +47,9 @@ pub struct SummaryBuilder {
     sum_sq_last: f64,
     n_last: u64,
     last: Option<StepRecord>,
+    /// The path, for a controller that gives no y_b/f (an FMU without guidance outputs: NaN):
+    /// then y_e of the measured position stands in for it ([`crate::metrics::y_e`]).
+    path: Option<vessel::Path>,
 }
 
 impl SummaryBuilder {
@@ -63,6 +67,17 @@ impl SummaryBuilder {
             sum_sq_last: 0.0,
             n_last: 0,
             last: None,
+            path: vessel::Path::new(&scenario.path).ok(),
+        }
+    }
+
+    /// The controller's y_b/f, or where it gives none, y_e of the measured position.
+    fn y_bf(&self, r: &StepRecord) -> f64 {
+        match &self.path {
+            Some(p) if !r.guidance.y_bf.is_finite() => {
+                crate::metrics::y_e(p, (r.measurement.x, r.measurement.y))
+            }
+            _ => r.guidance.y_bf,
         }
     }
 
@@ -71,7 +86,7 @@ impl SummaryBuilder {
         if r.command.thrust_saturated || r.command.rudder_saturated {
             self.s.saturated_steps += 1;
         }
-        let y = r.guidance.y_bf;
+        let y = self.y_bf(r);
         self.to_path.add(r.t, y);
         if r.t >= self.duration - 100.0 - 1e-9 {
             self.sum_sq_last += y * y;
@@ -96,7 +111,7 @@ impl SummaryBuilder {
         if let Some(r) = self.last {
             self.s.sim_time_s = r.t;
             self.s.final_x_bf = r.guidance.x_bf;
-            self.s.final_y_bf = r.guidance.y_bf;
+            self.s.final_y_bf = self.y_bf(&r);
             self.s.final_u_r = r.measurement.u_r;
             self.s.final_vx_hat = r.estimate.vx_hat;
             self.s.final_vy_hat = r.estimate.vy_hat;
@@ -115,5 +130,59 @@ impl SummaryBuilder {
         };
         self.s.deadline_misses = deadline_misses;
         self.s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A controller that gives no y_b/f (NaN guidance): the summary measures y_e of the
+    /// measured position instead, the signed distance to the path, computed here by hand for
+    /// the paper line (through the origin at 40°).
+    #[test]
+    fn without_guidance_the_summary_measures_the_distance_to_the_path() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../scenarios/paper-line.toml"
+        ))
+        .unwrap();
+        let s = scenario::Scenario::from_toml(&text, "paper-line.toml").unwrap();
+        let mut b = SummaryBuilder::new(&s, "test");
+        let (x, y) = (100.0, 20.0);
+        let psi_f = 40f64.to_radians();
+        let by_hand = -psi_f.sin() * x + psi_f.cos() * y;
+        let r = StepRecord {
+            step: 0,
+            t: 0.0,
+            measurement: protocol::Measurement {
+                x,
+                y,
+                ..protocol::Measurement::default()
+            },
+            estimate: protocol::Estimate::default(),
+            guidance: protocol::Guidance {
+                y_bf: f64::NAN,
+                ..protocol::Guidance::default()
+            },
+            command: protocol::Command::default(),
+        };
+        b.add(&r);
+        let sum = b.clone().finish(1.0, 0);
+        assert!(
+            (sum.final_y_bf - by_hand).abs() < 1e-9,
+            "{} {by_hand}",
+            sum.final_y_bf
+        );
+        // With the controller's own y_b/f, that one.
+        let own = StepRecord {
+            guidance: protocol::Guidance {
+                y_bf: 0.25,
+                ..protocol::Guidance::default()
+            },
+            ..r
+        };
+        b.add(&own);
+        assert_eq!(b.finish(1.0, 0).final_y_bf, 0.25);
     }
 }

@@ -976,7 +976,9 @@ fn the_example_los_scenario_runs_and_compares_with_the_moe_law() {
             .args(["run", "--quiet"])
             .arg(&los_file)
             .arg("--out")
-            .arg(&mcap),
+            .arg(&mcap)
+            .arg("--summary-json")
+            .arg(dir.path("los.json")),
         Duration::from_secs(300),
     );
     assert_ok(&o, "cosim run of the LOS example");
@@ -1008,6 +1010,18 @@ fn the_example_los_scenario_runs_and_compares_with_the_moe_law() {
     assert!((t(moe) - 229.35).abs() < 0.01, "{moe}");
     assert!((100.0..229.0).contains(&t(los)), "{los}");
     assert!(los["overshoot_m"].as_f64().unwrap() > moe["overshoot_m"].as_f64().unwrap());
+    // The FMU gives no guidance: the run's summary measures the measured position's distance
+    // to the path, and finds the time compare finds from the true positions.
+    let summary = cosim_tests::summary(&dir.path("los.json"));
+    let from_summary = summary["time_to_path_s"].as_f64().unwrap();
+    assert!(
+        (from_summary - t(los)).abs() < 0.06,
+        "{summary} against {los}"
+    );
+    assert!(
+        summary["final_y_bf"].as_f64().unwrap().abs() < 0.01,
+        "{summary}"
+    );
     // A scenario with an FMU node cannot be run in-process by compare: one line.
     let c = output(
         cosim().arg("compare").arg(&los_file).arg(&mcap),
