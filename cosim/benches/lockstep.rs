@@ -3,7 +3,9 @@
 //! `bus` crate: peer mode, loopback TCP, CongestionControl::Block, express, one inbox).
 //!
 //! Needs the node binaries: `cargo build --release --workspace` first, then
-//! `cargo bench -p cosim --bench lockstep`. Target: lockstep ≥ 0.5 × ping-pong.
+//! `cargo bench -p cosim --bench lockstep` (`-- fmu`: only our controller FMU in fmu-node
+//! against the built-in controller). Target: lockstep ≥ 0.5 × ping-pong; the FMU controller
+//! ≥ 0.9 × the built-in one.
 
 #![allow(clippy::unwrap_used)]
 
@@ -155,6 +157,12 @@ fn lockstep_fmus(
     Ok((out.records.len() as u64, out.stepping_wall_s, total))
 }
 
+/// The run of median rate (steps / stepping s) of `runs`.
+fn median(runs: &mut [(u64, f64, f64)]) -> (u64, f64, f64) {
+    runs.sort_by(|a, b| (a.0 as f64 / a.1).total_cmp(&(b.0 as f64 / b.1)));
+    runs[runs.len() / 2]
+}
+
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     if let Some(i) = args.iter().position(|a| a == "--pong") {
@@ -182,10 +190,6 @@ fn main() -> Result<()> {
         size = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
         let _ = std::fs::remove_file(&mcap);
     }
-    let median = |runs: &mut Vec<(u64, f64, f64)>| {
-        runs.sort_by(|a, b| (a.0 as f64 / a.1).total_cmp(&(b.0 as f64 / b.1)));
-        runs[runs.len() / 2]
-    };
     let (steps, stepping, total) = median(&mut plain);
     let steps_per_s = steps as f64 / stepping;
     let (rsteps, rstepping, rtotal) = median(&mut recorded);
@@ -249,8 +253,18 @@ fn main() -> Result<()> {
         "| lockstep paper circle over mutual TLS in QUIC (median of 3) | {tls_rate:.0} steps/s |"
     );
     println!("| ratio TLS (QUIC) / TCP | {:.3} |", tls_rate / tcp_rate);
-    // Our controller as an FMU in the fmu-node process (`cosim fmu export controller`)
-    // against the built-in controller, alternating.
+    fmu_controller()?;
+    let (msteps, mwall) = in_memory()?;
+    println!(
+        "| lockstep paper circle, node loops on threads over the in-memory transport | {:.0} steps/s ({msteps} steps in {mwall:.2} s) |",
+        msteps as f64 / mwall
+    );
+    Ok(())
+}
+
+/// Our controller as an FMU in the fmu-node process (`cosim fmu export controller`) against
+/// the built-in controller, alternating, three runs each: the medians' rates and their ratio.
+fn fmu_controller() -> Result<()> {
     let fmu = std::env::temp_dir().join(format!("cosim-bench-{}.fmu", std::process::id()));
     let export = std::process::Command::new(bin_dir().join("cosim"))
         .args(["fmu", "export", "controller", "--scenario", CIRCLE, "--out"])
@@ -280,11 +294,6 @@ fn main() -> Result<()> {
     println!(
         "| ratio FMU controller / built-in | {:.3} (target ≥ 0.9) |",
         fmu_rate / builtin_rate
-    );
-    let (msteps, mwall) = in_memory()?;
-    println!(
-        "| lockstep paper circle, node loops on threads over the in-memory transport | {:.0} steps/s ({msteps} steps in {mwall:.2} s) |",
-        msteps as f64 / mwall
     );
     Ok(())
 }
