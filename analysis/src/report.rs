@@ -63,6 +63,8 @@ pub struct Report {
     pub events: BTreeMap<String, u64>,
     /// The fault section (a run with faults or fault events).
     pub faults: Option<crate::faultreport::FaultReport>,
+    /// The step's timeline: spans between the publish times of a step's messages.
+    pub timeline: Vec<crate::timeline::Span>,
 }
 
 /// Errors of the report.
@@ -223,6 +225,7 @@ pub fn build(rec: &Recorded) -> Report {
         topics,
         events,
         faults: crate::faultreport::build(scenario, run, records),
+        timeline: crate::timeline::spans(run),
     }
 }
 
@@ -325,6 +328,19 @@ pub fn render(r: &Report) -> String {
             t.reordered,
             t.recovered
         );
+    }
+    if !r.timeline.is_empty() {
+        let _ = writeln!(
+            out,
+            "  step timeline, publish to publish (each sender's clock), µs p50 / p99 / max:"
+        );
+        for s in &r.timeline {
+            let _ = writeln!(
+                out,
+                "    {:<48} {:>9.0} / {:>9.0} / {:>9.0}  ({} steps)",
+                s.span, s.p50_us, s.p99_us, s.max_us, s.steps
+            );
+        }
     }
     if r.events.is_empty() {
         let _ = writeln!(out, "  events: none");

@@ -69,6 +69,58 @@ fn replay_finds_no_divergence_and_then_a_changed_gain(mcap: &std::path::Path) {
     assert_eq!(code, Some(0), "a tolerance above every difference passes");
 }
 
+/// The report's step timeline against the publish times of the raw messages read with the
+/// `mcap` crate's own reader (each record's `publish_time`, its step from the envelope's
+/// header): the p50 and the max of measurement k → command k and of the whole step.
+fn timeline_matches_the_raw_publish_times(mcap: &std::path::Path, report: &serde_json::Value) {
+    use std::collections::BTreeMap;
+    let bytes = std::fs::read(mcap).unwrap();
+    let mut at: BTreeMap<&str, BTreeMap<u64, u64>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        // The raw channels (`cosim/<run>/plant/measurement`), not their JSON mirrors.
+        for key in ["plant/measurement", "controller/command"] {
+            let t = &m.channel.topic;
+            if t.starts_with("cosim/") && t.ends_with(&format!("/{key}")) {
+                if let Ok(h) = protocol::decode_header(&m.data) {
+                    at.entry(key).or_default().insert(h.step, m.publish_time);
+                }
+            }
+        }
+    }
+    let (ms, cs) = (&at["plant/measurement"], &at["controller/command"]);
+    let stats = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        (n as u64, v[(n + 1) / 2 - 1], v[n - 1])
+    };
+    let to_command = stats(
+        ms.iter()
+            .filter_map(|(k, &a)| Some((*cs.get(k)? as f64 - a as f64) * 1e-3))
+            .collect(),
+    );
+    let step = stats(
+        ms.iter()
+            .filter_map(|(k, &a)| Some((*ms.get(&(k + 1))? as f64 - a as f64) * 1e-3))
+            .collect(),
+    );
+    let spans = report["timeline"].as_array().unwrap();
+    let span = |name: &str| {
+        let s = spans.iter().find(|s| s["span"] == name).unwrap();
+        (
+            s["steps"].as_u64().unwrap(),
+            s["p50_us"].as_f64().unwrap(),
+            s["max_us"].as_f64().unwrap(),
+        )
+    };
+    assert_eq!(
+        span("plant/measurement k → controller/command k"),
+        to_command
+    );
+    assert_eq!(span("plant/measurement k → plant/measurement k+1"), step);
+    assert_eq!(step.0, 16000);
+}
+
 /// Byte identity of the trace exported from the log, the run's own trace and the
 /// in-process trace; 0 missing and 0 duplicates; one raw message per plant step; figures for
 /// both paper scenarios.
@@ -152,6 +204,7 @@ fn log_gives_the_same_trace_counts_and_plots() {
                 "{key}: what the sender said it published"
             );
         }
+        timeline_matches_the_raw_publish_times(&mcap, &report);
         let run = recorder::RecordedRun::open(&mcap).unwrap();
         assert_eq!(
             run.end.as_ref().map(|e| e.steps),
