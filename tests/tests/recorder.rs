@@ -92,7 +92,7 @@ fn timeline_matches_the_raw_publish_times(mcap: &std::path::Path, report: &serde
     let stats = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         let n = v.len();
-        (n as u64, v[(n + 1) / 2 - 1], v[n - 1])
+        (n as u64, v[n.div_ceil(2) - 1], v[n - 1])
     };
     let to_command = stats(
         ms.iter()
