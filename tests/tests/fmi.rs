@@ -43,6 +43,39 @@ fn script(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
 }
 
+/// `pythonfmu build` of `scripts` (the first one holds the class; paths from the repository)
+/// into `dir`, without bytecode; the examples' folder is on the build's PYTHONPATH.
+fn pythonfmu_build(dir: &Scratch, scripts: &[&str]) {
+    let o = output(
+        Command::new(python())
+            .args(["-B", "-m", "pythonfmu", "build", "-f"])
+            .args(scripts.iter().map(|s| script(s)))
+            .arg("--dest")
+            .arg(&dir.0)
+            .env("PYTHONPATH", script("fmi/examples")),
+        Duration::from_secs(120),
+    );
+    assert!(
+        o.status.success(),
+        "pythonfmu build: {} (scripts/test installs pythonfmu into its venv)",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// `cosim report --json` of a recording, with 0 missing on every key asserted.
+fn complete_report(mcap: &Path) -> serde_json::Value {
+    let r = output(
+        cosim().arg("report").arg(mcap).arg("--json"),
+        Duration::from_secs(60),
+    );
+    assert_ok(&r, "cosim report");
+    let json: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    for t in json["topics"].as_array().unwrap() {
+        assert_eq!(t["missing"], 0, "{t}");
+    }
+    json
+}
+
 #[test]
 fn fmpy_validates_and_runs_each_exported_fmu() {
     let _g = cosim_tests::serial();
@@ -343,19 +376,7 @@ fn los_run(fmu_path: &Path, s: &scenario::Scenario) -> Vec<(f64, f64)> {
 fn a_pythonfmu_autopilot_steers_our_plant_through_the_importer() {
     let _g = cosim_tests::serial();
     let dir = Scratch::new("pythonfmu");
-    let o = output(
-        Command::new(python())
-            .args(["-B", "-m", "pythonfmu", "build", "-f"])
-            .arg(script("fmi/examples/los_autopilot.py"))
-            .arg("--dest")
-            .arg(&dir.0),
-        Duration::from_secs(120),
-    );
-    assert!(
-        o.status.success(),
-        "pythonfmu build: {} (scripts/test installs pythonfmu into its venv)",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    pythonfmu_build(&dir, &["fmi/examples/los_autopilot.py"]);
     let fmu = dir.path("LosAutopilot.fmu");
     let text = scenario::Source::read(&scenario("paper-line"))
         .unwrap()
@@ -577,19 +598,7 @@ fn our_fmus_as_nodes_give_the_built_in_trace_byte_for_byte() {
 fn a_pythonfmu_controller_node_over_zenoh_reaches_the_line_repeatably() {
     let _g = cosim_tests::serial();
     let dir = Scratch::new("py-node");
-    let o = output(
-        Command::new(python())
-            .args(["-B", "-m", "pythonfmu", "build", "-f"])
-            .arg(script("fmi/examples/los_autopilot.py"))
-            .arg("--dest")
-            .arg(&dir.0),
-        Duration::from_secs(120),
-    );
-    assert!(
-        o.status.success(),
-        "pythonfmu build: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    pythonfmu_build(&dir, &["fmi/examples/los_autopilot.py"]);
     let fmu = dir.path("LosAutopilot.fmu");
     let first = run_with_fmu(&dir, "paper-line", Role::Controller, &fmu, "los-a");
     let again = run_with_fmu(&dir, "paper-line", Role::Controller, &fmu, "los-b");
@@ -695,17 +704,9 @@ fn cosim_run_starts_an_fmu_node_for_the_scenarios_controller() {
         got != std::fs::read(&unchanged).unwrap(),
         "delta = 60 changes nothing: the parameter test proves nothing"
     );
-    let report = output(
-        cosim().arg("report").arg(&mcap).arg("--json"),
-        Duration::from_secs(60),
-    );
-    assert_ok(&report, "cosim report");
-    let json: serde_json::Value = serde_json::from_slice(&report.stdout).unwrap();
+    let json = complete_report(&mcap);
     assert_eq!(json["finished"], true, "{json}");
     assert_eq!(json["summary"]["steps"], 16001, "{json}");
-    for t in json["topics"].as_array().unwrap() {
-        assert_eq!(t["missing"], 0, "{t}");
-    }
 }
 
 /// A scenario's FMU node that cannot run is refused before anything starts, in one line
@@ -838,20 +839,12 @@ fn the_fault_catalogue_with_an_fmu_controller_gives_the_built_in_trace() {
 fn an_fmu_that_fails_or_crashes_ends_or_restarts_its_node_as_the_supervisor_says() {
     let _g = cosim_tests::serial();
     let dir = Scratch::new("fmu-fail");
-    let o = output(
-        Command::new(python())
-            .args(["-B", "-m", "pythonfmu", "build", "-f"])
-            .arg(script("tests/fmus/faulty_autopilot.py"))
-            .arg(script("fmi/examples/los_autopilot.py"))
-            .arg("--dest")
-            .arg(&dir.0)
-            .env("PYTHONPATH", script("fmi/examples")),
-        Duration::from_secs(120),
-    );
-    assert!(
-        o.status.success(),
-        "pythonfmu build: {}",
-        String::from_utf8_lossy(&o.stderr)
+    pythonfmu_build(
+        &dir,
+        &[
+            "tests/fmus/faulty_autopilot.py",
+            "fmi/examples/los_autopilot.py",
+        ],
     );
     let base = std::fs::canonicalize(scenario("paper-line")).unwrap();
     let write = |name: &str, extra: &str, how: u32| {
@@ -876,14 +869,6 @@ fn an_fmu_that_fails_or_crashes_ends_or_restarts_its_node_as_the_supervisor_says
             Duration::from_secs(300),
         )
     };
-    let report = |mcap: &Path| -> serde_json::Value {
-        let r = output(
-            cosim().arg("report").arg(mcap).arg("--json"),
-            Duration::from_secs(60),
-        );
-        assert_ok(&r, "cosim report");
-        serde_json::from_slice(&r.stdout).unwrap()
-    };
     // fmi2Error/Fatal, no supervisor: the run fails naming the controller; the FMU's words
     // are on the node's line.
     let mcap = dir.path("error.mcap");
@@ -899,10 +884,7 @@ fn an_fmu_that_fails_or_crashes_ends_or_restarts_its_node_as_the_supervisor_says
         err.contains("error: controller exited with exit status: 1 before the run ended"),
         "{err}"
     );
-    let json = report(&mcap);
-    for t in json["topics"].as_array().unwrap() {
-        assert_eq!(t["missing"], 0, "{t}");
-    }
+    let json = complete_report(&mcap);
     // The plant stepped to the failure (t = 100 s: step 2000) and no further.
     let steps = json["summary"]["steps"].as_u64().unwrap();
     assert!((2000..=2002).contains(&steps), "{steps}: {json}");
@@ -923,14 +905,13 @@ fn an_fmu_that_fails_or_crashes_ends_or_restarts_its_node_as_the_supervisor_says
             && err.contains("restart 1 of at most 3"),
         "{err}"
     );
-    let json = report(&mcap);
+    let json = complete_report(&mcap);
     assert_eq!(json["finished"], true, "{json}");
     // Every measurement; a row for every step but the one the crash left unanswered (the
     // new process rejoins at the next).
     let steps = json["summary"]["steps"].as_u64().unwrap();
     assert!((15_990..=16_000).contains(&steps), "{steps}: {json}");
     for t in json["topics"].as_array().unwrap() {
-        assert_eq!(t["missing"], 0, "{t}");
         if t["key"].as_str().unwrap().ends_with("/plant/measurement") {
             assert_eq!(t["received"], 16001, "{t}");
         }
@@ -946,19 +927,7 @@ fn an_fmu_that_fails_or_crashes_ends_or_restarts_its_node_as_the_supervisor_says
 fn the_example_los_scenario_runs_and_compares_with_the_moe_law() {
     let _g = cosim_tests::serial();
     let dir = Scratch::new("los-example");
-    let o = output(
-        Command::new(python())
-            .args(["-B", "-m", "pythonfmu", "build", "-f"])
-            .arg(script("fmi/examples/los_autopilot.py"))
-            .arg("--dest")
-            .arg(&dir.0),
-        Duration::from_secs(120),
-    );
-    assert!(
-        o.status.success(),
-        "pythonfmu build: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    pythonfmu_build(&dir, &["fmi/examples/los_autopilot.py"]);
     let example = std::fs::canonicalize(script("fmi/examples/los-line.toml")).unwrap();
     let los_file = dir.path("los.toml");
     std::fs::write(
@@ -982,16 +951,8 @@ fn the_example_los_scenario_runs_and_compares_with_the_moe_law() {
         Duration::from_secs(300),
     );
     assert_ok(&o, "cosim run of the LOS example");
-    let r = output(
-        cosim().arg("report").arg(&mcap).arg("--json"),
-        Duration::from_secs(60),
-    );
-    assert_ok(&r, "cosim report");
-    let json: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let json = complete_report(&mcap);
     assert_eq!(json["summary"]["steps"], 16001, "{json}");
-    for t in json["topics"].as_array().unwrap() {
-        assert_eq!(t["missing"], 0, "{t}");
-    }
     let c = output(
         cosim()
             .arg("compare")
