@@ -149,6 +149,38 @@ fn plant_alone_names_the_missing_nodes() {
     assert_eq!(err.lines().count(), 1, "{err}");
 }
 
+/// The plant (listening on `listen`, waiting for a trace sink), the observer and the
+/// controller started by hand for run `run` of `scenario`, each with `extra` arguments and its
+/// standard error in `logs` (none: inherited): (name, process) in that order.
+fn nodes_by_hand(
+    run: &str,
+    listen: &str,
+    scenario: &std::path::Path,
+    extra: &[&std::ffi::OsStr],
+    logs: Option<&Scratch>,
+) -> Vec<(&'static str, std::process::Child)> {
+    let spawn = |name: &'static str, own: &[&str]| {
+        let mut cmd = Command::new(bin(name));
+        cmd.args(["--run-id", run])
+            .args(own)
+            .args(extra)
+            .stdin(Stdio::null());
+        if let Some(dir) = logs {
+            cmd.stderr(std::fs::File::create(dir.path(&format!("{name}.log"))).unwrap());
+        }
+        (name, cmd.spawn().unwrap())
+    };
+    let s = scenario.to_str().unwrap();
+    vec![
+        spawn(
+            "plant",
+            &["--scenario", s, "--listen", listen, "--require", "trace"],
+        ),
+        spawn("observer", &["--connect", listen]),
+        spawn("controller", &["--connect", listen]),
+    ]
+}
+
 /// Nodes started by hand with only --listen/--connect and a run id, plus a standalone
 /// trace sink, complete the paper scenario; the trace equals the in-process one.
 #[test]
@@ -158,27 +190,8 @@ fn nodes_started_by_hand_complete_the_scenario() {
     let run = run_id("byhand");
     let port = free_port();
     let listen = format!("tcp/127.0.0.1:{port}");
-    let spawn = |name: &str, extra: &[&str]| {
-        let mut cmd = Command::new(bin(name));
-        cmd.args(["--run-id", &run])
-            .args(extra)
-            .stdin(Stdio::null());
-        cmd.spawn().unwrap()
-    };
     let circle = scenario("paper-circle");
-    let mut plant = spawn(
-        "plant",
-        &[
-            "--scenario",
-            circle.to_str().unwrap(),
-            "--listen",
-            &listen,
-            "--require",
-            "trace",
-        ],
-    );
-    let mut observer = spawn("observer", &["--connect", &listen]);
-    let mut controller = spawn("controller", &["--connect", &listen]);
+    let mut nodes = nodes_by_hand(&run, &listen, &circle, &[], None);
     let trace = dir.path("byhand.csv");
     let sink = output(
         cosim()
@@ -197,11 +210,7 @@ fn nodes_started_by_hand_complete_the_scenario() {
         RUN_TIMEOUT,
     );
     assert_ok(&sink, "cosim trace");
-    for (name, child) in [
-        ("plant", &mut plant),
-        ("observer", &mut observer),
-        ("controller", &mut controller),
-    ] {
+    for (name, child) in &mut nodes {
         let st = wait_timeout(child, Duration::from_secs(20));
         assert_eq!(st.code(), Some(0), "{name} exit status");
     }
@@ -245,7 +254,7 @@ fn bytes_received(pid: u32) -> u64 {
     total
 }
 
-/// A trace sink that stalls mid-run (SIGSTOP for 2 s; every node's TCP buffers kept small)
+/// A trace sink that stalls mid-run (SIGSTOP for 1 s; every node's TCP buffers kept small)
 /// misses the copies its publishers drop towards it (`CongestionControl::Drop`): it fetches
 /// them from their publication caches as the run goes on, says how many, and the lockstep
 /// trace still equals the in-process one byte for byte. (Without the repair such a trace
@@ -268,30 +277,8 @@ fn a_stalled_trace_sink_fetches_what_it_missed_from_the_caches() {
         "{ transport: { link: { tx: { lease: 20000 }, tcp: { so_rcvbuf: 8192, so_sndbuf: 8192 } } } }",
     )
     .unwrap();
-    let spawn = |name: &str, extra: &[&str]| {
-        Command::new(bin(name))
-            .args(["--run-id", &run])
-            .args(extra)
-            .arg("--zenoh-config")
-            .arg(&cfg)
-            .stdin(Stdio::null())
-            .stderr(std::fs::File::create(dir.path(&format!("{name}.log"))).unwrap())
-            .spawn()
-            .unwrap()
-    };
-    let mut plant = spawn(
-        "plant",
-        &[
-            "--scenario",
-            line.to_str().unwrap(),
-            "--listen",
-            &listen,
-            "--require",
-            "trace",
-        ],
-    );
-    let mut observer = spawn("observer", &["--connect", &listen]);
-    let mut controller = spawn("controller", &["--connect", &listen]);
+    let zenoh = [std::ffi::OsStr::new("--zenoh-config"), cfg.as_os_str()];
+    let mut nodes = nodes_by_hand(&run, &listen, &line, &zenoh, Some(&dir));
     let trace = dir.path("stall.csv");
     let sink_log = dir.path("trace.log");
     let mut sink = cosim()
@@ -315,16 +302,12 @@ fn a_stalled_trace_sink_fetches_what_it_missed_from_the_caches() {
         "the sink never received the run"
     );
     signal(pid, 19); // SIGSTOP
-    std::thread::sleep(Duration::from_secs(2));
+    std::thread::sleep(Duration::from_secs(1));
     signal(pid, 18); // SIGCONT
     let st = wait_timeout(&mut sink, RUN_TIMEOUT);
     let log = std::fs::read_to_string(&sink_log).unwrap();
     assert_eq!(st.code(), Some(0), "cosim trace: {log}");
-    for (name, child) in [
-        ("plant", &mut plant),
-        ("observer", &mut observer),
-        ("controller", &mut controller),
-    ] {
+    for (name, child) in &mut nodes {
         let st = wait_timeout(child, Duration::from_secs(30));
         assert_eq!(st.code(), Some(0), "{name} exit status");
     }
@@ -339,6 +322,7 @@ fn a_stalled_trace_sink_fetches_what_it_missed_from_the_caches() {
                 .ok()
         })
         .unwrap_or_else(|| panic!("the sink fetched nothing: {log}"));
+    eprintln!("the stalled sink fetched {fetched} messages from the caches");
     assert!(fetched > 0, "{log}");
     assert!(!log.contains("warning"), "{log}");
     let reference = dir.path("ref.csv");
