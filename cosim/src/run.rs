@@ -138,8 +138,9 @@ const KILL_WAIT: Duration = Duration::from_secs(2);
 /// The sink repairs its holes this often while the run goes on ([`Run::repair`]): a cache
 /// holds the last 300 s of run, a lockstep run goes through that in a few seconds.
 const REPAIR_EVERY: Duration = Duration::from_secs(1);
-/// Rounds of the sink's repair once everything due is in: with [`REPAIR_BATCH`] a round,
-/// a whole cache ([`bus::cache::CACHE_DEPTH`]) per key.
+/// Rounds of the sink's repair once everything due is in, at least (more while a round
+/// brings something back): with [`REPAIR_BATCH`] a round, a whole cache
+/// ([`bus::cache::CACHE_DEPTH`]) per key.
 const REPAIR_ROUNDS: u32 = 5;
 /// Sequence numbers asked for per key and round.
 const REPAIR_BATCH: usize = 2000;
@@ -182,8 +183,9 @@ struct Run<'a> {
     recorder_exit_seen: Option<Instant>,
     /// When the sink last repaired ([`Run::repair`]).
     last_repair: Option<Instant>,
-    /// Repair rounds done once everything due was in.
+    /// Repair rounds done once everything due was in, and what the last one fetched.
     final_repairs: u32,
+    last_round_got: u64,
 }
 
 /// A process fault waiting to be issued ([`Run::fault_wait`]).
@@ -245,8 +247,10 @@ impl Run<'_> {
     /// caches are there. What a cache of the right numbering does not give back is given up
     /// (its process restarted, or the message is older than the cache); a query that got no
     /// answer is asked again in the next round.
-    fn repair(&mut self) {
+    /// Returns how many it fetched.
+    fn repair(&mut self) -> u64 {
         self.last_repair = Some(Instant::now());
+        let before = self.sink.recovered;
         let run = self.bus.run_id().as_str().to_string();
         for hole in self.sink.holes(REPAIR_BATCH) {
             if hole.node == self.bus.node() || !self.bus.is_alive(hole.node) {
@@ -282,6 +286,7 @@ impl Run<'_> {
             }
             self.sink.give_up(&hole, reply.oldest);
         }
+        self.sink.recovered - before
     }
 
     /// Issue the process faults whose time has come (sim time of the newest measurement) and
@@ -606,7 +611,7 @@ impl Run<'_> {
                 }
                 self.receive(POLL)?;
                 if self.last_repair.is_none_or(|t| t.elapsed() >= REPAIR_EVERY) {
-                    self.repair();
+                    let _ = self.repair();
                 }
                 if self.sink.end.is_some() {
                     Phase::Draining {
@@ -619,9 +624,16 @@ impl Run<'_> {
             Phase::Draining { since } => {
                 self.note_late_failure();
                 let done = self.sink.end.is_some() && self.all_due_in();
-                if done && self.final_repairs < REPAIR_ROUNDS && !self.sink.holes(1).is_empty() {
+                // Rounds go on while they bring something back (a busy machine's replies can
+                // come late), at least REPAIR_ROUNDS, never past the drain's timeout.
+                let another = self.final_repairs < REPAIR_ROUNDS || self.last_round_got > 0;
+                if done
+                    && another
+                    && since.elapsed() < DRAIN_TIMEOUT
+                    && !self.sink.holes(1).is_empty()
+                {
                     self.final_repairs += 1;
-                    self.repair();
+                    self.last_round_got = self.repair();
                     return Ok(phase);
                 }
                 let stopped_long_ago = self.stop_at.is_some_and(|t| t.elapsed() > STOP_GRACE);
@@ -745,6 +757,7 @@ pub fn collect(
         recorder_exit_seen: None,
         last_repair: None,
         final_repairs: 0,
+        last_round_got: 0,
     };
     run.sink.outages = scenario.faults.outages();
     let mut phase = Phase::Running;
