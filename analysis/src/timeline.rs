@@ -56,7 +56,8 @@ fn span(name: &str, from: &BTreeMap<u64, u64>, to: &BTreeMap<u64, u64>, next: u6
         .iter()
         .filter_map(|(&k, &a)| {
             let b = *to.get(&k.checked_add(next)?)?;
-            Some((b as f64 - a as f64) * 1e-3)
+            // In integers first: ns since the epoch (~1.8e18) as f64 would keep only 256 ns.
+            Some((i128::from(b) - i128::from(a)) as f64 / 1000.0)
         })
         .collect();
     if us.is_empty() {

@@ -89,6 +89,8 @@ fn timeline_matches_the_raw_publish_times(mcap: &std::path::Path, report: &serde
         }
     }
     let (ms, cs) = (&at["plant/measurement"], &at["controller/command"]);
+    // b − a in µs, from whole nanoseconds.
+    let us = |b: u64, a: u64| (b as i64 - a as i64) as f64 / 1000.0;
     let stats = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         let n = v.len();
@@ -96,12 +98,12 @@ fn timeline_matches_the_raw_publish_times(mcap: &std::path::Path, report: &serde
     };
     let to_command = stats(
         ms.iter()
-            .filter_map(|(k, &a)| Some((*cs.get(k)? as f64 - a as f64) * 1e-3))
+            .filter_map(|(k, &a)| Some(us(*cs.get(k)?, a)))
             .collect(),
     );
     let step = stats(
         ms.iter()
-            .filter_map(|(k, &a)| Some((*ms.get(&(k + 1))? as f64 - a as f64) * 1e-3))
+            .filter_map(|(k, &a)| Some(us(*ms.get(&(k + 1))?, a)))
             .collect(),
     );
     let spans = report["timeline"].as_array().unwrap();
@@ -113,11 +115,14 @@ fn timeline_matches_the_raw_publish_times(mcap: &std::path::Path, report: &serde
             s["max_us"].as_f64().unwrap(),
         )
     };
-    assert_eq!(
-        span("plant/measurement k → controller/command k"),
-        to_command
-    );
-    assert_eq!(span("plant/measurement k → plant/measurement k+1"), step);
+    // Equal but for the last bit the JSON text may round.
+    let same = |a: (u64, f64, f64), b: (u64, f64, f64)| {
+        a.0 == b.0 && (a.1 - b.1).abs() < 1e-6 && (a.2 - b.2).abs() < 1e-6
+    };
+    let got = span("plant/measurement k → controller/command k");
+    assert!(same(got, to_command), "{got:?} against {to_command:?}");
+    let got = span("plant/measurement k → plant/measurement k+1");
+    assert!(same(got, step), "{got:?} against {step:?}");
     assert_eq!(step.0, 16000);
 }
 
