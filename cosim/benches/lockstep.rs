@@ -178,6 +178,13 @@ fn main() -> Result<()> {
     ] {
         cosim::children::node_binary(&bin_dir(), n)?;
     }
+    // `cargo bench -p cosim --bench lockstep -- fmu`: only the FMU controller against the
+    // built-in one.
+    if args.iter().skip(1).any(|a| a == "fmu") {
+        println!("| measurement | value |");
+        println!("|---|---:|");
+        return fmu_controller();
+    }
     let (rt_per_s, p50) = ping()?;
     // Runs with and without the recorder alternate, three each, and the medians are
     // compared: single runs on a shared 2-core machine vary by ±10 %.
