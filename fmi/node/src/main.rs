@@ -82,15 +82,7 @@ fn run_plant(args: &Args) -> Result<ExitCode> {
             "--rejoin: an FMU plant cannot go on from a checkpoint; run it without plant restarts"
         );
     }
-    let mut required = vec![Node::Plant, Node::Observer, Node::Controller];
-    for name in &args.require {
-        let node = Node::from_name(name).ok_or_else(|| {
-            anyhow::anyhow!("--require {name}: unknown node (use trace or recorder)")
-        })?;
-        if !required.contains(&node) {
-            required.push(node);
-        }
-    }
+    let required = plant_node::required_nodes(&args.require).map_err(anyhow::Error::msg)?;
     let mut bus = args.node.open(Node::Plant)?;
     plant_node::subscribe(&mut bus)?;
     let (text, scenario) = args.node.scenario(&mut bus)?;

@@ -1003,6 +1003,20 @@ pub fn run<P: PlantModel>(mut bus: Bus, plant: P, opts: &Options) -> Result<EndO
     }
 }
 
+/// The nodes a plant waits for: plant, observer and controller, and the sinks named in
+/// `--require` (`trace`, `recorder`).
+pub fn required_nodes(names: &[String]) -> Result<Vec<Node>, String> {
+    let mut required = vec![Node::Plant, Node::Observer, Node::Controller];
+    for name in names {
+        let node = Node::from_name(name)
+            .ok_or_else(|| format!("--require {name}: unknown node (use trace or recorder)"))?;
+        if !required.contains(&node) {
+            required.push(node);
+        }
+    }
+    Ok(required)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -32,15 +32,7 @@ fn main() -> ExitCode {
 }
 
 fn run(args: Args) -> Result<ExitCode> {
-    let mut required = vec![Node::Plant, Node::Observer, Node::Controller];
-    for name in &args.require {
-        let node = Node::from_name(name).ok_or_else(|| {
-            anyhow::anyhow!("--require {name}: unknown node (use trace or recorder)")
-        })?;
-        if !required.contains(&node) {
-            required.push(node);
-        }
-    }
+    let required = plant_node::required_nodes(&args.require).map_err(anyhow::Error::msg)?;
     if let Some(rtf) = args.node.realtime {
         if !(rtf.is_finite() && rtf > 0.0) {
             bail!("--realtime {rtf}: the real-time factor must be > 0");
