@@ -105,6 +105,23 @@ impl Outcome {
     }
 }
 
+/// What one fault does to a frame; the words go into its fault notice.
+enum Effect {
+    /// Not taken (a draw that missed, a freeze with nothing to repeat).
+    Pass,
+    /// The frame will not come in time (dropped, cut off, held back): no later fault looks
+    /// at it.
+    Lost(String),
+    /// Delivered as these bytes, which do not decode: lost too.
+    Corrupted(Vec<u8>, String),
+    /// Delivered after this long (a delay in milliseconds gives no loss notice).
+    Later(Duration, String),
+    /// Its bytes were changed in place (a freeze, a value fault): not a good frame to repeat.
+    Changed(String),
+    /// Delivered `n` more times.
+    Copies(u32, String),
+}
+
 impl Shared {
     fn words(&self, f: &Fault, link: Link, step: u64, salt: u64) -> [u64; 7] {
         let seed = self.plan.get().map(|p| p.seed).unwrap_or(0);
@@ -169,165 +186,35 @@ impl Shared {
             if !f.active(step) || !f.on_link(link.0, link.1, self.node) {
                 continue;
             }
-            match &f.kind {
-                FaultKind::Drop { p } => {
-                    if self.u(f, link, step, salt::FATE) < *p {
-                        self.notice(&mut o, f, link, step, format!("step {step} dropped"));
-                        self.lost(&mut o, link, step);
-                        fate_taken = true;
-                    }
-                }
-                FaultKind::Partition => {
-                    self.notice(&mut o, f, link, step, format!("step {step} cut off"));
+            // The notice first, then what the node gets, then the loss notice.
+            match self.effect(&mut st, f, link, step, &mut frame) {
+                Effect::Pass => {}
+                Effect::Lost(detail) => {
+                    self.notice(&mut o, f, link, step, detail);
                     self.lost(&mut o, link, step);
                     fate_taken = true;
                 }
-                FaultKind::BurstDrop {
-                    p,
-                    r,
-                    loss_bad,
-                    loss_good,
-                } => {
-                    let chain = st
-                        .chains
-                        .entry((f.index, link))
-                        .or_insert((f.first_step.saturating_sub(1), false));
-                    // Advance the chain over every step since its last one: its state at a
-                    // step depends on the steps only, not on which messages arrived.
-                    for j in chain.0 + 1..=step {
-                        let u = self.u(f, link, j, salt::CHAIN);
-                        chain.1 = if chain.1 { u >= *r } else { u < *p };
-                    }
-                    chain.0 = chain.0.max(step);
-                    let bad = chain.1;
-                    let loss = if bad { *loss_bad } else { *loss_good };
-                    if self.u(f, link, step, salt::LOSS) < loss {
-                        let state = if bad { "bad" } else { "good" };
-                        self.notice(
-                            &mut o,
-                            f,
-                            link,
-                            step,
-                            format!("step {step} dropped in the {state} state"),
-                        );
-                        self.lost(&mut o, link, step);
-                        fate_taken = true;
-                    }
-                }
-                // A delay of 0 steps (a sweep's first value) delivers on time: no fault.
-                FaultKind::DelaySteps { steps: 0 } => {}
-                FaultKind::DelaySteps { steps } => {
-                    let at = step.saturating_add(*steps);
-                    self.notice(
-                        &mut o,
-                        f,
-                        link,
-                        step,
-                        format!("step {step} held until step {at}"),
-                    );
+                Effect::Corrupted(payload, detail) => {
+                    self.notice(&mut o, f, link, step, detail);
+                    o.now(Arrival::Frame(Frame {
+                        key: frame.key.clone(),
+                        payload,
+                    }));
                     self.lost(&mut o, link, step);
-                    st.delayed
-                        .entry(link)
-                        .or_default()
-                        .push((at, frame.clone()));
                     fate_taken = true;
                 }
-                FaultKind::DelayMs { ms, jitter_ms } => {
-                    let j = (2.0 * self.u(f, link, step, salt::JITTER) - 1.0) * jitter_ms;
-                    let d = (ms + j).max(0.0);
-                    self.notice(
-                        &mut o,
-                        f,
-                        link,
-                        step,
-                        format!("step {step} delayed {d:.1} ms"),
-                    );
-                    o.out.push(Out::Later(
-                        Duration::from_secs_f64(d / 1000.0),
-                        frame.clone(),
-                    ));
+                Effect::Later(d, detail) => {
+                    self.notice(&mut o, f, link, step, detail);
+                    o.out.push(Out::Later(d, frame.clone()));
                     fate_taken = true;
                 }
-                FaultKind::Reorder { p } => {
-                    if self.u(f, link, step, salt::FATE) < *p {
-                        self.notice(
-                            &mut o,
-                            f,
-                            link,
-                            step,
-                            format!("step {step} held behind the next message"),
-                        );
-                        self.lost(&mut o, link, step);
-                        st.reordered.insert(link, frame.clone());
-                        fate_taken = true;
-                    }
+                Effect::Changed(detail) => {
+                    self.notice(&mut o, f, link, step, detail);
+                    faulted = true;
                 }
-                FaultKind::Corrupt { p, mode } => {
-                    if self.u(f, link, step, salt::FATE) < *p {
-                        let bytes = corrupt(
-                            &frame.payload,
-                            *mode,
-                            &self.words(f, link, step, salt::BYTES),
-                        );
-                        self.notice(
-                            &mut o,
-                            f,
-                            link,
-                            step,
-                            format!(
-                                "step {step}: {} → {} bytes",
-                                frame.payload.len(),
-                                bytes.len()
-                            ),
-                        );
-                        o.now(Arrival::Frame(Frame {
-                            key: frame.key.clone(),
-                            payload: bytes,
-                        }));
-                        self.lost(&mut o, link, step);
-                        fate_taken = true;
-                    }
-                }
-                FaultKind::Duplicate { p, copies: n } => {
-                    if self.u(f, link, step, salt::FATE) < *p {
-                        self.notice(
-                            &mut o,
-                            f,
-                            link,
-                            step,
-                            format!("step {step} delivered {} times", n + 1),
-                        );
-                        copies += n;
-                    }
-                }
-                FaultKind::Freeze => {
-                    if let Some(old) = st.last_good.get(&link) {
-                        if let Some(p) = refresh(old, &frame.payload) {
-                            self.notice(
-                                &mut o,
-                                f,
-                                link,
-                                step,
-                                format!("step {step} carries the value of an earlier step"),
-                            );
-                            frame.payload = p;
-                            faulted = true;
-                        }
-                    }
-                }
-                // The launcher's (never on a link).
-                FaultKind::Kill | FaultKind::Restart { .. } | FaultKind::Pause { .. } => {}
-                FaultKind::Bias { .. }
-                | FaultKind::Stuck { .. }
-                | FaultKind::Spikes { .. }
-                | FaultKind::Dropout { .. } => {
-                    if let Some((p, detail)) =
-                        self.value_fault(&mut st, f, link, step, &frame.payload)
-                    {
-                        self.notice(&mut o, f, link, step, detail);
-                        frame.payload = p;
-                        faulted = true;
-                    }
+                Effect::Copies(n, detail) => {
+                    self.notice(&mut o, f, link, step, detail);
+                    copies += n;
                 }
             }
             if fate_taken {
@@ -347,6 +234,124 @@ impl Shared {
             o.now(Arrival::Frame(r));
         }
         o
+    }
+
+    /// What fault `f`, active on `link` at `step`, does to the frame (a freeze or a value
+    /// fault changes its bytes in place; a delay or a reorder keeps a copy in the state).
+    fn effect(
+        &self,
+        st: &mut State,
+        f: &Fault,
+        link: Link,
+        step: u64,
+        frame: &mut Frame,
+    ) -> Effect {
+        let drawn = |p: f64| self.u(f, link, step, salt::FATE) < p;
+        match &f.kind {
+            FaultKind::Drop { p } if drawn(*p) => Effect::Lost(format!("step {step} dropped")),
+            FaultKind::Partition => Effect::Lost(format!("step {step} cut off")),
+            FaultKind::BurstDrop {
+                p,
+                r,
+                loss_bad,
+                loss_good,
+            } => {
+                let bad = self.burst_state(st, f, link, step, *p, *r);
+                let loss = if bad { *loss_bad } else { *loss_good };
+                if self.u(f, link, step, salt::LOSS) < loss {
+                    let state = if bad { "bad" } else { "good" };
+                    Effect::Lost(format!("step {step} dropped in the {state} state"))
+                } else {
+                    Effect::Pass
+                }
+            }
+            // A delay of 0 steps (a sweep's first value) delivers on time: no fault.
+            FaultKind::DelaySteps { steps } if *steps > 0 => {
+                let at = step.saturating_add(*steps);
+                st.delayed
+                    .entry(link)
+                    .or_default()
+                    .push((at, frame.clone()));
+                Effect::Lost(format!("step {step} held until step {at}"))
+            }
+            FaultKind::DelayMs { ms, jitter_ms } => {
+                let j = (2.0 * self.u(f, link, step, salt::JITTER) - 1.0) * jitter_ms;
+                let d = (ms + j).max(0.0);
+                Effect::Later(
+                    Duration::from_secs_f64(d / 1000.0),
+                    format!("step {step} delayed {d:.1} ms"),
+                )
+            }
+            FaultKind::Reorder { p } if drawn(*p) => {
+                st.reordered.insert(link, frame.clone());
+                Effect::Lost(format!("step {step} held behind the next message"))
+            }
+            FaultKind::Corrupt { p, mode } if drawn(*p) => {
+                let bytes = corrupt(
+                    &frame.payload,
+                    *mode,
+                    &self.words(f, link, step, salt::BYTES),
+                );
+                let detail = format!(
+                    "step {step}: {} → {} bytes",
+                    frame.payload.len(),
+                    bytes.len()
+                );
+                Effect::Corrupted(bytes, detail)
+            }
+            FaultKind::Duplicate { p, copies: n } if drawn(*p) => Effect::Copies(
+                *n,
+                format!("step {step} delivered {} times", n + 1),
+            ),
+            FaultKind::Freeze => {
+                match st.last_good.get(&link).and_then(|old| refresh(old, &frame.payload)) {
+                    Some(p) => {
+                        frame.payload = p;
+                        Effect::Changed(format!(
+                            "step {step} carries the value of an earlier step"
+                        ))
+                    }
+                    None => Effect::Pass,
+                }
+            }
+            FaultKind::Bias { .. }
+            | FaultKind::Stuck { .. }
+            | FaultKind::Spikes { .. }
+            | FaultKind::Dropout { .. } => {
+                match self.value_fault(st, f, link, step, &frame.payload) {
+                    Some((p, detail)) => {
+                        frame.payload = p;
+                        Effect::Changed(detail)
+                    }
+                    None => Effect::Pass,
+                }
+            }
+            // Draws that missed, a delay of 0 steps, and the launcher's (never on a link).
+            FaultKind::Drop { .. }
+            | FaultKind::DelaySteps { .. }
+            | FaultKind::Reorder { .. }
+            | FaultKind::Corrupt { .. }
+            | FaultKind::Duplicate { .. }
+            | FaultKind::Kill
+            | FaultKind::Restart { .. }
+            | FaultKind::Pause { .. } => Effect::Pass,
+        }
+    }
+
+    /// The Gilbert–Elliott chain of fault `f` on `link`, advanced over every step since its
+    /// last one (its state at a step depends on the steps only, not on which messages
+    /// arrived): is it in the bad state at `step`?
+    fn burst_state(&self, st: &mut State, f: &Fault, link: Link, step: u64, p: f64, r: f64) -> bool {
+        let chain = st
+            .chains
+            .entry((f.index, link))
+            .or_insert((f.first_step.saturating_sub(1), false));
+        for j in chain.0 + 1..=step {
+            let u = self.u(f, link, j, salt::CHAIN);
+            chain.1 = if chain.1 { u >= r } else { u < p };
+        }
+        chain.0 = chain.0.max(step);
+        chain.1
     }
 
     /// A value fault on a measurement: the new bytes and what changed, or `None` if the

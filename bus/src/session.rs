@@ -157,6 +157,18 @@ fn is_set(key: &str, json: &str) -> bool {
     !matches!(json.trim(), "" | "[]" | "{}" | "null") && json != default
 }
 
+/// A zenoh error while doing `what` to the configuration.
+fn zenoh_err(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> BusError {
+    let what = what.into();
+    move |e: zenoh::Error| {
+        BusError::Transport(TransportError {
+            transport: "zenoh",
+            what,
+            reason: e.to_string(),
+        })
+    }
+}
+
 fn config_error(what: impl Into<String>) -> BusError {
     BusError::Config(what.into())
 }
@@ -232,80 +244,13 @@ impl ZenohArgs {
     /// The zenoh configuration these options describe, for the process presenting
     /// certificate `identity` (a node's name, `router`, …).
     pub fn config(&self, identity: &str) -> Result<zenoh::Config, BusError> {
-        let err = |what: &str| {
-            let what = what.to_string();
-            move |e: zenoh::Error| {
-                BusError::Transport(TransportError {
-                    transport: "zenoh",
-                    what,
-                    reason: e.to_string(),
-                })
-            }
-        };
-        let mut config = match &self.zenoh_config {
-            Some(path) => {
-                if !path.is_file() {
-                    return Err(config_error(format!(
-                        "zenoh config {}: no such file (examples: config/*.json5 in the repository)",
-                        path.display()
-                    )));
-                }
-                zenoh::Config::from_file(path)
-                    .map_err(err(&format!("read zenoh config {}", path.display())))?
-            }
-            None => zenoh::Config::default(),
-        };
-        let mode = match (&self.mode, &self.zenoh_config) {
-            (Some(m), _) => {
-                if !matches!(m.as_str(), "peer" | "client" | "router") {
-                    return Err(config_error(format!(
-                        "--mode {m}: expected peer or client (a router is `cosim router`)"
-                    )));
-                }
-                config
-                    .insert_json5("mode", &json_str(m))
-                    .map_err(err("set mode"))?;
-                m.clone()
-            }
-            (None, None) => {
-                config
-                    .insert_json5("mode", "\"peer\"")
-                    .map_err(err("set mode"))?;
-                "peer".into()
-            }
-            (None, Some(_)) => config
-                .get_json("mode")
-                .ok()
-                .map(|j| j.trim_matches('"').to_string())
-                .unwrap_or_else(|| "peer".into()),
-        };
+        let mut config = self.base_config()?;
+        let mode = self.set_mode(&mut config)?;
         if let Some(dir) = &self.tls_certs {
             let id = self.tls_identity.as_deref().unwrap_or(identity);
             self.set_certificates(&mut config, dir, id)?;
         }
-        let listen_set = self.zenoh_config.is_some()
-            && config
-                .get_json("listen/endpoints")
-                .is_ok_and(|j| is_set("listen/endpoints", &j));
-        if !self.listen.is_empty() {
-            config
-                .insert_json5("listen/endpoints", &json_list(&self.listen))
-                .map_err(err("set listen endpoints"))?;
-        } else if !listen_set && mode != "client" {
-            config
-                .insert_json5("listen/endpoints", &json_list(&[self.default_listen()]))
-                .map_err(err("set listen endpoints"))?;
-        }
-        if !self.connect.is_empty() {
-            config
-                .insert_json5("connect/endpoints", &json_list(&self.connect))
-                .map_err(err("set connect endpoints"))?;
-        }
-        if mode == "client" && self.connect.is_empty() && !self.connects_in_file(&config) {
-            return Err(config_error(
-                "client mode needs the router's endpoint: --connect tcp/<router>:7447 (start one with `cosim router`)",
-            ));
-        }
+        self.set_endpoints(&mut config, &mode)?;
         if self.multicast_scouting || self.zenoh_config.is_none() {
             config
                 .insert_json5(
@@ -316,7 +261,7 @@ impl ZenohArgs {
                         "false"
                     },
                 )
-                .map_err(err("set multicast scouting"))?;
+                .map_err(zenoh_err("set multicast scouting"))?;
         }
         for (key, value) in QUEUE_KEYS.into_iter().filter(|_| !block_scheme()) {
             let own =
@@ -324,19 +269,91 @@ impl ZenohArgs {
             if !own {
                 config
                     .insert_json5(key, &value.to_string())
-                    .map_err(err(&format!("set {key}")))?;
+                    .map_err(zenoh_err(format!("set {key}")))?;
             }
         }
         if self.low_latency {
             config
                 .insert_json5("transport/unicast/lowlatency", "true")
-                .map_err(err("set low-latency transport"))?;
+                .map_err(zenoh_err("set low-latency transport"))?;
             config
                 .insert_json5("transport/unicast/qos/enabled", "false")
-                .map_err(err("disable QoS for the low-latency transport"))?;
+                .map_err(zenoh_err("disable QoS for the low-latency transport"))?;
         }
         self.check_tls_files(&config)?;
         Ok(config)
+    }
+
+    /// The `--zenoh-config` file's configuration, or zenoh's default.
+    fn base_config(&self) -> Result<zenoh::Config, BusError> {
+        let Some(path) = &self.zenoh_config else {
+            return Ok(zenoh::Config::default());
+        };
+        if !path.is_file() {
+            return Err(config_error(format!(
+                "zenoh config {}: no such file (examples: config/*.json5 in the repository)",
+                path.display()
+            )));
+        }
+        zenoh::Config::from_file(path)
+            .map_err(zenoh_err(format!("read zenoh config {}", path.display())))
+    }
+
+    /// Set the mode (`--mode`, else the file's, else peer); the mode in force.
+    fn set_mode(&self, config: &mut zenoh::Config) -> Result<String, BusError> {
+        Ok(match (&self.mode, &self.zenoh_config) {
+            (Some(m), _) => {
+                if !matches!(m.as_str(), "peer" | "client" | "router") {
+                    return Err(config_error(format!(
+                        "--mode {m}: expected peer or client (a router is `cosim router`)"
+                    )));
+                }
+                config
+                    .insert_json5("mode", &json_str(m))
+                    .map_err(zenoh_err("set mode"))?;
+                m.clone()
+            }
+            (None, None) => {
+                config
+                    .insert_json5("mode", "\"peer\"")
+                    .map_err(zenoh_err("set mode"))?;
+                "peer".into()
+            }
+            (None, Some(_)) => config
+                .get_json("mode")
+                .ok()
+                .map(|j| j.trim_matches('"').to_string())
+                .unwrap_or_else(|| "peer".into()),
+        })
+    }
+
+    /// Listen (`--listen`, else the file's, else a free port unless a client) and connect
+    /// endpoints; a client needs one to connect to.
+    fn set_endpoints(&self, config: &mut zenoh::Config, mode: &str) -> Result<(), BusError> {
+        let listen_set = self.zenoh_config.is_some()
+            && config
+                .get_json("listen/endpoints")
+                .is_ok_and(|j| is_set("listen/endpoints", &j));
+        if !self.listen.is_empty() {
+            config
+                .insert_json5("listen/endpoints", &json_list(&self.listen))
+                .map_err(zenoh_err("set listen endpoints"))?;
+        } else if !listen_set && mode != "client" {
+            config
+                .insert_json5("listen/endpoints", &json_list(&[self.default_listen()]))
+                .map_err(zenoh_err("set listen endpoints"))?;
+        }
+        if !self.connect.is_empty() {
+            config
+                .insert_json5("connect/endpoints", &json_list(&self.connect))
+                .map_err(zenoh_err("set connect endpoints"))?;
+        }
+        if mode == "client" && self.connect.is_empty() && !self.connects_in_file(config) {
+            return Err(config_error(
+                "client mode needs the router's endpoint: --connect tcp/<router>:7447 (start one with `cosim router`)",
+            ));
+        }
+        Ok(())
     }
 
     fn connects_in_file(&self, config: &zenoh::Config) -> bool {

@@ -567,125 +567,138 @@ impl Run<'_> {
             // A stopped process cannot end its run: continue it (at once when failing).
             let _ = self.continue_paused(matches!(phase, Phase::Failing { .. }));
         }
-        Ok(match phase {
-            Phase::Running | Phase::Stopping { .. } => {
-                if let Phase::Stopping { since } = phase {
-                    if since.elapsed() > STOP_GRACE {
-                        self.children.kill_all();
-                        return Ok(Phase::Over(None));
-                    }
-                }
-                let phase = if stop.load(Ordering::SeqCst) && matches!(phase, Phase::Running) {
-                    self.request_stop();
-                    Phase::Stopping {
-                        since: Instant::now(),
-                    }
-                } else {
-                    phase
-                };
-                if let Err(reason) = self.process_faults() {
-                    return Ok(Phase::Failing {
-                        reason,
-                        since: Instant::now(),
-                    });
-                }
-                if let Some(reason) = self.child_trouble() {
-                    self.receive(Duration::ZERO)?;
-                    if self.sink.end.is_none() {
-                        return Ok(Phase::Failing {
-                            reason,
-                            since: Instant::now(),
-                        });
-                    }
-                    self.late_failure.get_or_insert(reason);
-                }
-                if self.last_activity.elapsed() > self.quiet_limit {
-                    return Ok(Phase::Failing {
-                        reason: format!(
-                            "no traffic for {:.0} s on {}",
-                            self.quiet_limit.as_secs_f64(),
-                            self.bus.run_id().all()
-                        ),
-                        since: Instant::now(),
-                    });
-                }
-                self.receive(POLL)?;
-                if self.last_repair.is_none_or(|t| t.elapsed() >= REPAIR_EVERY) {
-                    let _ = self.repair();
-                }
-                if self.sink.end.is_some() {
-                    Phase::Draining {
-                        since: Instant::now(),
-                    }
-                } else {
-                    phase
-                }
+        match phase {
+            Phase::Running | Phase::Stopping { .. } => self.running(phase, stop),
+            Phase::Draining { since } => self.draining(phase, since),
+            Phase::Leaving { since } => Ok(self.leaving(phase, since)),
+            Phase::Failing { reason, since } => Ok(self.failing(reason, since)),
+            Phase::Over(f) => Ok(Phase::Over(f)),
+        }
+    }
+
+    /// Running (or stopping on a signal): faults, the children, the traffic, the repair,
+    /// until the end of run.
+    fn running(&mut self, phase: Phase, stop: &AtomicBool) -> Result<Phase> {
+        if let Phase::Stopping { since } = phase {
+            if since.elapsed() > STOP_GRACE {
+                self.children.kill_all();
+                return Ok(Phase::Over(None));
             }
-            Phase::Draining { since } => {
-                self.note_late_failure();
-                let done = self.sink.end.is_some() && self.all_due_in();
-                // Rounds go on while they bring something back (a busy machine's replies can
-                // come late), at least REPAIR_ROUNDS, never past the drain's timeout.
-                let another = self.final_repairs < REPAIR_ROUNDS || self.last_round_got > 0;
-                if done
-                    && another
-                    && since.elapsed() < DRAIN_TIMEOUT
-                    && !self.sink.holes(1).is_empty()
-                {
-                    self.final_repairs += 1;
-                    self.last_round_got = self.repair();
-                    return Ok(phase);
-                }
-                let stopped_long_ago = self.stop_at.is_some_and(|t| t.elapsed() > STOP_GRACE);
-                // A failed end (the plant on a recorder that left with a full disk): the
-                // recorder's last words, which name the cause, may still be on their way.
-                let words = self.end_failed() && self.listens_for_last_words(since);
-                if (done || since.elapsed() > DRAIN_TIMEOUT || stopped_long_ago) && !words {
-                    // Leave: the nodes, which wait for the sinks, may close now.
-                    self.bus.close();
-                    Phase::Leaving {
-                        since: Instant::now(),
-                    }
-                } else {
-                    self.receive(POLL)?;
-                    phase
-                }
+        }
+        let phase = if stop.load(Ordering::SeqCst) && matches!(phase, Phase::Running) {
+            self.request_stop();
+            Phase::Stopping {
+                since: Instant::now(),
             }
-            Phase::Leaving { since } => {
-                self.note_late_failure();
-                if self.children.all_exited() {
-                    Phase::Over(None)
-                } else if since.elapsed() > EXIT_GRACE
-                    || (self.stop_at.is_some() && since.elapsed() > STOP_GRACE)
-                {
-                    self.children.kill_all();
-                    Phase::Over(None)
-                } else {
-                    std::thread::sleep(Duration::from_millis(20));
-                    phase
-                }
+        } else {
+            phase
+        };
+        if let Err(reason) = self.process_faults() {
+            return Ok(Phase::Failing {
+                reason,
+                since: Instant::now(),
+            });
+        }
+        if let Some(reason) = self.child_trouble() {
+            self.receive(Duration::ZERO)?;
+            if self.sink.end.is_none() {
+                return Ok(Phase::Failing {
+                    reason,
+                    since: Instant::now(),
+                });
             }
-            Phase::Failing { reason, since } => {
-                // Ask the others to stop, then leave: nodes that end wait for the sinks.
-                self.request_stop();
-                if !self.bus.is_closed() && self.listens_for_last_words(since) {
-                    // The failed node's last words (an event: a recorder's full disk) may be
-                    // behind the exit that got here first.
-                    let _ = self.receive(Duration::from_millis(20));
-                    return Ok(Phase::Failing { reason, since });
-                }
-                self.bus.close();
-                self.children.poll();
-                if self.children.all_exited() || since.elapsed() > FAIL_GRACE {
-                    self.children.kill_all();
-                    Phase::Over(Some(reason))
-                } else {
-                    std::thread::sleep(Duration::from_millis(20));
-                    Phase::Failing { reason, since }
-                }
+            self.late_failure.get_or_insert(reason);
+        }
+        if self.last_activity.elapsed() > self.quiet_limit {
+            return Ok(Phase::Failing {
+                reason: format!(
+                    "no traffic for {:.0} s on {}",
+                    self.quiet_limit.as_secs_f64(),
+                    self.bus.run_id().all()
+                ),
+                since: Instant::now(),
+            });
+        }
+        self.receive(POLL)?;
+        if self.last_repair.is_none_or(|t| t.elapsed() >= REPAIR_EVERY) {
+            let _ = self.repair();
+        }
+        Ok(if self.sink.end.is_some() {
+            Phase::Draining {
+                since: Instant::now(),
             }
-            Phase::Over(f) => Phase::Over(f),
+        } else {
+            phase
         })
+    }
+
+    /// The end of run is in: repair the sink's holes, then leave once everything due is in.
+    fn draining(&mut self, phase: Phase, since: Instant) -> Result<Phase> {
+        self.note_late_failure();
+        let done = self.sink.end.is_some() && self.all_due_in();
+        // Rounds go on while they bring something back (a busy machine's replies can
+        // come late), at least REPAIR_ROUNDS, never past the drain's timeout.
+        let another = self.final_repairs < REPAIR_ROUNDS || self.last_round_got > 0;
+        if done
+            && another
+            && since.elapsed() < DRAIN_TIMEOUT
+            && !self.sink.holes(1).is_empty()
+        {
+            self.final_repairs += 1;
+            self.last_round_got = self.repair();
+            return Ok(phase);
+        }
+        let stopped_long_ago = self.stop_at.is_some_and(|t| t.elapsed() > STOP_GRACE);
+        // A failed end (the plant on a recorder that left with a full disk): the
+        // recorder's last words, which name the cause, may still be on their way.
+        let words = self.end_failed() && self.listens_for_last_words(since);
+        if (done || since.elapsed() > DRAIN_TIMEOUT || stopped_long_ago) && !words {
+            // Leave: the nodes, which wait for the sinks, may close now.
+            self.bus.close();
+            Ok(Phase::Leaving {
+                since: Instant::now(),
+            })
+        } else {
+            self.receive(POLL)?;
+            Ok(phase)
+        }
+    }
+
+    /// The sinks left: wait for the children to exit (kill them past the grace).
+    fn leaving(&mut self, phase: Phase, since: Instant) -> Phase {
+        self.note_late_failure();
+        if self.children.all_exited() {
+            Phase::Over(None)
+        } else if since.elapsed() > EXIT_GRACE
+            || (self.stop_at.is_some() && since.elapsed() > STOP_GRACE)
+        {
+            self.children.kill_all();
+            Phase::Over(None)
+        } else {
+            std::thread::sleep(Duration::from_millis(20));
+            phase
+        }
+    }
+
+    /// The run failed: ask the others to stop, hear the last words, and leave.
+    fn failing(&mut self, reason: String, since: Instant) -> Phase {
+        // Ask the others to stop, then leave: nodes that end wait for the sinks.
+        self.request_stop();
+        if !self.bus.is_closed() && self.listens_for_last_words(since) {
+            // The failed node's last words (an event: a recorder's full disk) may be
+            // behind the exit that got here first.
+            let _ = self.receive(Duration::from_millis(20));
+            return Phase::Failing { reason, since };
+        }
+        self.bus.close();
+        self.children.poll();
+        if self.children.all_exited() || since.elapsed() > FAIL_GRACE {
+            self.children.kill_all();
+            Phase::Over(Some(reason))
+        } else {
+            std::thread::sleep(Duration::from_millis(20));
+            Phase::Failing { reason, since }
+        }
     }
 
     /// Whether a failing run still listens for last words, `since` it failed: for

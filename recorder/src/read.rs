@@ -257,81 +257,8 @@ impl RecordedRun {
                 channels.insert(c.id, (c.topic.clone(), c.message_encoding.clone()));
             }
             Record::Message { header, data } => {
-                let Some((topic, encoding)) = channels.get(&header.channel_id) else {
-                    return;
-                };
-                *self.counts.entry(topic.clone()).or_insert(0) += 1;
-                if topic == mirror_topic(Topic::Event) {
-                    if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&data) {
-                        if let Ok(e) = serde_json::from_value::<Event>(v) {
-                            self.events.push(e);
-                        }
-                    }
-                    return;
-                }
-                if encoding != RAW_MESSAGE_ENCODING {
-                    return;
-                }
-                let suffix = topic.splitn(3, '/').nth(2).unwrap_or("");
-                let Some(kind) = topic_of_suffix(suffix) else {
-                    return;
-                };
-                let decoded = Data::decode(kind, &data);
-                // A foreign peer's envelope on this run's keys is not part of the run.
-                if let (Ok(d), Some(own)) = (&decoded, self.run.get("run_id")) {
-                    if d.header().0 != own {
-                        self.foreign += 1;
-                        return;
-                    }
-                }
-                if let Ok(d) = &decoded {
-                    let key = (topic.clone(), d.sender());
-                    self.seqs.entry(key).or_default().push(d.header().1);
-                }
-                let ok = match decoded {
-                    Ok(Data::Measurement(e)) => {
-                        self.measurements.push(e);
-                        true
-                    }
-                    Ok(Data::Truth(e)) => {
-                        self.truths.push(e);
-                        true
-                    }
-                    Ok(Data::Estimate(e)) => {
-                        self.estimates.push(e);
-                        true
-                    }
-                    Ok(Data::Guidance(e)) => {
-                        self.guidance.push(e);
-                        true
-                    }
-                    Ok(Data::Command(e)) => {
-                        self.commands.push(e);
-                        true
-                    }
-                    Ok(Data::End(e)) => {
-                        self.end = Some(e.body);
-                        true
-                    }
-                    Ok(Data::Event(e)) => {
-                        self.node_events.push(e);
-                        true
-                    }
-                    Ok(Data::Done(e)) => {
-                        let node = suffix.rsplit('/').next().unwrap_or("").to_string();
-                        self.done_senders.insert(node.clone(), e.sender);
-                        self.dones.insert(node, e.body);
-                        true
-                    }
-                    Ok(Data::Checkpoint(e)) => {
-                        self.checkpoints.push(e);
-                        true
-                    }
-                    Ok(Data::Stop(_)) => true,
-                    Err(_) => false,
-                };
-                if !ok {
-                    self.decode_errors += 1;
+                if let Some((topic, encoding)) = channels.get(&header.channel_id) {
+                    self.take_message(topic, encoding, &data);
                 }
             }
             Record::Metadata(m) if m.name == STATS_METADATA => {
@@ -347,6 +274,63 @@ impl RecordedRun {
                 self.scenario_toml = Some(String::from_utf8_lossy(&data).into_owned());
             }
             _ => {}
+        }
+    }
+
+    /// A message on `topic`: counted, and kept decoded if it is one of the run's.
+    fn take_message(&mut self, topic: &str, encoding: &str, data: &[u8]) {
+        *self.counts.entry(topic.to_string()).or_insert(0) += 1;
+        if topic == mirror_topic(Topic::Event) {
+            if let Ok(v) = serde_json::from_slice::<serde_json::Value>(data) {
+                if let Ok(e) = serde_json::from_value::<Event>(v) {
+                    self.events.push(e);
+                }
+            }
+            return;
+        }
+        if encoding != RAW_MESSAGE_ENCODING {
+            return;
+        }
+        let suffix = topic.splitn(3, '/').nth(2).unwrap_or("");
+        let Some(kind) = topic_of_suffix(suffix) else {
+            return;
+        };
+        let d = match Data::decode(kind, data) {
+            Ok(d) => d,
+            Err(_) => {
+                self.decode_errors += 1;
+                return;
+            }
+        };
+        // A foreign peer's envelope on this run's keys is not part of the run.
+        if let Some(own) = self.run.get("run_id") {
+            if d.header().0 != own {
+                self.foreign += 1;
+                return;
+            }
+        }
+        let key = (topic.to_string(), d.sender());
+        self.seqs.entry(key).or_default().push(d.header().1);
+        self.keep(d, suffix);
+    }
+
+    /// A decoded message of the run, into its sequence.
+    fn keep(&mut self, d: Data, suffix: &str) {
+        match d {
+            Data::Measurement(e) => self.measurements.push(e),
+            Data::Truth(e) => self.truths.push(e),
+            Data::Estimate(e) => self.estimates.push(e),
+            Data::Guidance(e) => self.guidance.push(e),
+            Data::Command(e) => self.commands.push(e),
+            Data::End(e) => self.end = Some(e.body),
+            Data::Event(e) => self.node_events.push(e),
+            Data::Done(e) => {
+                let node = suffix.rsplit('/').next().unwrap_or("").to_string();
+                self.done_senders.insert(node.clone(), e.sender);
+                self.dones.insert(node, e.body);
+            }
+            Data::Checkpoint(e) => self.checkpoints.push(e),
+            Data::Stop(_) => {}
         }
     }
 }

@@ -284,6 +284,81 @@ impl RecordError {
     }
 }
 
+/// The run's metadata record (what `cosim report` and Foxglove show of the run) and the
+/// scenario file as an attachment.
+fn write_run_info(
+    writer: &mut mcap::Writer<BufWriter<File>>,
+    info: &RunInfo,
+) -> Result<(), mcap::McapError> {
+    let s = &info.scenario;
+    let mut meta = BTreeMap::new();
+    meta.insert("run_id".to_string(), info.run_id.clone());
+    meta.insert("scenario".to_string(), s.name.clone());
+    meta.insert("law".to_string(), s.law.name().to_string());
+    meta.insert("scenario_file".to_string(), info.scenario_origin.clone());
+    meta.insert(
+        "software_version".to_string(),
+        env!("CARGO_PKG_VERSION").to_string(),
+    );
+    meta.insert("wire_version".to_string(), WIRE_VERSION.to_string());
+    meta.insert(
+        "vessel".to_string(),
+        serde_json::to_string(&s.vessel).unwrap_or_default(),
+    );
+    meta.insert(
+        "controller_vessel".to_string(),
+        serde_json::to_string(&s.controller_vessel).unwrap_or_default(),
+    );
+    meta.insert("h_s".to_string(), s.h.to_string());
+    meta.insert("duration_s".to_string(), s.duration.to_string());
+    meta.insert(
+        "frames".to_string(),
+        "NED inside messages; /tf and /scene in ENU (x east, y north, z up)".to_string(),
+    );
+    writer
+        .write_metadata(&mcap::records::Metadata {
+            name: RUN_METADATA.to_string(),
+            metadata: meta,
+        })
+        ?;
+    writer
+        .attach(&mcap::Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: SCENARIO_ATTACHMENT.to_string(),
+            media_type: "application/toml".to_string(),
+            data: std::borrow::Cow::Owned(info.scenario_text.clone().into_bytes()),
+        })
+        ?;
+    Ok(())
+}
+
+/// The channels of every recording (the 3D scene and the fault states), advertised to a
+/// live viewer.
+fn advertise_fixed(live: &mut dyn LiveSink, tf: &scene::WellKnown, su: &scene::WellKnown) {
+    live.channel(
+        scene::TF_TOPIC,
+        &tf.message_encoding,
+        &tf.schema_name,
+        &tf.schema_encoding,
+        &tf.schema_data,
+    );
+    live.channel(
+        scene::SCENE_TOPIC,
+        &su.message_encoding,
+        &su.schema_name,
+        &su.schema_encoding,
+        &su.schema_data,
+    );
+    live.channel(
+        FAULTS_TOPIC,
+        "json",
+        "cosim.FaultState",
+        "jsonschema",
+        FAULTS_SCHEMA.as_bytes(),
+    );
+}
+
 /// An MCAP error while writing `path` at simulation time `t`: a full disk named as such.
 fn mcap_error(path: &Path, t: f64, source: mcap::McapError) -> RecordError {
     if let mcap::McapError::Io(e) = &source {
@@ -402,45 +477,7 @@ impl McapRecorder {
             .add_channel(faults_schema, FAULTS_TOPIC, "json", &no_meta)
             .map_err(mcap_err)?;
         let s = &info.scenario;
-        let mut meta = BTreeMap::new();
-        meta.insert("run_id".to_string(), info.run_id.clone());
-        meta.insert("scenario".to_string(), s.name.clone());
-        meta.insert("law".to_string(), s.law.name().to_string());
-        meta.insert("scenario_file".to_string(), info.scenario_origin.clone());
-        meta.insert(
-            "software_version".to_string(),
-            env!("CARGO_PKG_VERSION").to_string(),
-        );
-        meta.insert("wire_version".to_string(), WIRE_VERSION.to_string());
-        meta.insert(
-            "vessel".to_string(),
-            serde_json::to_string(&s.vessel).unwrap_or_default(),
-        );
-        meta.insert(
-            "controller_vessel".to_string(),
-            serde_json::to_string(&s.controller_vessel).unwrap_or_default(),
-        );
-        meta.insert("h_s".to_string(), s.h.to_string());
-        meta.insert("duration_s".to_string(), s.duration.to_string());
-        meta.insert(
-            "frames".to_string(),
-            "NED inside messages; /tf and /scene in ENU (x east, y north, z up)".to_string(),
-        );
-        writer
-            .write_metadata(&mcap::records::Metadata {
-                name: RUN_METADATA.to_string(),
-                metadata: meta,
-            })
-            .map_err(mcap_err)?;
-        writer
-            .attach(&mcap::Attachment {
-                log_time: 0,
-                create_time: 0,
-                name: SCENARIO_ATTACHMENT.to_string(),
-                media_type: "application/toml".to_string(),
-                data: std::borrow::Cow::Owned(info.scenario_text.clone().into_bytes()),
-            })
-            .map_err(mcap_err)?;
+        write_run_info(&mut writer, info).map_err(mcap_err)?;
 
         let mut rec = McapRecorder {
             path: path.to_path_buf(),
@@ -474,28 +511,14 @@ impl McapRecorder {
             bytes_in: 0,
         };
         if let Some(live) = rec.live.as_mut() {
-            live.channel(
-                scene::TF_TOPIC,
-                &tf.message_encoding,
-                &tf.schema_name,
-                &tf.schema_encoding,
-                &tf.schema_data,
-            );
-            live.channel(
-                scene::SCENE_TOPIC,
-                &su.message_encoding,
-                &su.schema_name,
-                &su.schema_encoding,
-                &su.schema_data,
-            );
-            live.channel(
-                FAULTS_TOPIC,
-                "json",
-                "cosim.FaultState",
-                "jsonschema",
-                FAULTS_SCHEMA.as_bytes(),
-            );
+            advertise_fixed(live.as_mut(), &tf, &su);
         }
+        rec.begin(scene_channel, path_polyline)?;
+        Ok(rec)
+    }
+
+    /// The mirror channels, and the path in the scene: what a viewer sees first.
+    fn begin(&mut self, scene_channel: u16, path_polyline: &[[f64; 2]]) -> Result<(), RecordError> {
         // Mirror channels exist from the start, so a live client sees them advertised before
         // their first message (the stop channel appears only if a stop is requested).
         for topic in [
@@ -508,12 +531,12 @@ impl McapRecorder {
             Topic::End,
             Topic::Done,
         ] {
-            rec.mirror_channel(topic)?;
+            self.mirror_channel(topic)?;
         }
         let path_msg = scene::path_entity(0.0, path_polyline);
-        rec.write_channel(scene_channel, 0, 0, &path_msg)?;
-        rec.live_log(scene::SCENE_TOPIC, &path_msg, 0);
-        Ok(rec)
+        self.write_channel(scene_channel, 0, 0, &path_msg)?;
+        self.live_log(scene::SCENE_TOPIC, &path_msg, 0);
+        Ok(())
     }
 
     fn err(&self) -> impl Fn(mcap::McapError) -> RecordError + '_ {

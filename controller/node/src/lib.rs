@@ -316,221 +316,291 @@ impl ControllerError {
     }
 }
 
-/// Run the controller until the plant's end of run; returns it.
-pub fn run<C: ControllerModel>(
-    mut bus: Bus,
-    mut controller: C,
-    opts: &Options,
-) -> Result<EndOfRun, ControllerError> {
-    bus.declare_alive()?;
-    // A restarted controller joins at its start step: nothing before it is its own, and
-    // estimate k of that step was published before it was there (it starts from a zero
-    // current estimate at the measured position, and re-acquires s from the measurement).
-    let mut rejoin = Rejoin::new(&opts.follow);
-    let rejoined = rejoin != Rejoin::Original;
-    // The observer died and the scenario lets the run go on: estimates are lost until it is
-    // back (its first estimate). A controller restarted in real time starts the same way:
-    // the observer may publish a few estimates before it knows the new process's
-    // subscription, and a step must never wait for an estimate that was routed nowhere. In
-    // lockstep the plant publishes the rejoin step's measurement only once the observer has
-    // seen the new process (and so its subscriptions, declared before its liveliness), so
-    // every later estimate is routed to it: waiting for it is deterministic, while taking
-    // "measurement first" as "estimate lost" would depend on which of the two came first.
-    let mut observer_gone = rejoined && !opts.follow.lockstep;
-    let mut inputs = Inputs {
-        next: opts.follow.start_step,
-        ..Inputs::default()
-    };
-    let mut held = Held {
-        rejoined,
-        ..Held::default()
-    };
-    let mut deadline = Instant::now() + opts.follow.start_timeout;
-    let mut plant = PlantWatch::new(opts.follow.reconnect);
-    let mut end_at: Option<Instant> = None;
-    // The numberings of observer processes the scenario killed ([`scenario::Outage`]).
-    let mut dead_observers = std::collections::BTreeSet::new();
-    let end = loop {
-        // Once the plant ended the run, only END_GRACE bounds the wait for the last inputs.
-        let ending = inputs.end.is_some();
-        if !ending {
-            plant.check(inputs.next)?;
+/// Where the run stands, as the controller sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    /// Before the plant's end of run: the plant's liveliness and the step deadline are
+    /// watched.
+    Running,
+    /// The plant ended the run: the controller answers the measurements it still holds and
+    /// waits at most [`END_GRACE`] (from `since`, the first time it had nothing to answer)
+    /// for the inputs of the others.
+    Ending { since: Option<Instant> },
+}
+
+/// The observer, as the controller counts on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Observer {
+    /// Its estimates are waited for.
+    Present,
+    /// It died and the scenario lets the run go on, or this controller was restarted in real
+    /// time: estimates count as lost (the controller runs on the last one) until one comes
+    /// that is newer than every step already settled without it.
+    Gone,
+}
+
+/// What to do with a step whose inputs are settled.
+enum Answer {
+    /// Compute and publish its command.
+    Step,
+    /// It was answered (with the safe command) or skipped: go on to the next input.
+    Done,
+}
+
+/// The controller process's loop: its state between two receives, and one method per
+/// thing that happens (an input, a liveliness change, a loss notice, a step to answer, the
+/// end of run).
+struct Loop<'o, C> {
+    bus: Bus,
+    controller: C,
+    opts: &'o Options,
+    phase: Phase,
+    observer: Observer,
+    rejoin: Rejoin,
+    inputs: Inputs,
+    held: Held,
+    /// When waiting for the next step's inputs fails the run (before the end of run).
+    deadline: Instant,
+    plant: PlantWatch,
+    /// The numberings of observer processes the scenario killed ([`scenario::Outage`]).
+    dead_observers: std::collections::BTreeSet<u64>,
+}
+
+impl<'o, C: ControllerModel> Loop<'o, C> {
+    fn new(bus: Bus, controller: C, opts: &'o Options) -> Loop<'o, C> {
+        // A restarted controller joins at its start step: nothing before it is its own, and
+        // estimate k of that step was published before it was there (it starts from a zero
+        // current estimate at the measured position, and re-acquires s from the
+        // measurement).
+        let rejoin = Rejoin::new(&opts.follow);
+        let rejoined = rejoin != Rejoin::Original;
+        // A controller restarted in real time starts with the observer gone: the observer
+        // may publish a few estimates before it knows the new process's subscription, and a
+        // step must never wait for an estimate that was routed nowhere. In lockstep the
+        // plant publishes the rejoin step's measurement only once the observer has seen the
+        // new process (and so its subscriptions, declared before its liveliness), so every
+        // later estimate is routed to it: waiting for it is deterministic, while taking
+        // "measurement first" as "estimate lost" would depend on which of the two came
+        // first.
+        let observer = if rejoined && !opts.follow.lockstep {
+            Observer::Gone
+        } else {
+            Observer::Present
+        };
+        Loop {
+            bus,
+            controller,
+            opts,
+            phase: Phase::Running,
+            observer,
+            rejoin,
+            inputs: Inputs {
+                next: opts.follow.start_step,
+                ..Inputs::default()
+            },
+            held: Held {
+                rejoined,
+                ..Held::default()
+            },
+            deadline: Instant::now() + opts.follow.start_timeout,
+            plant: PlantWatch::new(opts.follow.reconnect),
+            dead_observers: std::collections::BTreeSet::new(),
         }
-        if !ending && Instant::now() > deadline {
-            let run = bus.run_id().clone();
+    }
+
+    /// Until the end of run: the plant must be there (or back within its grace) and the
+    /// next step's inputs must come within the step timeout.
+    fn watch(&mut self) -> Result<(), ControllerError> {
+        if self.phase != Phase::Running {
+            return Ok(());
+        }
+        self.plant.check(self.inputs.next)?;
+        if Instant::now() > self.deadline {
+            let run = self.bus.run_id().clone();
             return Err(ControllerError::NoInput {
-                secs: opts.follow.step_timeout.as_secs_f64(),
-                step: inputs.next,
+                secs: self.opts.follow.step_timeout.as_secs_f64(),
+                step: self.inputs.next,
                 measurement_key: Topic::Measurement.pattern(&run),
                 estimate_key: Topic::Estimate.pattern(&run),
                 run: run.to_string(),
             });
         }
-        // Take one item (waiting), then everything already queued, before deciding.
-        let first = bus.recv_timeout(POLL)?;
-        for item in first.into_iter().chain(bus.drain()?) {
+        Ok(())
+    }
+
+    /// Take one item (waiting at most [`POLL`]), then everything already queued.
+    fn receive(&mut self) -> Result<(), ControllerError> {
+        let first = self.bus.recv_timeout(POLL)?;
+        for item in first.into_iter().chain(self.bus.drain()?) {
             match item {
-                Incoming::Node { node, alive } => {
-                    if node == protocol::Node::Observer
-                        && !alive
-                        && opts.follow.tolerate_observer_loss
-                    {
-                        observer_gone = true;
-                        // Measurements already in wait for estimates that will not come.
-                        let waiting: Vec<u64> = inputs.measurements.keys().copied().collect();
-                        for k in waiting {
-                            inputs.lost(Topic::Estimate, k, opts.follow.steps);
-                        }
-                    }
-                    plant.note(node, alive)
-                }
-                Incoming::Data { data, .. } => {
-                    if let Data::Measurement(m) = &data {
-                        if rejoin == Rejoin::AtFirstSeen {
-                            rejoin = Rejoin::Due { at: m.step };
-                            inputs.advance(m.step);
-                        }
-                        if observer_gone {
-                            inputs.lost(Topic::Estimate, m.step, opts.follow.steps);
-                        }
-                    }
-                    if let Data::Estimate(e) = &data {
-                        // Back: from the step after the newest one already settled without it.
-                        if observer_gone && inputs.estimates.keys().all(|&k| k < e.step) {
-                            observer_gone = false;
-                        }
-                    }
-                    // From the step the scenario kills the observer on, its estimates are
-                    // lost whether or not it is dead yet (what it still sends is not used).
-                    let observer_out =
-                        |k: u64| scenario::Outage::any(&opts.outages, protocol::Node::Observer, k);
-                    let killed = |k: u64| observer_out(k) || rejoin.at() == Some(k);
-                    match &data {
-                        Data::Estimate(e) if killed(e.step) => {
-                            // An observer process the scenario killed is dead from here
-                            // on, whatever it still sends.
-                            if observer_out(e.step) {
-                                dead_observers.insert(e.sender);
-                            }
-                            inputs.lost(Topic::Estimate, e.step, opts.follow.steps);
-                            continue;
-                        }
-                        // A killed observer that lived on through the outage also computed
-                        // the estimate of the step its successor rejoins at (from the
-                        // measurement before it), and it arrives first: whether it was
-                        // sent depends on when the kill landed, so it is never used.
-                        Data::Estimate(e) if dead_observers.contains(&e.sender) => continue,
-                        Data::Measurement(m) if killed(m.step) => {
-                            inputs.lost(Topic::Estimate, m.step, opts.follow.steps);
-                        }
-                        _ => {}
-                    }
-                    inputs.take(data, opts.follow.steps)
-                }
-                Incoming::Lost { topic, step, .. } => {
-                    // A lost measurement of a step whose estimate will not come either (the
-                    // observer is dead or killed there): that estimate is settled as lost
-                    // too, as a measurement that came would settle it.
-                    let no_estimate = observer_gone
-                        || scenario::Outage::any(&opts.outages, protocol::Node::Observer, step)
-                        || rejoin.at() == Some(step);
-                    if topic == Topic::Measurement && no_estimate {
-                        inputs.lost(Topic::Estimate, step, opts.follow.steps);
-                    }
-                    inputs.lost(topic, step, opts.follow.steps)
-                }
+                Incoming::Node { node, alive } => self.on_node(node, alive),
+                Incoming::Data { data, .. } => self.on_data(data),
+                Incoming::Lost { topic, step, .. } => self.on_lost(topic, step),
                 Incoming::Token { .. } => {}
             }
         }
-        let Some(k) = inputs.ready() else {
-            // The plant ended the run: leave once every measurement it sent is answered. The
-            // estimate for the last one may still be on its way (the observer is not on the
-            // critical path), so the end of run alone is not enough; a missing input is
-            // waited for at most `END_GRACE`.
-            if let Some(end) = &inputs.end {
-                let since = *end_at.get_or_insert_with(Instant::now);
-                if inputs.next >= end.steps || since.elapsed() > END_GRACE {
-                    break end.clone();
-                }
+        Ok(())
+    }
+
+    fn on_node(&mut self, node: protocol::Node, alive: bool) {
+        if node == protocol::Node::Observer && !alive && self.opts.follow.tolerate_observer_loss
+        {
+            self.observer = Observer::Gone;
+            // Measurements already in wait for estimates that will not come.
+            let waiting: Vec<u64> = self.inputs.measurements.keys().copied().collect();
+            for k in waiting {
+                self.inputs.lost(Topic::Estimate, k, self.opts.follow.steps);
             }
-            continue;
-        };
-        if opts.follow.crash_at == Some(k) {
-            return Err(ControllerError::DebugCrash(k));
         }
-        let t_k = k as f64 * opts.follow.h;
-        if rejoin.due(k) {
-            // A restarted controller re-acquires s from the first position it has: the
-            // measured one, or the observer's where the measurement has none (a dropout).
-            let fix = match (inputs.measurements[&k], inputs.estimates[&k]) {
-                (Slot::Got((_, mut m)), e) => {
-                    if let Slot::Got(e) = e {
-                        if !m.x.is_finite() || !m.y.is_finite() {
-                            (m.x, m.y) = (e.x_hat, e.y_hat);
-                        }
-                    }
-                    (m.x.is_finite() && m.y.is_finite()).then_some(m)
+        self.plant.note(node, alive)
+    }
+
+    /// From the step the scenario kills the observer on, its estimates are lost whether or
+    /// not it is dead yet (what it still sends is not used).
+    fn observer_out(&self, k: u64) -> bool {
+        scenario::Outage::any(&self.opts.outages, protocol::Node::Observer, k)
+    }
+
+    /// No estimate of step k is used: the observer is killed there, or this process
+    /// rejoins at k (the estimate of its join step was published before it was there).
+    fn killed(&self, k: u64) -> bool {
+        self.observer_out(k) || self.rejoin.at() == Some(k)
+    }
+
+    fn on_data(&mut self, data: Data) {
+        let steps = self.opts.follow.steps;
+        if let Data::Measurement(m) = &data {
+            if self.rejoin == Rejoin::AtFirstSeen {
+                self.rejoin = Rejoin::Due { at: m.step };
+                self.inputs.advance(m.step);
+            }
+            if self.observer == Observer::Gone {
+                self.inputs.lost(Topic::Estimate, m.step, steps);
+            }
+        }
+        if let Data::Estimate(e) = &data {
+            // Back: from the step after the newest one already settled without it.
+            if self.observer == Observer::Gone && self.inputs.estimates.keys().all(|&k| k < e.step)
+            {
+                self.observer = Observer::Present;
+            }
+        }
+        match &data {
+            Data::Estimate(e) if self.killed(e.step) => {
+                // An observer process the scenario killed is dead from here on, whatever it
+                // still sends.
+                if self.observer_out(e.step) {
+                    self.dead_observers.insert(e.sender);
                 }
-                (Slot::Lost, _) => None,
-            };
-            let Some(m) = fix else {
-                // Nothing to steer by yet. The plant waits for a command every step: the
-                // safe one (zero thrust, rudder amidships) until there is a position.
-                bus.publish(k, t_k, &protocol::Command::default())?;
-                bus.event(
-                    EventKind::Degraded,
-                    k,
-                    t_k,
-                    format!("restarted controller has no position at step {k} to rejoin with: safe command"),
-                )?;
-                inputs.advance(k.saturating_add(1));
-                deadline = Instant::now() + opts.follow.step_timeout;
-                continue;
-            };
-            controller
-                .reacquire(k, &m)
-                .map_err(ControllerError::model)?;
-            rejoin = rejoin.done();
-            let said = match controller.s() {
-                Some(s) => format!("restarted controller rejoined at step {k}: s = {s:.3} m from the measured position"),
-                None => format!("restarted controller rejoined at step {k}"),
-            };
-            bus.event(EventKind::Recovered, k, t_k, said)?;
-        } else if k > inputs.next {
-            controller
-                .coast(k - inputs.next)
-                .map_err(ControllerError::model)?;
-            bus.event(
-                EventKind::StaleMessage,
-                k,
-                k as f64 * opts.follow.h,
-                format!("controller skipped steps {}..{k} to catch up", inputs.next),
-            )?;
+                self.inputs.lost(Topic::Estimate, e.step, steps);
+                return;
+            }
+            // A killed observer that lived on through the outage also computed the estimate
+            // of the step its successor rejoins at (from the measurement before it), and it
+            // arrives first: whether it was sent depends on when the kill landed, so it is
+            // never used.
+            Data::Estimate(e) if self.dead_observers.contains(&e.sender) => return,
+            Data::Measurement(m) if self.killed(m.step) => {
+                self.inputs.lost(Topic::Estimate, m.step, steps);
+            }
+            _ => {}
         }
-        let (m_slot, e_slot) = (inputs.measurements[&k], inputs.estimates[&k]);
-        let t = match m_slot {
-            Slot::Got((t, _)) => t,
-            Slot::Lost => t_k,
+        if let Data::End(_) = &data {
+            if self.phase == Phase::Running {
+                self.phase = Phase::Ending { since: None };
+            }
+        }
+        self.inputs.take(data, steps)
+    }
+
+    fn on_lost(&mut self, topic: Topic, step: u64) {
+        let steps = self.opts.follow.steps;
+        // A lost measurement of a step whose estimate will not come either (the observer is
+        // dead or killed there): that estimate is settled as lost too, as a measurement that
+        // came would settle it.
+        let no_estimate = self.observer == Observer::Gone
+            || self.observer_out(step)
+            || self.rejoin.at() == Some(step);
+        if topic == Topic::Measurement && no_estimate {
+            self.inputs.lost(Topic::Estimate, step, steps);
+        }
+        self.inputs.lost(topic, step, steps)
+    }
+
+    /// Nothing to answer: after the end of run, the run is over once every measurement the
+    /// plant sent is answered, or [`END_GRACE`] after the controller first had nothing to
+    /// answer. The estimate for the last one may still be on its way (the observer is not on
+    /// the critical path), so the end of run alone is not enough.
+    fn over(&mut self) -> Option<EndOfRun> {
+        let Phase::Ending { since } = &mut self.phase else {
+            return None;
         };
-        let Some((m, e, stale)) = held.resolve(m_slot, e_slot) else {
-            // Nothing to hold yet (a fault window cannot start at step 0; a restarted
-            // controller got a position above): wait for input.
-            inputs.advance(k.saturating_add(1));
-            continue;
+        let end = self.inputs.end.as_ref()?;
+        let since = *since.get_or_insert_with(Instant::now);
+        (self.inputs.next >= end.steps || since.elapsed() > END_GRACE).then(|| end.clone())
+    }
+
+    /// A restarted controller at step k, where s is to be re-acquired: from the measured
+    /// position, or the observer's where the measurement has none (a dropout). With no
+    /// position at all it answers with the safe command.
+    fn reacquire(&mut self, k: u64, t_k: f64) -> Result<Answer, ControllerError> {
+        let fix = match (self.inputs.measurements[&k], self.inputs.estimates[&k]) {
+            (Slot::Got((_, mut m)), e) => {
+                if let Slot::Got(e) = e {
+                    if !m.x.is_finite() || !m.y.is_finite() {
+                        (m.x, m.y) = (e.x_hat, e.y_hat);
+                    }
+                }
+                (m.x.is_finite() && m.y.is_finite()).then_some(m)
+            }
+            (Slot::Lost, _) => None,
         };
-        match (stale.is_empty(), held.degraded_since) {
+        let Some(m) = fix else {
+            // Nothing to steer by yet. The plant waits for a command every step: the safe
+            // one (zero thrust, rudder amidships) until there is a position.
+            self.bus.publish(k, t_k, &protocol::Command::default())?;
+            self.bus.event(
+                EventKind::Degraded,
+                k,
+                t_k,
+                format!(
+                    "restarted controller has no position at step {k} to rejoin with: safe command"
+                ),
+            )?;
+            self.inputs.advance(k.saturating_add(1));
+            self.deadline = Instant::now() + self.opts.follow.step_timeout;
+            return Ok(Answer::Done);
+        };
+        self.controller
+            .reacquire(k, &m)
+            .map_err(ControllerError::model)?;
+        self.rejoin = self.rejoin.done();
+        let said = match self.controller.s() {
+            Some(s) => format!(
+                "restarted controller rejoined at step {k}: s = {s:.3} m from the measured position"
+            ),
+            None => format!("restarted controller rejoined at step {k}"),
+        };
+        self.bus.event(EventKind::Recovered, k, t_k, said)?;
+        Ok(Answer::Step)
+    }
+
+    /// Say when the controller starts running on held inputs, and when it has fresh ones
+    /// again.
+    fn note_degraded(&mut self, k: u64, t_k: f64, stale: &[&str]) -> Result<(), BusError> {
+        match (stale.is_empty(), self.held.degraded_since) {
             (false, None) => {
-                held.degraded_since = Some(k);
-                bus.event(
+                self.held.degraded_since = Some(k);
+                self.bus.event(
                     EventKind::Degraded,
                     k,
                     t_k,
                     format!("step {k}: holding the last {}", stale.join(", ")),
-                )?;
+                )
             }
             (true, Some(since)) => {
-                held.degraded_since = None;
-                bus.event(
+                self.held.degraded_since = None;
+                self.bus.event(
                     EventKind::Recovered,
                     k,
                     t_k,
@@ -538,23 +608,95 @@ pub fn run<C: ControllerModel>(
                         "fresh inputs at step {k}, after {} degraded steps",
                         k - since
                     ),
-                )?;
+                )
             }
-            _ => {}
+            _ => Ok(()),
         }
-        let (guidance, command) = controller.step(k, &m, &e).map_err(ControllerError::model)?;
+    }
+
+    /// Answer step k, the newest with both inputs settled: re-acquire s or coast over the
+    /// steps skipped, then compute and publish command k and guidance k.
+    fn answer(&mut self, k: u64) -> Result<(), ControllerError> {
+        if self.opts.follow.crash_at == Some(k) {
+            return Err(ControllerError::DebugCrash(k));
+        }
+        let h = self.opts.follow.h;
+        let t_k = k as f64 * h;
+        if self.rejoin.due(k) {
+            if let Answer::Done = self.reacquire(k, t_k)? {
+                return Ok(());
+            }
+        } else if k > self.inputs.next {
+            self.controller
+                .coast(k - self.inputs.next)
+                .map_err(ControllerError::model)?;
+            self.bus.event(
+                EventKind::StaleMessage,
+                k,
+                t_k,
+                format!("controller skipped steps {}..{k} to catch up", self.inputs.next),
+            )?;
+        }
+        let (m_slot, e_slot) = (self.inputs.measurements[&k], self.inputs.estimates[&k]);
+        let t = match m_slot {
+            Slot::Got((t, _)) => t,
+            Slot::Lost => t_k,
+        };
+        let Some((m, e, stale)) = self.held.resolve(m_slot, e_slot) else {
+            // Nothing to hold yet (a fault window cannot start at step 0; a restarted
+            // controller got a position above): wait for input.
+            self.inputs.advance(k.saturating_add(1));
+            return Ok(());
+        };
+        self.note_degraded(k, t_k, &stale)?;
+        let (guidance, command) = self
+            .controller
+            .step(k, &m, &e)
+            .map_err(ControllerError::model)?;
+        let opts = self.opts;
         if !opts.debug_delay.is_zero() && k % opts.debug_delay_every.max(1) == 0 {
             std::thread::sleep(opts.debug_delay);
         }
         // Command first: the plant waits for it.
-        bus.publish(k, t, &command)?;
-        bus.publish(k, t, &guidance)?;
-        inputs.advance(k.saturating_add(1));
-        deadline = Instant::now() + opts.follow.step_timeout;
+        self.bus.publish(k, t, &command)?;
+        self.bus.publish(k, t, &guidance)?;
+        self.inputs.advance(k.saturating_add(1));
+        self.deadline = Instant::now() + opts.follow.step_timeout;
+        Ok(())
+    }
+
+    /// Leave the run: the last step answered, the sinks told.
+    fn finish(mut self) -> Result<(), ControllerError> {
+        let last = self.inputs.next.saturating_sub(1);
+        let left = self
+            .bus
+            .finish(last, last as f64 * self.opts.follow.h, self.opts.follow.linger)?;
+        bus::warn_sinks_left(protocol::Node::Controller, &left);
+        Ok(())
+    }
+}
+
+/// Run the controller until the plant's end of run; returns it.
+pub fn run<C: ControllerModel>(
+    mut bus: Bus,
+    controller: C,
+    opts: &Options,
+) -> Result<EndOfRun, ControllerError> {
+    bus.declare_alive()?;
+    let mut node = Loop::new(bus, controller, opts);
+    let end = loop {
+        node.watch()?;
+        node.receive()?;
+        match node.inputs.ready() {
+            Some(k) => node.answer(k)?,
+            None => {
+                if let Some(end) = node.over() {
+                    break end;
+                }
+            }
+        }
     };
-    let last = inputs.next.saturating_sub(1);
-    let left = bus.finish(last, last as f64 * opts.follow.h, opts.follow.linger)?;
-    bus::warn_sinks_left(protocol::Node::Controller, &left);
+    node.finish()?;
     Ok(end)
 }
 

@@ -207,150 +207,152 @@ pub fn subscribe(bus: &mut Bus) -> Result<(), BusError> {
     bus.watch_liveliness()
 }
 
-/// Record the run until it ended and every node's last message is in, a stop signal, or
-/// silence.
-pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorded, RecorderError> {
-    let run_id = bus.run_id().clone();
-    let mut rec = McapRecorder::create(&opts.out, &opts.info, &opts.polyline, opts.live)?;
-    rec.continue_from(&opts.earlier);
-    let shared = Arc::new(Mutex::new(Shared {
-        rec: Some(rec),
-        error: None,
-        last_message: Instant::now(),
-        end_seen: false,
-        done_from: BTreeSet::new(),
-        repair_now: false,
-    }));
-    {
-        let shared = shared.clone();
-        let run = run_id.clone();
-        bus.subscribe_with(&run_id.all(), move |frame| {
-            let mut g = lock(&shared);
-            g.last_message = Instant::now();
-            match frame.route(&run) {
-                Some((Topic::End, _)) => g.end_seen = true,
-                Some((Topic::Done, node)) => {
-                    g.done_from.insert(node);
-                }
-                _ => {}
-            }
-            if let Some(rec) = g.rec.as_mut() {
-                if let Err(e) = rec.record(&frame.key, &frame.payload, protocol::wall_ns()) {
-                    g.error.get_or_insert(e);
-                }
-            }
-        })?;
-    }
-    {
-        // What the recording holds of a sender. Asked before a planned plant restart or by a
-        // crashing process (`Due`), or before a planned kill (`AtLeast`): the next repair asks
-        // the still-running process for the rest. Asked by the lockstep plant as it goes (flow
-        // control, `Count`): only counted.
-        let shared = shared.clone();
-        let prefix = run_id.prefix();
-        bus.serve_recorded(move |req| {
-            let mut g = lock(&shared);
-            let missing = match g.rec.as_mut() {
-                Some(rec) => rec.answer(&prefix, req),
-                None => req.counts.iter().map(|c| c.messages).sum(),
-            };
-            g.repair_now |= req.want != RecordedWant::Count && missing > 0;
-            protocol::RecordedReply { missing }
-        })?;
-    }
-    bus.declare_alive()?;
+/// How the recording loop ended, when it did without an error.
+enum Ending {
+    /// A stop signal.
+    Stopped,
+    /// The run is over; these nodes did not send their `Done`.
+    Over { without_done: Vec<Node> },
+}
 
-    let mut phase = Phase::Recording;
-    let mut repair = Repair::default();
-    let mut outcome: Result<(), RecorderError> = Ok(());
-    let mut stopped = false;
-    let without_done = loop {
-        if stop.load(Ordering::SeqCst) {
-            stopped = true;
-            break Vec::new();
+/// A recording in progress: the file behind the bus's callbacks, the repair and the phase.
+struct Recording<'o> {
+    bus: Bus,
+    opts: &'o Options,
+    shared: Arc<Mutex<Shared>>,
+    repair: Repair,
+    phase: Phase,
+}
+
+impl<'o> Recording<'o> {
+    /// Open the file, record everything of the run from the bus's callback, answer what the
+    /// recording holds, and say this node is alive.
+    fn start(mut bus: Bus, opts: &'o Options) -> Result<Recording<'o>, RecorderError> {
+        let run_id = bus.run_id().clone();
+        let mut rec = McapRecorder::create(&opts.out, &opts.info, &opts.polyline, opts.live)?;
+        rec.continue_from(&opts.earlier);
+        let shared = Arc::new(Mutex::new(Shared {
+            rec: Some(rec),
+            error: None,
+            last_message: Instant::now(),
+            end_seen: false,
+            done_from: BTreeSet::new(),
+            repair_now: false,
+        }));
+        {
+            let shared = shared.clone();
+            let run = run_id.clone();
+            bus.subscribe_with(&run_id.all(), move |frame| {
+                let mut g = lock(&shared);
+                g.last_message = Instant::now();
+                match frame.route(&run) {
+                    Some((Topic::End, _)) => g.end_seen = true,
+                    Some((Topic::Done, node)) => {
+                        g.done_from.insert(node);
+                    }
+                    _ => {}
+                }
+                if let Some(rec) = g.rec.as_mut() {
+                    if let Err(e) = rec.record(&frame.key, &frame.payload, protocol::wall_ns()) {
+                        g.error.get_or_insert(e);
+                    }
+                }
+            })?;
         }
         {
-            let mut g = lock(&shared);
-            if let Some(e) = g.error.take() {
-                outcome = Err(e.into());
-                break Vec::new();
-            }
-            if let Some(rec) = g.rec.as_mut() {
-                if let Err(e) = rec.maybe_flush() {
-                    outcome = Err(e.into());
-                    break Vec::new();
-                }
-            }
-            phase = match phase {
-                Phase::Recording if g.end_seen => Phase::Draining {
+            // What the recording holds of a sender. Asked before a planned plant restart or
+            // by a crashing process (`Due`), or before a planned kill (`AtLeast`): the next
+            // repair asks the still-running process for the rest. Asked by the lockstep plant
+            // as it goes (flow control, `Count`): only counted.
+            let shared = shared.clone();
+            let prefix = run_id.prefix();
+            bus.serve_recorded(move |req| {
+                let mut g = lock(&shared);
+                let missing = match g.rec.as_mut() {
+                    Some(rec) => rec.answer(&prefix, req),
+                    None => req.counts.iter().map(|c| c.messages).sum(),
+                };
+                g.repair_now |= req.want != RecordedWant::Count && missing > 0;
+                protocol::RecordedReply { missing }
+            })?;
+        }
+        bus.declare_alive()?;
+        Ok(Recording {
+            bus,
+            opts,
+            shared,
+            repair: Repair::default(),
+            phase: Phase::Recording,
+        })
+    }
+
+    /// Take up an error of the callbacks, flush, and move the phase on: the run is over once
+    /// every node's `Done` is in after the end of run (or [`DRAIN_TIMEOUT`]); what is missing
+    /// is fetched last, while the nodes still wait for this one.
+    fn advance(&mut self) -> Result<Option<Vec<Node>>, RecorderError> {
+        let mut g = lock(&self.shared);
+        if let Some(e) = g.error.take() {
+            return Err(e.into());
+        }
+        if let Some(rec) = g.rec.as_mut() {
+            rec.maybe_flush()?;
+        }
+        self.phase = match self.phase {
+            Phase::Recording if g.end_seen => Phase::Draining {
+                since: Instant::now(),
+            },
+            // The plant left without an end of run: what is still due is the others' Done.
+            Phase::Recording
+                if self
+                    .bus
+                    .gone_for(Node::Plant)
+                    .is_some_and(|d| d > self.opts.plant_grace) =>
+            {
+                Phase::Draining {
                     since: Instant::now(),
-                },
-                // The plant left without an end of run: what is still due is the others' Done.
-                Phase::Recording
-                    if bus
-                        .gone_for(Node::Plant)
-                        .is_some_and(|d| d > opts.plant_grace) =>
-                {
-                    Phase::Draining {
-                        since: Instant::now(),
-                    }
-                }
-                Phase::Recording => {
-                    if g.last_message.elapsed() > opts.quiet_limit {
-                        outcome = Err(RecorderError::Quiet {
-                            keys: run_id.all(),
-                            secs: opts.quiet_limit.as_secs_f64(),
-                            out: opts.out.display().to_string(),
-                        });
-                        break Vec::new();
-                    }
-                    phase
-                }
-                Phase::Draining { since } => {
-                    if bus.dones_due(&g.done_from).is_empty() || since.elapsed() > DRAIN_TIMEOUT {
-                        // Last, while the nodes still wait for this one: fill what is missing.
-                        drop(g);
-                        loop {
-                            match repair.run(&mut bus, &shared) {
-                                Ok(0) => break,
-                                Ok(_) => {}
-                                Err(e) => {
-                                    outcome = Err(e);
-                                    break;
-                                }
-                            }
-                        }
-                        break bus.without_done(&lock(&shared).done_from);
-                    }
-                    phase
-                }
-            };
-        }
-        if repair.due() || std::mem::take(&mut lock(&shared).repair_now) {
-            match repair.run(&mut bus, &shared) {
-                // A round that brought something back goes on at once: a gap is fetched
-                // [`REPAIR_BATCH`] per key a round, and in lockstep the run moves on while it
-                // waits, until the publishers' caches no longer hold the gap.
-                Ok(got) => lock(&shared).repair_now |= got > 0,
-                Err(e) => {
-                    outcome = Err(e);
-                    break Vec::new();
                 }
             }
-        }
-        // Everything queued, before the next decision: the nodes seen must be up to date
-        // when the end of run is.
-        let items = match bus.recv_timeout(POLL).and_then(|first| {
-            let mut items: Vec<Incoming> = first.into_iter().collect();
-            items.extend(bus.drain()?);
-            Ok(items)
-        }) {
-            Ok(items) => items,
-            Err(e) => {
-                outcome = Err(e.into());
-                break Vec::new();
+            Phase::Recording => {
+                if g.last_message.elapsed() > self.opts.quiet_limit {
+                    return Err(RecorderError::Quiet {
+                        keys: self.bus.run_id().all(),
+                        secs: self.opts.quiet_limit.as_secs_f64(),
+                        out: self.opts.out.display().to_string(),
+                    });
+                }
+                self.phase
+            }
+            Phase::Draining { since } => {
+                if self.bus.dones_due(&g.done_from).is_empty() || since.elapsed() > DRAIN_TIMEOUT
+                {
+                    drop(g);
+                    while self.repair.run(&mut self.bus, &self.shared)? > 0 {}
+                    return Ok(Some(self.bus.without_done(&lock(&self.shared).done_from)));
+                }
+                self.phase
             }
         };
+        Ok(None)
+    }
+
+    /// Repair every [`REPAIR_EVERY`], or at once when asked.
+    fn repair_if_due(&mut self) -> Result<(), RecorderError> {
+        if self.repair.due() || std::mem::take(&mut lock(&self.shared).repair_now) {
+            // A round that brought something back goes on at once: a gap is fetched
+            // [`REPAIR_BATCH`] per key a round, and in lockstep the run moves on while it
+            // waits, until the publishers' caches no longer hold the gap.
+            let got = self.repair.run(&mut self.bus, &self.shared)?;
+            lock(&self.shared).repair_now |= got > 0;
+        }
+        Ok(())
+    }
+
+    /// Everything queued, before the next decision (the nodes seen must be up to date when
+    /// the end of run is): nodes that join or leave become events of the recording.
+    fn receive(&mut self) -> Result<(), RecorderError> {
+        let first = self.bus.recv_timeout(POLL)?;
+        let items: Vec<Incoming> = first.into_iter().chain(self.bus.drain()?).collect();
+        let run_id = self.bus.run_id();
         for item in items {
             let Incoming::Node { node, alive } = item else {
                 continue;
@@ -363,41 +365,69 @@ pub fn run(mut bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorde
             } else {
                 (EventKind::NodeLeft, "left")
             };
-            let mut g = lock(&shared);
+            let mut g = lock(&self.shared);
             if let Some(rec) = g.rec.as_mut() {
                 let key = run_id.alive(node);
                 if let Err(e) = rec.note_event(kind, node, &format!("{node} {what} ({key})")) {
-                    // Picked up at the top of the loop, which then finishes the file.
+                    // Picked up by the next `advance`, which then finishes the file.
                     g.error.get_or_insert(e);
                 }
             }
         }
-    };
-    // Stop recording first, then leave: nodes waiting for the recorder may close now.
-    let rec = lock(&shared).rec.take();
-    if let Err(e) = &outcome {
-        // Last words, for the launcher's error and the other nodes' logs (a full disk, …).
-        let (step, t) = rec.as_ref().map_or((0, 0.0), McapRecorder::position);
-        let _ = bus.event(EventKind::Degraded, step, t, format!("recorder: {e}"));
+        Ok(())
     }
-    bus.close();
-    // The first error is the one reported; finishing the file is tried in any case.
-    let stats = match rec.map(McapRecorder::finish) {
-        Some(Ok(stats)) => stats,
-        Some(Err(e)) => {
-            if outcome.is_ok() {
-                outcome = Err(e.into());
+
+    /// Until a stop signal, an error, or the end of the run.
+    fn go(&mut self, stop: &AtomicBool) -> Result<Ending, RecorderError> {
+        loop {
+            if stop.load(Ordering::SeqCst) {
+                return Ok(Ending::Stopped);
             }
-            BTreeMap::new()
+            if let Some(without_done) = self.advance()? {
+                return Ok(Ending::Over { without_done });
+            }
+            self.repair_if_due()?;
+            self.receive()?;
         }
-        None => BTreeMap::new(),
-    };
-    outcome.map(|()| Recorded {
-        stats,
-        recovered: repair.recovered,
-        without_done,
-        stopped,
-    })
+    }
+
+    /// Stop recording first, then leave (nodes waiting for the recorder may close now), then
+    /// finish the file. The first error is the one reported; finishing the file is tried in
+    /// any case.
+    fn finish(mut self, ending: Result<Ending, RecorderError>) -> Result<Recorded, RecorderError> {
+        let rec = lock(&self.shared).rec.take();
+        if let Err(e) = &ending {
+            // Last words, for the launcher's error and the other nodes' logs (a full disk, …).
+            let (step, t) = rec.as_ref().map_or((0, 0.0), McapRecorder::position);
+            let _ = self
+                .bus
+                .event(EventKind::Degraded, step, t, format!("recorder: {e}"));
+        }
+        self.bus.close();
+        let stats = match rec.map(McapRecorder::finish) {
+            Some(Ok(stats)) => stats,
+            Some(Err(e)) => return Err(ending.err().unwrap_or(e.into())),
+            None => BTreeMap::new(),
+        };
+        let (without_done, stopped) = match ending? {
+            Ending::Stopped => (Vec::new(), true),
+            Ending::Over { without_done } => (without_done, false),
+        };
+        Ok(Recorded {
+            stats,
+            recovered: self.repair.recovered,
+            without_done,
+            stopped,
+        })
+    }
+}
+
+/// Record the run until it ended and every node's last message is in, a stop signal, or
+/// silence.
+pub fn run(bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorded, RecorderError> {
+    let mut recording = Recording::start(bus, &opts)?;
+    let ending = recording.go(&stop);
+    recording.finish(ending)
 }
 
 #[cfg(test)]
