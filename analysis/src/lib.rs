@@ -4,7 +4,8 @@
 //! Owns: the trace records and their CSV ([`record`]), the one set of metric definitions
 //! ([`metrics`]: y_e, y_b/f, time to the path, current error), the run summary ([`summary`]),
 //! a recorded run read once and reported ([`report`]) with its fault section
-//! ([`faultreport`]) and its step timeline ([`timeline`]), runs side by side ([`compare`]),
+//! ([`faultreport`]), its step timeline ([`timeline`]) and its per-link latency
+//! ([`latency`]), runs side by side ([`compare`]),
 //! the figures ([`plots`]), and the sweep file with its tables and figures ([`sweep`]).
 //! Must not: run a node or open a transport (the launcher, `cosim`, runs; a node's replay
 //! from its recorded inputs runs its loop, so it is the launcher's: `cosim::replay`), contain
@@ -12,6 +13,7 @@
 
 pub mod compare;
 pub mod faultreport;
+pub mod latency;
 pub mod metrics;
 pub mod plots;
 pub mod record;

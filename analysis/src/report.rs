@@ -65,6 +65,9 @@ pub struct Report {
     pub faults: Option<crate::faultreport::FaultReport>,
     /// The step's timeline: spans between the publish times of a step's messages.
     pub timeline: Vec<crate::timeline::Span>,
+    /// Per-link one-way times and the step's critical path, from the nodes' receipts
+    /// (`None`: the recording holds none).
+    pub latency: Option<crate::latency::Latency>,
 }
 
 /// Errors of the report.
@@ -226,6 +229,7 @@ pub fn build(rec: &Recorded) -> Report {
         events,
         faults: crate::faultreport::build(scenario, run, records),
         timeline: crate::timeline::spans(run),
+        latency: crate::latency::latency(run),
     }
 }
 
@@ -342,6 +346,9 @@ pub fn render(r: &Report) -> String {
             );
         }
     }
+    if let Some(l) = &r.latency {
+        render_latency(l, &mut out);
+    }
     if r.events.is_empty() {
         let _ = writeln!(out, "  events: none");
     } else {
@@ -352,6 +359,51 @@ pub fn render(r: &Report) -> String {
         crate::faultreport::render(f, &mut out);
     }
     out
+}
+
+/// The latency section: per link, then the critical path.
+fn render_latency(l: &crate::latency::Latency, out: &mut String) {
+    let _ = writeln!(
+        out,
+        "  latency per link, µs p50 / p99 / max (one-way: arrived − published; wake-up: taken − arrived):"
+    );
+    for k in &l.links {
+        let (o, w) = (&k.one_way, &k.wake_up);
+        let _ = writeln!(
+            out,
+            "    {:<40} one-way {:>7.0} / {:>7.0} / {:>7.0}   wake-up {:>6.0} / {:>6.0} / {:>6.0}  ({} messages{})",
+            k.link,
+            o.p50_us,
+            o.p99_us,
+            o.max_us,
+            w.p50_us,
+            w.p99_us,
+            w.max_us,
+            o.steps,
+            if k.one_clock { "" } else { ", two clocks" }
+        );
+    }
+    let _ = writeln!(out, "  clocks: {}", l.clocks);
+    if l.unmatched > 0 {
+        let _ = writeln!(
+            out,
+            "  ({} receipts of messages the recording has no publish time for)",
+            l.unmatched
+        );
+    }
+    if !l.critical_path.is_empty() {
+        let _ = writeln!(
+            out,
+            "  critical path of a step, µs p50 / p99 / max (per step the parts add up to the whole):"
+        );
+        for s in &l.critical_path {
+            let _ = writeln!(
+                out,
+                "    {:<48} {:>9.0} / {:>9.0} / {:>9.0}  ({} steps)",
+                s.span, s.p50_us, s.p99_us, s.max_us, s.steps
+            );
+        }
+    }
 }
 
 #[cfg(test)]

@@ -51,15 +51,14 @@ fn quantile(sorted: &[f64], p: f64) -> f64 {
     sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
-fn span(name: &str, from: &BTreeMap<u64, u64>, to: &BTreeMap<u64, u64>, next: u64) -> Option<Span> {
-    let mut us: Vec<f64> = from
-        .iter()
-        .filter_map(|(&k, &a)| {
-            let b = *to.get(&k.checked_add(next)?)?;
-            // In integers first: ns since the epoch (~1.8e18) as f64 would keep only 256 ns.
-            Some((i128::from(b) - i128::from(a)) as f64 / 1000.0)
-        })
-        .collect();
+/// `b − a` in µs, from whole nanoseconds (ns since the epoch, ~1.8e18, as f64 would keep
+/// only 256 ns).
+pub(crate) fn us(a: u64, b: u64) -> f64 {
+    (i128::from(b) - i128::from(a)) as f64 / 1000.0
+}
+
+/// p50, p99 and max of samples in µs, named `name`; `None` without samples.
+pub(crate) fn summarise(name: &str, mut us: Vec<f64>) -> Option<Span> {
     if us.is_empty() {
         return None;
     }
@@ -71,6 +70,17 @@ fn span(name: &str, from: &BTreeMap<u64, u64>, to: &BTreeMap<u64, u64>, next: u6
         p99_us: quantile(&us, 0.99),
         max_us: quantile(&us, 1.0),
     })
+}
+
+fn span(name: &str, from: &BTreeMap<u64, u64>, to: &BTreeMap<u64, u64>, next: u64) -> Option<Span> {
+    let us: Vec<f64> = from
+        .iter()
+        .filter_map(|(&k, &a)| {
+            let b = *to.get(&k.checked_add(next)?)?;
+            Some(us(a, b))
+        })
+        .collect();
+    summarise(name, us)
 }
 
 /// The spans of the step that the recording has both ends of.

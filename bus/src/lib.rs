@@ -138,7 +138,8 @@ pub enum Incoming {
 
 /// What the transport callbacks put into the inbox.
 enum Inbound {
-    Data(Frame),
+    /// A frame and when the transport handed it over (ns since the epoch).
+    Data(Frame, u64),
     Token {
         key: String,
         alive: bool,
@@ -157,6 +158,16 @@ enum Inbound {
 
 /// The newest checkpoint a node keeps: (step, envelope as published).
 type CheckpointSlot = Arc<Mutex<Option<(u64, Vec<u8>)>>>;
+
+/// This machine's host name (Linux: `/proc/sys/kernel/hostname`; else `$HOSTNAME`; else
+/// empty). Network namespaces share it: they share the clock too.
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_string())
+        .unwrap_or_default()
+}
 
 /// A free TCP port on 127.0.0.1 (bound and released: another process could take it in
 /// between, which is unlikely on a test machine).
@@ -207,6 +218,14 @@ pub struct Bus {
     /// The newest plant checkpoint received (step, envelope), served to a plant that
     /// restarts ([`Bus::serve_checkpoints`]).
     checkpoint: Option<CheckpointSlot>,
+    /// When the loop's messages were received, not yet published ([`protocol::Receipts`]);
+    /// kept by the plant, the observer and the controller only.
+    receipts: Option<Vec<protocol::Receipt>>,
+    /// Step and time t_k of the newest message received (what a batch of receipts is
+    /// published at).
+    newest_received: (u64, f64),
+    /// This machine's host name, for the receipts.
+    host: String,
 }
 
 impl Bus {
@@ -217,6 +236,9 @@ impl Bus {
     pub const QUERY_RETRY: Duration = Duration::from_millis(100);
     /// How often a lingering node looks at the liveliness of the sinks.
     pub const LINGER_POLL: Duration = Duration::from_millis(20);
+    /// Receipts per [`protocol::Receipts`] message (about 9 KB; the controller, with two
+    /// inputs a step, publishes one every 128 steps).
+    pub const RECEIPTS_BATCH: usize = 256;
 
     /// Join run `run` as `node` over `transport`.
     pub fn new(transport: Box<dyn Transport>, run: RunId, node: Node) -> Bus {
@@ -253,6 +275,10 @@ impl Bus {
             numbering: now,
             decode_errors: 0,
             closed: false,
+            receipts: matches!(node, Node::Plant | Node::Observer | Node::Controller)
+                .then(|| Vec::with_capacity(Self::RECEIPTS_BATCH)),
+            newest_received: (0, 0.0),
+            host: host_name(),
         }
     }
 
@@ -291,7 +317,7 @@ impl Bus {
         let tx = self.tx.clone();
         let deliver: Deliver = Arc::new(move |a| {
             let _ = match a {
-                Arrival::Frame(f) => tx.send(Inbound::Data(f)),
+                Arrival::Frame(f) => tx.send(Inbound::Data(f, wall_ns())),
                 Arrival::Lost { topic, from, step } => tx.send(Inbound::Lost { topic, from, step }),
                 Arrival::Fault { step, note, detail } => {
                     tx.send(Inbound::Fault { step, note, detail })
@@ -510,8 +536,8 @@ impl Bus {
                         None => Incoming::Token { key, alive },
                     }));
                 }
-                Inbound::Data(f) => {
-                    if let Some(item) = self.decode(&f)? {
+                Inbound::Data(f, arrived_ns) => {
+                    if let Some(item) = self.decode(&f, arrived_ns)? {
                         return Ok(Some(item));
                     }
                 }
@@ -540,9 +566,9 @@ impl Bus {
         Ok(out)
     }
 
-    /// Decode a frame of a subscribed topic; `None` (counted, published as an event) if it
-    /// does not decode or belongs to another run.
-    fn decode(&mut self, f: &Frame) -> Result<Option<Incoming>, BusError> {
+    /// Decode a frame of a subscribed topic that arrived at `arrived_ns`; `None` (counted,
+    /// published as an event) if it does not decode or belongs to another run.
+    fn decode(&mut self, f: &Frame, arrived_ns: u64) -> Result<Option<Incoming>, BusError> {
         let problem = match f.route(&self.run) {
             None => format!("{}: not a data key of run {}", f.key, self.run),
             Some((topic, from)) => match Data::decode(topic, &f.payload) {
@@ -553,6 +579,7 @@ impl Bus {
                             *newest = Some((e.step, f.payload.clone()));
                         }
                     }
+                    self.note_receipt(&data, from, arrived_ns);
                     return Ok(Some(Incoming::Data { from, data }));
                 }
                 Ok(data) => format!("message for run {} on {}", data.header().0, f.key),
@@ -563,6 +590,52 @@ impl Bus {
         // Counted either way; an event that cannot go out must not end the node.
         let _ = self.event(EventKind::DecodeError, 0, 0.0, problem);
         Ok(None)
+    }
+
+    /// Note when a message of the loop (measurement, estimate, command) was received and
+    /// taken; publish the receipts once a batch is full. Nothing after the `Done` tally.
+    fn note_receipt(&mut self, data: &Data, from: Node, arrived_ns: u64) {
+        let topic = data.topic();
+        if self.tallied
+            || !matches!(topic, Topic::Measurement | Topic::Estimate | Topic::Command)
+        {
+            return;
+        }
+        let Some(receipts) = self.receipts.as_mut() else {
+            return;
+        };
+        let (_, seq, step, t) = data.header();
+        if step >= self.newest_received.0 {
+            self.newest_received = (step, t);
+        }
+        receipts.push(protocol::Receipt {
+            topic,
+            from,
+            sender: data.sender(),
+            seq,
+            step,
+            arrived_ns,
+            taken_ns: wall_ns(),
+        });
+        if receipts.len() >= Self::RECEIPTS_BATCH {
+            // A batch that cannot go out is not counted (the tally counts what went out):
+            // the node's next publication meets the same transport error.
+            let _ = self.publish_receipts();
+        }
+    }
+
+    /// Publish the receipts held (at the step of the newest), if any.
+    fn publish_receipts(&mut self) -> Result<(), BusError> {
+        let Some(entries) = self.receipts.as_mut().filter(|r| !r.is_empty()) else {
+            return Ok(());
+        };
+        let entries = std::mem::replace(entries, Vec::with_capacity(Self::RECEIPTS_BATCH));
+        let body = protocol::Receipts {
+            host: self.host.clone(),
+            entries,
+        };
+        let (step, t) = self.newest_received;
+        self.publish(step, t, &body)
     }
 
     fn key_of(&mut self, topic: Topic) -> Result<(String, u64), BusError> {
@@ -720,6 +793,7 @@ impl Bus {
         // same reading notes the liveliness changes already queued: which sinks are there.
         self.faults.seal();
         let _ = self.drain()?;
+        let _ = self.publish_receipts();
         let done = self.tally();
         let published = self.publish(step, t, &done);
         self.tallied = true;

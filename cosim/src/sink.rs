@@ -303,7 +303,7 @@ impl TraceSink {
                     self.due.insert(kc.key, kc.messages);
                 }
             }
-            Data::Stop(_) | Data::Checkpoint(_) => {}
+            Data::Stop(_) | Data::Checkpoint(_) | Data::Receipts(_) => {}
         }
     }
 

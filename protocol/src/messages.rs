@@ -388,6 +388,35 @@ pub struct KeyCount {
     pub messages: u64,
 }
 
+/// When a node received messages of the loop, on its own clock, published in batches: what
+/// turns the publish times of the envelopes (`Envelope::wall_ns`, the sender's clock) into
+/// one-way times per link (`cosim report`). On one host the two clocks are one; across hosts
+/// a one-way time also holds the offset between the hosts' clocks, which the report
+/// estimates from the two directions of a link pair.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct Receipts {
+    /// The receiving node's host name (`""` if unknown): one-way times compare one clock
+    /// only between nodes whose host is the same.
+    pub host: String,
+    /// The messages received since the last batch, in the order they were taken.
+    pub entries: Vec<Receipt>,
+}
+
+/// One message received, named as its envelope names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct Receipt {
+    pub topic: crate::Topic,
+    pub from: crate::Node,
+    /// The envelope's `sender` and `seq`: which message, of which process's numbering.
+    pub sender: u64,
+    pub seq: u64,
+    pub step: u64,
+    /// When the transport handed it to the node (zenoh's callback), ns since the Unix epoch.
+    pub arrived_ns: u64,
+    /// When the node's loop took it from its inbox and decoded it, ns since the Unix epoch.
+    pub taken_ns: u64,
+}
+
 /// A node's last message of a run, after all its data: how many messages it published on
 /// each key, so that a recorder knows what was due and the end of a run can wait for it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]

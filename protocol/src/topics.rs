@@ -136,6 +136,9 @@ topics! {
     Done: Done => "done", None;
     /// `plant/checkpoint`: [`Checkpoint`], plant → the launcher and the recorder.
     Checkpoint: Checkpoint => "plant/checkpoint", Some(Node::Plant);
+    /// `receipts/<node>`: [`Receipts`], a node → the recorder: when it received the loop's
+    /// messages (appended last: the fault layer's decisions hash a topic's position).
+    Receipts: Receipts => "receipts", None;
 }
 
 impl Topic {

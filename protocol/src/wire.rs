@@ -15,7 +15,8 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 /// Version of the wire format carried in every envelope. Bump on any layout change.
 /// 5: `Event.node` is a `Node`, and a `fault` event carries a typed `FaultNote`.
-pub const WIRE_VERSION: u16 = 5;
+/// 6: the `receipts/<node>` topic ([`crate::Receipts`]).
+pub const WIRE_VERSION: u16 = 6;
 
 /// Bytes of the CRC-32 trailer after the postcard envelope.
 pub const CHECKSUM_LEN: usize = 4;

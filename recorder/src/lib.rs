@@ -2,7 +2,8 @@
 //!
 //! Owns: the MCAP layout ([`writer`]: raw postcard channels, JSON mirrors with generated
 //! schemas, metadata, attachment, loss counts), the JSON mirrors ([`mirror`]), the 3D scene in
-//! Foxglove's well-known schemas ([`scene`]), the NED → ENU conversion ([`frames`], the only
+//! Foxglove's well-known schemas ([`scene`]), the per-link one-way times from the nodes'
+//! receipts ([`latency`]: `/latency/<from>-<to>`), the NED → ENU conversion ([`frames`], the only
 //! place it happens) and reading logs back ([`read`]). A live view plugs in as a
 //! [`LiveSink`] (the recorder node's Foxglove WebSocket server).
 //! Must not: re-encode the raw channels (they hold the bytes as they crossed the network),
@@ -10,6 +11,7 @@
 //! tokio, lives in the node package `recorder/node`).
 
 pub mod frames;
+pub mod latency;
 pub mod mirror;
 pub mod read;
 pub mod scene;

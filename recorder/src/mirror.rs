@@ -30,6 +30,7 @@ pub fn mirror_topic(topic: Topic) -> &'static str {
         Topic::Event => "/events",
         Topic::Done => "/nodes/done",
         Topic::Checkpoint => "/plant/checkpoint",
+        Topic::Receipts => "/nodes/receipts",
     }
 }
 

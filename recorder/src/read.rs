@@ -8,7 +8,7 @@ use crate::writer::{
 };
 use protocol::{
     Checkpoint, Command, Data, Done, EndOfRun, Envelope, Estimate, Event, Guidance, Measurement,
-    Topic, Truth,
+    Node, Receipts, Topic, Truth,
 };
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -27,6 +27,9 @@ pub struct RecordedRun {
     pub commands: Vec<Envelope<Command>>,
     /// The plant's checkpoints (`[runtime] checkpoint_every`).
     pub checkpoints: Vec<Envelope<Checkpoint>>,
+    /// Each node's receipts (when it received the loop's messages), by receiving node, in
+    /// file order.
+    pub receipts: Vec<(Node, Envelope<Receipts>)>,
     pub end: Option<EndOfRun>,
     /// Events from the `/events` mirror (nodes' own events and the recorder's).
     pub events: Vec<Event>,
@@ -127,6 +130,10 @@ impl RecordedRun {
         merge(&mut self.guidance, later.guidance);
         merge(&mut self.commands, later.commands);
         merge(&mut self.checkpoints, later.checkpoints);
+        self.receipts.extend(later.receipts);
+        self.receipts
+            .sort_by_key(|(n, e)| (e.step, *n, e.sender, e.seq));
+        self.receipts.dedup_by_key(|(n, e)| (*n, e.sender, e.seq));
         self.node_events.extend(later.node_events);
         self.node_events.sort_by_key(|e| e.step);
         self.events.extend(later.events);
@@ -330,6 +337,11 @@ impl RecordedRun {
                 self.dones.insert(node, e.body);
             }
             Data::Checkpoint(e) => self.checkpoints.push(e),
+            Data::Receipts(e) => {
+                if let Some((_, node)) = Topic::parse_suffix(suffix) {
+                    self.receipts.push((node, e));
+                }
+            }
             Data::Stop(_) => {}
         }
     }

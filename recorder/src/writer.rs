@@ -2,6 +2,7 @@
 //! JSON mirrors for Foxglove, the 3D scene, metadata, the scenario attachment, and per-topic
 //! received/missing/duplicate counts.
 
+use crate::latency::{latency_topic, Sent, LATENCY_SCHEMA};
 use crate::mirror::{self, mirror_topic, topic_of_suffix};
 use crate::scene;
 use protocol::{Data, Envelope, Event, EventKind, RecordedWant, Topic, WIRE_VERSION};
@@ -390,6 +391,9 @@ struct Channels {
     tf: u16,
     scene: u16,
     faults: u16,
+    /// `/latency/<from>-<to>` per link, and their schema (made with the first).
+    latency: HashMap<(protocol::Node, protocol::Node), u16>,
+    latency_schema: Option<u16>,
 }
 
 /// The fault-state channel: per step of the plant's truth, how many of the scenario's faults
@@ -422,6 +426,10 @@ pub struct McapRecorder {
     live: Option<Box<dyn LiveSink>>,
     messages: u64,
     bytes_in: u64,
+    /// Publish times of the loop's recent messages, for the receipts that name them.
+    sent: Sent,
+    /// Control sample time, s (a receipt's time is its step's).
+    h: f64,
 }
 
 fn ns(t: f64) -> u64 {
@@ -488,6 +496,8 @@ impl McapRecorder {
                 tf: tf_channel,
                 scene: scene_channel,
                 faults: faults_channel,
+                latency: HashMap::new(),
+                latency_schema: None,
             },
             schemas_raw: HashMap::new(),
             stats: BTreeMap::new(),
@@ -509,6 +519,8 @@ impl McapRecorder {
             live,
             messages: 0,
             bytes_in: 0,
+            sent: Sent::default(),
+            h: s.h,
         };
         if let Some(live) = rec.live.as_mut() {
             advertise_fixed(live.as_mut(), &tf, &su);
@@ -757,6 +769,10 @@ impl McapRecorder {
                 match &data {
                     Data::Truth(env) => self.scene(d.step, d.t, env)?,
                     Data::Done(env) => self.note_due(key, env.sender, &env.body),
+                    Data::Measurement(e) => self.sent.note(kind, e.sender, e.seq, e.wall_ns),
+                    Data::Estimate(e) => self.sent.note(kind, e.sender, e.seq, e.wall_ns),
+                    Data::Command(e) => self.sent.note(kind, e.sender, e.seq, e.wall_ns),
+                    Data::Receipts(env) => self.latency(suffix, env)?,
                     _ => {}
                 }
             }
@@ -818,6 +834,65 @@ impl McapRecorder {
             self.live_log(scene::SCENE_TOPIC, &msg, ns(t));
         }
         Ok(())
+    }
+
+    /// A node's receipts: each one whose message's publish time is kept becomes a message of
+    /// its link's `/latency/<from>-<to>` channel, at its step's time.
+    fn latency(
+        &mut self,
+        suffix: &str,
+        env: &Envelope<protocol::Receipts>,
+    ) -> Result<(), RecordError> {
+        let Some((_, to)) = Topic::parse_suffix(suffix) else {
+            return Ok(());
+        };
+        for r in &env.body.entries {
+            let Some(bytes) = self.sent.message(r, self.h) else {
+                continue;
+            };
+            let id = self.latency_channel(r.from, to)?;
+            let log_time = ns(r.step as f64 * self.h);
+            self.write_channel(id, log_time, r.arrived_ns, &bytes)?;
+            self.live_log(&latency_topic(r.from, to), &bytes, log_time);
+        }
+        Ok(())
+    }
+
+    fn latency_channel(
+        &mut self,
+        from: protocol::Node,
+        to: protocol::Node,
+    ) -> Result<u16, RecordError> {
+        if let Some(id) = self.channels.latency.get(&(from, to)) {
+            return Ok(*id);
+        }
+        let schema = match self.channels.latency_schema {
+            Some(id) => id,
+            None => {
+                let id = self
+                    .writer
+                    .add_schema("cosim.Latency", "jsonschema", LATENCY_SCHEMA.as_bytes())
+                    .map_err(self.err())?;
+                self.channels.latency_schema = Some(id);
+                id
+            }
+        };
+        let topic = latency_topic(from, to);
+        let id = self
+            .writer
+            .add_channel(schema, &topic, "json", &BTreeMap::new())
+            .map_err(self.err())?;
+        self.channels.latency.insert((from, to), id);
+        if let Some(live) = self.live.as_mut() {
+            live.channel(
+                &topic,
+                "json",
+                "cosim.Latency",
+                "jsonschema",
+                LATENCY_SCHEMA.as_bytes(),
+            );
+        }
+        Ok(id)
     }
 
     /// A node's `Done`: what it published per key, so the counts know what was due.

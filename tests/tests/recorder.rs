@@ -126,6 +126,81 @@ fn timeline_matches_the_raw_publish_times(mcap: &std::path::Path, report: &serde
     assert_eq!(step.0, 16000);
 }
 
+/// The report's per-link latency against the receipts and publish times read with the
+/// `mcap` crate's own reader: the controller's receipts of measurements (decoded from the raw
+/// `receipts/controller` records) matched by (sender, seq) to the raw measurements'
+/// `publish_time`; the p50 and max of arrived − published and of taken − arrived; and the
+/// critical path's parts, which per step add up to the whole step.
+fn latency_matches_the_raw_receipts(mcap: &std::path::Path, report: &serde_json::Value) {
+    let bytes = std::fs::read(mcap).unwrap();
+    let mut published: BTreeMap<(u64, u64), u64> = BTreeMap::new();
+    let mut receipts: Vec<protocol::Receipt> = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let t = &m.channel.topic;
+        if !t.starts_with("cosim/") {
+            continue;
+        }
+        if t.ends_with("/plant/measurement") {
+            let h = protocol::decode_header(&m.data).unwrap();
+            published.insert((h.sender, h.seq), m.publish_time);
+        } else if t.ends_with("/receipts/controller") {
+            let e: protocol::Envelope<protocol::Receipts> =
+                protocol::decode_envelope(&m.data).unwrap();
+            receipts.extend(
+                e.body
+                    .entries
+                    .into_iter()
+                    .filter(|r| r.topic == protocol::Topic::Measurement),
+            );
+        }
+    }
+    let us = |a: u64, b: u64| (b as i64 - a as i64) as f64 / 1000.0;
+    let stats = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        (n as u64, v[n.div_ceil(2) - 1], v[n - 1])
+    };
+    let one_way = stats(
+        receipts
+            .iter()
+            .map(|r| us(published[&(r.sender, r.seq)], r.arrived_ns))
+            .collect(),
+    );
+    let wake_up = stats(receipts.iter().map(|r| us(r.arrived_ns, r.taken_ns)).collect());
+    let l = &report["latency"];
+    let link = l["links"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|k| k["from"] == "plant" && k["to"] == "controller")
+        .unwrap_or_else(|| panic!("no plant → controller link in {l}"));
+    let got = |s: &serde_json::Value| {
+        (
+            s["steps"].as_u64().unwrap(),
+            s["p50_us"].as_f64().unwrap(),
+            s["max_us"].as_f64().unwrap(),
+        )
+    };
+    let same = |a: (u64, f64, f64), b: (u64, f64, f64)| {
+        a.0 == b.0 && (a.1 - b.1).abs() < 1e-6 && (a.2 - b.2).abs() < 1e-6
+    };
+    assert!(same(got(&link["one_way"]), one_way), "{link} against {one_way:?}");
+    assert!(same(got(&link["wake_up"]), wake_up), "{link} against {wake_up:?}");
+    // Every measurement the controller answered, received once.
+    assert_eq!(one_way.0, 16001);
+    assert_eq!(link["one_clock"], true, "{link}");
+    // On one host every one-way time is positive, and so is every part of the step.
+    assert!(one_way.1 > 0.0, "{one_way:?}");
+    let parts = l["critical_path"].as_array().unwrap();
+    assert_eq!(parts.len(), 8, "{parts:?}");
+    let whole = parts[7]["p50_us"].as_f64().unwrap();
+    let sum: f64 = parts[..7].iter().map(|p| p["p50_us"].as_f64().unwrap()).sum();
+    // The p50s of the parts need not add up to the p50 of the whole (each step's do); on
+    // a run of 16 000 steps they come within half of it.
+    assert!(sum > 0.5 * whole && sum < 1.5 * whole, "{sum} against {whole}: {parts:?}");
+}
+
 /// Byte identity of the trace exported from the log, the run's own trace and the
 /// in-process trace; 0 missing and 0 duplicates; one raw message per plant step; figures for
 /// both paper scenarios.
@@ -182,8 +257,8 @@ fn log_gives_the_same_trace_counts_and_plots() {
         let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("report JSON");
         assert_eq!(report["finished"], true);
         let topics = report["topics"].as_array().unwrap();
-        // Six data keys and the three nodes' tallies.
-        assert_eq!(topics.len(), 9, "{topics:?}");
+        // Six data keys, the three nodes' receipts and their tallies.
+        assert_eq!(topics.len(), 12, "{topics:?}");
         for t in topics {
             assert_eq!(
                 (
@@ -195,6 +270,13 @@ fn log_gives_the_same_trace_counts_and_plots() {
                 "{t}"
             );
             let key = t["key"].as_str().unwrap();
+            if key.contains("/receipts/") {
+                // A batch per 256 messages received (the plant may or may not take the
+                // last command before it ends): all that was published is in.
+                assert!(t["received"].as_u64() >= Some(16000 / 256), "{t}");
+                assert_eq!(t["received"], t["due"], "{t}");
+                continue;
+            }
             let (expect, due) = if key.contains("/done/") {
                 (1, None)
             } else if key.ends_with("/plant/end") {
@@ -210,6 +292,7 @@ fn log_gives_the_same_trace_counts_and_plots() {
             );
         }
         timeline_matches_the_raw_publish_times(&mcap, &report);
+        latency_matches_the_raw_receipts(&mcap, &report);
         let run = recorder::RecordedRun::open(&mcap).unwrap();
         assert_eq!(
             run.end.as_ref().map(|e| e.steps),
