@@ -333,19 +333,11 @@ pub fn render(r: &Report) -> String {
             t.recovered
         );
     }
-    if !r.timeline.is_empty() {
-        let _ = writeln!(
-            out,
-            "  step timeline, publish to publish (each sender's clock), µs p50 / p99 / max:"
-        );
-        for s in &r.timeline {
-            let _ = writeln!(
-                out,
-                "    {:<48} {:>9.0} / {:>9.0} / {:>9.0}  ({} steps)",
-                s.span, s.p50_us, s.p99_us, s.max_us, s.steps
-            );
-        }
-    }
+    render_spans(
+        "step timeline, publish to publish (each sender's clock)",
+        &r.timeline,
+        &mut out,
+    );
     if let Some(l) = &r.latency {
         render_latency(l, &mut out);
     }
@@ -391,18 +383,25 @@ fn render_latency(l: &crate::latency::Latency, out: &mut String) {
             l.unmatched
         );
     }
-    if !l.critical_path.is_empty() {
+    render_spans(
+        "critical path of a step (per step the parts add up to the whole)",
+        &l.critical_path,
+        out,
+    );
+}
+
+/// A titled table of spans (µs p50 / p99 / max and how many), nothing without spans.
+fn render_spans(title: &str, spans: &[crate::timeline::Span], out: &mut String) {
+    if spans.is_empty() {
+        return;
+    }
+    let _ = writeln!(out, "  {title}, µs p50 / p99 / max:");
+    for s in spans {
         let _ = writeln!(
             out,
-            "  critical path of a step, µs p50 / p99 / max (per step the parts add up to the whole):"
+            "    {:<48} {:>9.0} / {:>9.0} / {:>9.0}  ({} steps)",
+            s.span, s.p50_us, s.p99_us, s.max_us, s.steps
         );
-        for s in &l.critical_path {
-            let _ = writeln!(
-                out,
-                "    {:<48} {:>9.0} / {:>9.0} / {:>9.0}  ({} steps)",
-                s.span, s.p50_us, s.p99_us, s.max_us, s.steps
-            );
-        }
     }
 }
 

@@ -174,6 +174,15 @@ pub fn cosim() -> Command {
     Command::new(bin("cosim"))
 }
 
+/// `cosim trace`: the standalone trace sink of run `run`, connecting to `connect`, writing
+/// the lockstep trace to `trace` (quietly).
+pub fn trace_sink(run: &str, connect: &str, trace: &Path) -> Command {
+    let mut c = cosim();
+    c.args(["trace", "--run-id", run, "--connect", connect, "--quiet", "--trace"])
+        .arg(trace);
+    c
+}
+
 /// Parse a summary JSON file.
 pub fn summary(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));

@@ -194,17 +194,7 @@ fn nodes_started_by_hand_complete_the_scenario() {
     let mut nodes = nodes_by_hand(&run, &listen, &circle, &[], None);
     let trace = dir.path("byhand.csv");
     let sink = output(
-        cosim()
-            .args([
-                "trace",
-                "--run-id",
-                &run,
-                "--connect",
-                &listen,
-                "--quiet",
-                "--trace",
-            ])
-            .arg(&trace)
+        trace_sink(&run, &listen, &trace)
             .arg("--summary-json")
             .arg(dir.path("byhand.json")),
         RUN_TIMEOUT,

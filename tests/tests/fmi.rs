@@ -538,17 +538,7 @@ fn run_with_fmu(dir: &Scratch, scenario_name: &str, role: Role, fmu: &Path, tag:
     };
     let trace = dir.path(&format!("{tag}.csv"));
     let sink = output(
-        cosim()
-            .args([
-                "trace",
-                "--run-id",
-                &run,
-                "--connect",
-                &listen,
-                "--quiet",
-                "--trace",
-            ])
-            .arg(&trace),
+        &mut trace_sink(&run, &listen, &trace),
         Duration::from_secs(300),
     );
     assert_ok(&sink, "cosim trace");

@@ -69,6 +69,32 @@ fn replay_finds_no_divergence_and_then_a_changed_gain(mcap: &std::path::Path) {
     assert_eq!(code, Some(0), "a tolerance above every difference passes");
 }
 
+/// `b − a` in µs, from whole nanoseconds.
+fn us(a: u64, b: u64) -> f64 {
+    (b as i64 - a as i64) as f64 / 1000.0
+}
+
+/// (count, p50 by nearest rank, max) of samples.
+fn stats(mut v: Vec<f64>) -> (u64, f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    (n as u64, v[n.div_ceil(2) - 1], v[n - 1])
+}
+
+/// The same of a span in the report's JSON.
+fn stats_of(s: &serde_json::Value) -> (u64, f64, f64) {
+    (
+        s["steps"].as_u64().unwrap(),
+        s["p50_us"].as_f64().unwrap(),
+        s["max_us"].as_f64().unwrap(),
+    )
+}
+
+/// Equal but for the last bit the JSON text may round.
+fn same(a: (u64, f64, f64), b: (u64, f64, f64)) -> bool {
+    a.0 == b.0 && (a.1 - b.1).abs() < 1e-6 && (a.2 - b.2).abs() < 1e-6
+}
+
 /// The report's step timeline against the publish times of the raw messages read with the
 /// `mcap` crate's own reader (each record's `publish_time`, its step from the envelope's
 /// header): the p50 and the max of measurement k → command k and of the whole step.
@@ -89,36 +115,18 @@ fn timeline_matches_the_raw_publish_times(mcap: &std::path::Path, report: &serde
         }
     }
     let (ms, cs) = (&at["plant/measurement"], &at["controller/command"]);
-    // b − a in µs, from whole nanoseconds.
-    let us = |b: u64, a: u64| (b as i64 - a as i64) as f64 / 1000.0;
-    let stats = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        (n as u64, v[n.div_ceil(2) - 1], v[n - 1])
-    };
     let to_command = stats(
         ms.iter()
-            .filter_map(|(k, &a)| Some(us(*cs.get(k)?, a)))
+            .filter_map(|(k, &a)| Some(us(a, *cs.get(k)?)))
             .collect(),
     );
     let step = stats(
         ms.iter()
-            .filter_map(|(k, &a)| Some(us(*ms.get(&(k + 1))?, a)))
+            .filter_map(|(k, &a)| Some(us(a, *ms.get(&(k + 1))?)))
             .collect(),
     );
     let spans = report["timeline"].as_array().unwrap();
-    let span = |name: &str| {
-        let s = spans.iter().find(|s| s["span"] == name).unwrap();
-        (
-            s["steps"].as_u64().unwrap(),
-            s["p50_us"].as_f64().unwrap(),
-            s["max_us"].as_f64().unwrap(),
-        )
-    };
-    // Equal but for the last bit the JSON text may round.
-    let same = |a: (u64, f64, f64), b: (u64, f64, f64)| {
-        a.0 == b.0 && (a.1 - b.1).abs() < 1e-6 && (a.2 - b.2).abs() < 1e-6
-    };
+    let span = |name: &str| stats_of(spans.iter().find(|s| s["span"] == name).unwrap());
     let got = span("plant/measurement k → controller/command k");
     assert!(same(got, to_command), "{got:?} against {to_command:?}");
     let got = span("plant/measurement k → plant/measurement k+1");
@@ -155,12 +163,6 @@ fn latency_matches_the_raw_receipts(mcap: &std::path::Path, report: &serde_json:
             );
         }
     }
-    let us = |a: u64, b: u64| (b as i64 - a as i64) as f64 / 1000.0;
-    let stats = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        (n as u64, v[n.div_ceil(2) - 1], v[n - 1])
-    };
     let one_way = stats(
         receipts
             .iter()
@@ -175,18 +177,8 @@ fn latency_matches_the_raw_receipts(mcap: &std::path::Path, report: &serde_json:
         .iter()
         .find(|k| k["from"] == "plant" && k["to"] == "controller")
         .unwrap_or_else(|| panic!("no plant → controller link in {l}"));
-    let got = |s: &serde_json::Value| {
-        (
-            s["steps"].as_u64().unwrap(),
-            s["p50_us"].as_f64().unwrap(),
-            s["max_us"].as_f64().unwrap(),
-        )
-    };
-    let same = |a: (u64, f64, f64), b: (u64, f64, f64)| {
-        a.0 == b.0 && (a.1 - b.1).abs() < 1e-6 && (a.2 - b.2).abs() < 1e-6
-    };
-    assert!(same(got(&link["one_way"]), one_way), "{link} against {one_way:?}");
-    assert!(same(got(&link["wake_up"]), wake_up), "{link} against {wake_up:?}");
+    assert!(same(stats_of(&link["one_way"]), one_way), "{link} against {one_way:?}");
+    assert!(same(stats_of(&link["wake_up"]), wake_up), "{link} against {wake_up:?}");
     // Every measurement the controller answered, received once.
     assert_eq!(one_way.0, 16001);
     assert_eq!(link["one_clock"], true, "{link}");

@@ -180,6 +180,22 @@ pub enum PlantError {
     },
 }
 
+/// The start of every plant process (ours and an FMU's): its bus, subscribed; the scenario
+/// (its file, or the launcher's) with its faults installed, and served on to the others when
+/// it came from a file.
+pub fn join(
+    args: &bus::NodeArgs,
+) -> Result<(Bus, protocol::ScenarioText, scenario::Scenario), bus::StartError> {
+    let mut bus = args.open(Node::Plant)?;
+    subscribe(&mut bus)?;
+    let (text, scenario) = args.scenario(&mut bus)?;
+    bus.install_faults(&scenario.faults, scenario.h);
+    if args.scenario.is_some() {
+        bus.serve_scenario(&text)?;
+    }
+    Ok((bus, text, scenario))
+}
+
 /// Subscribe to what the plant listens to (commands, stop requests, liveliness) and declare
 /// its publishers. Call before the plant is declared alive (that is [`run`]'s first step).
 pub fn subscribe(bus: &mut Bus) -> Result<(), BusError> {

@@ -38,13 +38,7 @@ fn run(args: Args) -> Result<ExitCode> {
             bail!("--realtime {rtf}: the real-time factor must be > 0");
         }
     }
-    let mut bus = args.node.open(Node::Plant)?;
-    plant_node::subscribe(&mut bus)?;
-    let (text, scenario) = args.node.scenario(&mut bus)?;
-    bus.install_faults(&scenario.faults, scenario.h);
-    if args.node.scenario.is_some() {
-        bus.serve_scenario(&text)?;
-    }
+    let (mut bus, text, scenario) = plant_node::join(&args.node)?;
     let mut opts = plant_node::Options::of(&scenario, required, args.node.realtime);
     opts.resume = match (args.node.rejoin_step, args.node.rejoin) {
         (Some(k), _) => plant_node::Resume::At(k),
