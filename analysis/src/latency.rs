@@ -141,27 +141,28 @@ pub fn latency(run: &RecordedRun) -> Option<Latency> {
         s.0.push(us(sent, r.arrived_ns));
         s.1.push(us(r.arrived_ns, r.taken_ns));
     }
-    let one_host = |a: Node, b: Node| match (hosts.get(&a), hosts.get(&b)) {
-        (Some(x), Some(y)) => !x.is_empty() && x == y,
-        _ => false,
-    };
+    // A host named "" is unknown: neither one with another nor known to differ.
+    let known = |n: Node| hosts.get(&n).filter(|h| !h.is_empty());
+    let one_host = |a: Node, b: Node| matches!((known(a), known(b)), (Some(x), Some(y)) if x == y);
+    let differ = |a: Node, b: Node| matches!((known(a), known(b)), (Some(x), Some(y)) if x != y);
     let p50 = |v: &[f64]| summarise("", v.to_vec()).map(|s| s.p50_us);
     let pc = samples.get(&(Node::Plant, Node::Controller, Topic::Measurement));
     let cp = samples.get(&(Node::Controller, Node::Plant, Topic::Command));
     let offset = match (pc, cp) {
-        (Some(pc), Some(cp)) if !one_host(Node::Plant, Node::Controller) => {
-            Some((p50(&pc.0)? - p50(&cp.0)?) / 2.0)
+        (Some(pc), Some(cp)) if differ(Node::Plant, Node::Controller) => {
+            p50(&pc.0).zip(p50(&cp.0)).map(|(a, b)| (a - b) / 2.0)
         }
         _ => None,
     };
+    let nodes: Vec<Node> = hosts.keys().copied().collect();
+    let all_one = nodes.iter().all(|&a| nodes.iter().all(|&b| one_host(a, b)));
     let clocks = match offset {
-        None if hosts.values().all(|h| Some(h) == hosts.values().next()) => {
-            "one host: every one-way time compares one clock".to_string()
-        }
-        None => "hosts differ and the plant ↔ controller offset is not measurable from this run: one-way times between hosts hold their clocks' offset".to_string(),
+        _ if all_one => "one host: every one-way time compares one clock".to_string(),
         Some(o) => format!(
-            "hosts differ: controller's clock − plant's ≈ {o:.0} µs (from the two directions, taken as equally long), taken out of the plant ↔ controller times; the observer's links go one way, so its times hold its clock's offset"
+            "hosts differ: controller's clock − plant's ≈ {o:.0} µs (from the two directions, taken as equally long), taken out of the plant ↔ controller times; the observer's links go one way, so where its host differs its times hold its clock's offset"
         ),
+        None if nodes.iter().any(|&n| known(n).is_none()) => "a host name is unknown: one-way times from or to it may hold two clocks' offset".to_string(),
+        None => "the plant and the controller share a host; the observer's differs, so its one-way times hold its clock's offset (its links go one way: not measurable from the run)".to_string(),
     };
     let links = samples
         .into_iter()

@@ -73,14 +73,14 @@ pub(crate) fn summarise(name: &str, mut us: Vec<f64>) -> Option<Span> {
 }
 
 fn span(name: &str, from: &BTreeMap<u64, u64>, to: &BTreeMap<u64, u64>, next: u64) -> Option<Span> {
-    let us: Vec<f64> = from
+    let spans: Vec<f64> = from
         .iter()
         .filter_map(|(&k, &a)| {
             let b = *to.get(&k.checked_add(next)?)?;
             Some(us(a, b))
         })
         .collect();
-    summarise(name, us)
+    summarise(name, spans)
 }
 
 /// The spans of the step that the recording has both ends of.

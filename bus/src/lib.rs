@@ -221,6 +221,9 @@ pub struct Bus {
     /// When the loop's messages were received, not yet published ([`protocol::Receipts`]);
     /// kept by the plant, the observer and the controller only.
     receipts: Option<Vec<protocol::Receipt>>,
+    /// Receipts that make a batch ([`Bus::RECEIPTS_BATCH`]; unbounded for a plant that
+    /// publishes them with its checkpoints, [`Bus::receipts_at_checkpoints`]).
+    receipts_batch: usize,
     /// Step and time t_k of the newest message received (what a batch of receipts is
     /// published at).
     newest_received: (u64, f64),
@@ -277,6 +280,7 @@ impl Bus {
             closed: false,
             receipts: matches!(node, Node::Plant | Node::Observer | Node::Controller)
                 .then(|| Vec::with_capacity(Self::RECEIPTS_BATCH)),
+            receipts_batch: Self::RECEIPTS_BATCH,
             newest_received: (0, 0.0),
             host: host_name(),
         }
@@ -617,15 +621,22 @@ impl Bus {
             arrived_ns,
             taken_ns: wall_ns(),
         });
-        if receipts.len() >= Self::RECEIPTS_BATCH {
+        if receipts.len() >= self.receipts_batch {
             // A batch that cannot go out is not counted (the tally counts what went out):
             // the node's next publication meets the same transport error.
             let _ = self.publish_receipts();
         }
     }
 
+    /// Publish receipts only when asked ([`Bus::publish_receipts`], and at the end), not per
+    /// batch: for a plant that a successor may replace from its checkpoint, which publishes
+    /// them just before each checkpoint.
+    pub fn receipts_at_checkpoints(&mut self) {
+        self.receipts_batch = usize::MAX;
+    }
+
     /// Publish the receipts held (at the step of the newest), if any.
-    fn publish_receipts(&mut self) -> Result<(), BusError> {
+    pub fn publish_receipts(&mut self) -> Result<(), BusError> {
         let Some(entries) = self.receipts.as_mut().filter(|r| !r.is_empty()) else {
             return Ok(());
         };

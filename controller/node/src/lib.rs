@@ -666,7 +666,7 @@ impl<'o, C: ControllerModel> Loop<'o, C> {
     }
 
     /// Leave the run: the last step answered, the sinks told.
-    fn finish(mut self) -> Result<(), ControllerError> {
+    fn finish(self) -> Result<(), ControllerError> {
         let last = self.inputs.next.saturating_sub(1);
         let left = self
             .bus

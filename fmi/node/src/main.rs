@@ -83,7 +83,7 @@ fn run_plant(args: &Args) -> Result<ExitCode> {
         );
     }
     let required = plant_node::required_nodes(&args.require).map_err(anyhow::Error::msg)?;
-    let (mut bus, text, scenario) = plant_node::join(&args.node)?;
+    let (bus, text, scenario) = plant_node::join(&args.node)?;
     let opts = plant_node::Options::of(&scenario, required, args.node.realtime);
     let (path, mapping) = binding(args, Node::Plant, &text, &scenario)?;
     let fmu = Fmu::open(&path, Role::Plant, &mapping, scenario.h, "plant")?;

@@ -560,6 +560,8 @@ impl<P: PlantModel> Stepper<'_, P> {
         let restart_here = self.opts.restart_at.contains(&k) && self.opts.resume != Resume::At(k);
         let every = self.opts.checkpoint_every;
         if restart_here || (every > 0 && k.is_multiple_of(every) && self.resumed_at != Some(k)) {
+            // Receipts first: the checkpoint's tally counts them.
+            self.bus.publish_receipts()?;
             self.bus.publish(k, t, &self.checkpoint())?;
         }
         if restart_here {
@@ -928,6 +930,12 @@ const SETTLE_TIMEOUT: Duration = Duration::from_secs(5);
 /// of run it published; a failed run returns its error (the end of run, reason `failed`, was
 /// published if it could be).
 pub fn run<P: PlantModel>(mut bus: Bus, plant: P, opts: &Options) -> Result<EndOfRun, PlantError> {
+    if opts.checkpoint_every > 0 || !opts.restart_at.is_empty() {
+        // A plant that may be replaced publishes its receipts with each checkpoint only, so
+        // that the checkpoint's tally holds every receipt batch its process published: a
+        // successor that goes on from it never reuses a batch's number.
+        bus.receipts_at_checkpoints();
+    }
     bus.declare_alive()?;
     let mut stepper = Stepper {
         bus,
@@ -1284,7 +1292,9 @@ mod tests {
             vec![
                 ("plant/measurement".to_string(), 10),
                 ("plant/truth".to_string(), 10),
-                ("plant/end".to_string(), 1)
+                ("plant/end".to_string(), 1),
+                // The commands it received, in one batch at the end.
+                ("receipts/plant".to_string(), 1)
             ]
         );
         ctrl.join().unwrap();
@@ -1308,7 +1318,14 @@ mod tests {
         {
             let (lag, asked) = (lag.clone(), asked.clone());
             rec.serve_recorded(move |req| {
-                let sum = req.counts.iter().map(|c| c.messages).sum();
+                // Measurements and truths (a batch of receipts goes out per 256 commands
+                // received: not what this test is about).
+                let sum = req
+                    .counts
+                    .iter()
+                    .filter(|c| c.key == "plant/measurement" || c.key == "plant/truth")
+                    .map(|c| c.messages)
+                    .sum();
                 asked.lock().unwrap().push((req.want, sum));
                 protocol::RecordedReply {
                     missing: lag.load(Ordering::SeqCst),

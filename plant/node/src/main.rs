@@ -5,7 +5,6 @@ use anyhow::{bail, Result};
 use bus::NodeArgs;
 use clap::Parser;
 use plant::Plant;
-use protocol::Node;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -38,7 +37,7 @@ fn run(args: Args) -> Result<ExitCode> {
             bail!("--realtime {rtf}: the real-time factor must be > 0");
         }
     }
-    let (mut bus, text, scenario) = plant_node::join(&args.node)?;
+    let (bus, _text, scenario) = plant_node::join(&args.node)?;
     let mut opts = plant_node::Options::of(&scenario, required, args.node.realtime);
     opts.resume = match (args.node.rejoin_step, args.node.rejoin) {
         (Some(k), _) => plant_node::Resume::At(k),

@@ -227,9 +227,13 @@ struct Recording<'o> {
 impl<'o> Recording<'o> {
     /// Open the file, record everything of the run from the bus's callback, answer what the
     /// recording holds, and say this node is alive.
-    fn start(mut bus: Bus, opts: &'o Options) -> Result<Recording<'o>, RecorderError> {
+    fn start(
+        mut bus: Bus,
+        opts: &'o Options,
+        live: Option<Box<dyn LiveSink>>,
+    ) -> Result<Recording<'o>, RecorderError> {
         let run_id = bus.run_id().clone();
-        let mut rec = McapRecorder::create(&opts.out, &opts.info, &opts.polyline, opts.live)?;
+        let mut rec = McapRecorder::create(&opts.out, &opts.info, &opts.polyline, live)?;
         rec.continue_from(&opts.earlier);
         let shared = Arc::new(Mutex::new(Shared {
             rec: Some(rec),
@@ -424,8 +428,13 @@ impl<'o> Recording<'o> {
 
 /// Record the run until it ended and every node's last message is in, a stop signal, or
 /// silence.
-pub fn run(bus: Bus, opts: Options, stop: Arc<AtomicBool>) -> Result<Recorded, RecorderError> {
-    let mut recording = Recording::start(bus, &opts)?;
+pub fn run(
+    bus: Bus,
+    mut opts: Options,
+    stop: Arc<AtomicBool>,
+) -> Result<Recorded, RecorderError> {
+    let live = opts.live.take();
+    let mut recording = Recording::start(bus, &opts, live)?;
     let ending = recording.go(&stop);
     recording.finish(ending)
 }
