@@ -159,6 +159,13 @@ enum Inbound {
 /// The newest checkpoint a node keeps: (step, envelope as published).
 type CheckpointSlot = Arc<Mutex<Option<(u64, Vec<u8>)>>>;
 
+/// `COSIM_RECEIPTS=off` in the environment: no receipts, for the benchmark's A/B of their
+/// cost and its ping-pong (`cosim/benches/lockstep.rs`) only; a run without them has no
+/// per-link latency in its report.
+fn receipts_off() -> bool {
+    std::env::var("COSIM_RECEIPTS").is_ok_and(|v| v == "off")
+}
+
 /// This machine's host name (Linux: `/proc/sys/kernel/hostname`; else `$HOSTNAME`; else
 /// empty). Network namespaces share it: they share the clock too.
 fn host_name() -> String {
@@ -278,8 +285,9 @@ impl Bus {
             numbering: now,
             decode_errors: 0,
             closed: false,
-            receipts: matches!(node, Node::Plant | Node::Observer | Node::Controller)
-                .then(|| Vec::with_capacity(Self::RECEIPTS_BATCH)),
+            receipts: (matches!(node, Node::Plant | Node::Observer | Node::Controller)
+                && !receipts_off())
+            .then(|| Vec::with_capacity(Self::RECEIPTS_BATCH)),
             receipts_batch: Self::RECEIPTS_BATCH,
             newest_received: (0, 0.0),
             host: host_name(),

@@ -55,8 +55,16 @@ fn pong(port: u16, run: &str) -> Result<()> {
     Ok(())
 }
 
-/// Ping side: returns (round trips/s, p50 µs).
+/// Ping side: returns (round trips/s, p50 µs). The two buses keep no receipts (the wire's
+/// round trip alone; the pong process inherits the setting).
 fn ping() -> Result<(f64, f64)> {
+    std::env::set_var("COSIM_RECEIPTS", "off");
+    let got = ping_pong();
+    std::env::remove_var("COSIM_RECEIPTS");
+    got
+}
+
+fn ping_pong() -> Result<(f64, f64)> {
     let port = bus::free_loopback_port()?;
     let run = format!("pingpong-{}", std::process::id());
     let args = ZenohArgs {
@@ -234,6 +242,25 @@ fn main() -> Result<()> {
     println!(
         "| ratio Drop scheme / Block scheme | {:.3} (target ≥ 0.95) |",
         drop_rate / block_rate
+    );
+    // The nodes' receipts (per-link latency in the report) against none (`COSIM_RECEIPTS=off`,
+    // read by the nodes this process starts), alternating.
+    let (mut with_runs, mut without_runs) = (Vec::new(), Vec::new());
+    for _ in 0..3 {
+        with_runs.push(lockstep(None)?);
+        std::env::set_var("COSIM_RECEIPTS", "off");
+        let without = lockstep(None);
+        std::env::remove_var("COSIM_RECEIPTS");
+        without_runs.push(without?);
+    }
+    let (wsteps, wstepping, _) = median(&mut with_runs);
+    let (nsteps, nstepping, _) = median(&mut without_runs);
+    let (with_rate, without_rate) = (wsteps as f64 / wstepping, nsteps as f64 / nstepping);
+    println!("| lockstep paper circle with the nodes' receipts (median of 3, alternating) | {with_rate:.0} steps/s |");
+    println!("| lockstep paper circle without receipts (median of 3) | {without_rate:.0} steps/s |");
+    println!(
+        "| ratio with receipts / without | {:.3} (target ≥ 0.95) |",
+        with_rate / without_rate
     );
     // Every link over mutual TLS in QUIC (certificates made here) against plain TCP, alternating.
     let pki = std::env::temp_dir().join(format!("cosim-bench-pki-{}", std::process::id()));
