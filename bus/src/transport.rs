@@ -56,8 +56,8 @@ pub enum Arrival {
         from: protocol::Node,
         step: u64,
     },
-    /// The fault layer applied a fault to a message on `key` (published as a `fault` event):
-    /// which fault on which link, typed, and the same for people.
+    /// The fault layer applied a fault to a message of step `step` (published as a `fault`
+    /// event): which fault on which link, typed (`note`), and the same for people (`detail`).
     Fault {
         step: u64,
         note: protocol::FaultNote,

@@ -528,15 +528,38 @@ pub(crate) fn resolve(
     Ok(plan)
 }
 
+/// How a kind's keys become its [`FaultKind`]: the entry, its index in `[[faults]]`, h and
+/// the run's duration (s). Defaults of optional keys are written here, once.
+type Parse = fn(&FaultEntry, usize, f64, f64) -> Result<FaultKind, Bad>;
+
 /// One declaration per fault kind: its name in a scenario, the keys it takes besides
-/// `kind` and `start` (and, for a link or value fault, `end`, `topic`, `from`, `to`), and
-/// whether it acts on a process (then it takes `node`, and no link keys). The check of
-/// which keys go with which kind and the error texts are read from it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// `kind` and `start` (and, for a link or value fault, `end`, `topic`, `from`, `to`), whether
+/// it acts on a process (then it takes `node`, and no link keys), and how its keys are read
+/// (with their defaults). The check of which keys go with which kind, the error texts and
+/// the parsing are read from it.
+#[derive(Debug, Clone, Copy)]
 pub struct KindSpec {
     pub name: &'static str,
     pub keys: &'static [&'static str],
     pub process: bool,
+    parse: Parse,
+}
+
+/// A key `k` of fault `index` that must be given, finite and pass `ok` (`what` says the
+/// range), for an error naming `missing` when it is not there.
+fn required(
+    index: usize,
+    k: &str,
+    v: Option<f64>,
+    ok: impl Fn(f64) -> bool,
+    what: &str,
+    missing: &str,
+) -> Result<f64, Bad> {
+    match v {
+        Some(v) if v.is_finite() && ok(v) => Ok(v),
+        Some(v) => Err(bad(fault_key(index, k), format!("{what}, got {v}"))),
+        None => Err(bad(fault_key(index, k), missing.to_string())),
+    }
 }
 
 /// Every fault kind.
@@ -545,76 +568,172 @@ pub const KINDS: [KindSpec; 15] = [
         name: "drop",
         keys: &["probability"],
         process: false,
+        parse: |e, i, _, _| {
+            Ok(FaultKind::Drop {
+                p: e.prob(i, "probability", e.probability, None)?,
+            })
+        },
     },
     KindSpec {
         name: "burst_drop",
         keys: &["p", "r", "loss_bad", "loss_good"],
         process: false,
+        parse: |e, i, _, _| {
+            Ok(FaultKind::BurstDrop {
+                p: e.prob(i, "p", e.p, None)?,
+                r: e.prob(i, "r", e.r, None)?,
+                loss_bad: e.prob(i, "loss_bad", e.loss_bad, Some(1.0))?,
+                loss_good: e.prob(i, "loss_good", e.loss_good, Some(0.0))?,
+            })
+        },
     },
     KindSpec {
         name: "delay",
         keys: &["steps", "ms", "jitter_ms"],
         process: false,
+        parse: |e, i, _, _| e.delay(i),
     },
     KindSpec {
         name: "duplicate",
         keys: &["probability", "copies"],
         process: false,
+        parse: |e, i, _, _| {
+            Ok(FaultKind::Duplicate {
+                p: e.prob(i, "probability", e.probability, Some(1.0))?,
+                copies: match e.copies.unwrap_or(1) {
+                    c @ 1..=100 => c,
+                    c => {
+                        return Err(bad(
+                            fault_key(i, "copies"),
+                            format!("must be in 1..=100, got {c}"),
+                        ))
+                    }
+                },
+            })
+        },
     },
     KindSpec {
         name: "reorder",
         keys: &["probability"],
         process: false,
+        parse: |e, i, _, _| {
+            Ok(FaultKind::Reorder {
+                p: e.prob(i, "probability", e.probability, Some(1.0))?,
+            })
+        },
     },
     KindSpec {
         name: "corrupt",
         keys: &["probability", "mode", "bits"],
         process: false,
+        parse: |e, i, _, _| {
+            Ok(FaultKind::Corrupt {
+                mode: e.corrupt_mode(i)?,
+                p: e.prob(i, "probability", e.probability, Some(1.0))?,
+            })
+        },
     },
     KindSpec {
         name: "freeze",
         keys: &[],
         process: false,
+        parse: |_, _, _, _| Ok(FaultKind::Freeze),
     },
     KindSpec {
         name: "partition",
         keys: &["both_ways"],
         process: false,
+        parse: |_, _, _, _| Ok(FaultKind::Partition),
     },
     KindSpec {
         name: "bias",
         keys: &["quantity", "value"],
         process: false,
+        parse: |e, i, _, _| {
+            Ok(FaultKind::Bias {
+                quantity: e.quantity(i)?,
+                value: required(
+                    i,
+                    "value",
+                    e.value,
+                    |_| true,
+                    "must be finite",
+                    "missing: a bias fault needs `value` (in the quantity's unit)",
+                )?,
+            })
+        },
     },
     KindSpec {
         name: "stuck",
         keys: &["quantity"],
         process: false,
+        parse: |e, i, _, _| {
+            Ok(FaultKind::Stuck {
+                quantity: e.quantity(i)?,
+            })
+        },
     },
     KindSpec {
         name: "spikes",
         keys: &["quantity", "probability", "magnitude"],
         process: false,
+        parse: |e, i, _, _| {
+            Ok(FaultKind::Spikes {
+                quantity: e.quantity(i)?,
+                p: e.prob(i, "probability", e.probability, None)?,
+                magnitude: required(
+                    i,
+                    "magnitude",
+                    e.magnitude,
+                    |v| v > 0.0,
+                    "must be finite and > 0",
+                    "missing: a spikes fault needs `magnitude`",
+                )?,
+            })
+        },
     },
     KindSpec {
         name: "dropout",
         keys: &["quantity"],
         process: false,
+        parse: |e, i, _, _| {
+            Ok(FaultKind::Dropout {
+                quantity: e.quantity(i)?,
+            })
+        },
     },
     KindSpec {
         name: "kill",
         keys: &["node"],
         process: true,
+        parse: |_, _, _, _| Ok(FaultKind::Kill),
     },
     KindSpec {
         name: "restart",
         keys: &["node", "seconds"],
         process: true,
+        parse: |e, i, h, duration| {
+            Ok(FaultKind::Restart {
+                seconds: e.restart_seconds(i, h, duration)?,
+            })
+        },
     },
     KindSpec {
         name: "pause",
         keys: &["node", "seconds"],
         process: true,
+        parse: |e, i, _, _| {
+            Ok(FaultKind::Pause {
+                seconds: required(
+                    i,
+                    "seconds",
+                    e.seconds,
+                    |v| v > 0.0 && v <= 3600.0,
+                    "must be in (0, 3600] s of wall time",
+                    "missing: a pause fault needs `seconds` (wall time the process stays stopped)",
+                )?,
+            })
+        },
     },
 ];
 
@@ -648,7 +767,7 @@ impl FaultEntry {
             )
         })?;
         self.check_keys(spec, index)?;
-        let kind = self.kind_value(index, h, duration)?;
+        let kind = (spec.parse)(&self, index, h, duration)?;
         let end = self.window(&kind, index, h, duration)?;
         let topic = self.topic(index)?;
         let from = loop_node(index, "from", self.from.as_deref())?;
@@ -784,64 +903,6 @@ impl FaultEntry {
                     Quantity::NAMES
                 ),
             )
-        })
-    }
-
-    /// What the fault does, from its kind's keys.
-    fn kind_value(&self, index: usize, h: f64, duration: f64) -> Result<FaultKind, Bad> {
-        let key = |k: &str| fault_key(index, k);
-        Ok(match self.kind.as_str() {
-            "drop" => FaultKind::Drop { p: self.prob(index, "probability", self.probability, None)? },
-            "burst_drop" => FaultKind::BurstDrop {
-                p: self.prob(index, "p", self.p, None)?,
-                r: self.prob(index, "r", self.r, None)?,
-                loss_bad: self.prob(index, "loss_bad", self.loss_bad, Some(1.0))?,
-                loss_good: self.prob(index, "loss_good", self.loss_good, Some(0.0))?,
-            },
-            "delay" => self.delay(index)?,
-            "duplicate" => FaultKind::Duplicate {
-                p: self.prob(index, "probability", self.probability, Some(1.0))?,
-                copies: match self.copies.unwrap_or(1) {
-                    c @ 1..=100 => c,
-                    c => return Err(bad(key("copies"), format!("must be in 1..=100, got {c}"))),
-                },
-            },
-            "reorder" => FaultKind::Reorder { p: self.prob(index, "probability", self.probability, Some(1.0))? },
-            "corrupt" => FaultKind::Corrupt {
-                mode: self.corrupt_mode(index)?,
-                p: self.prob(index, "probability", self.probability, Some(1.0))?,
-            },
-            "kill" => FaultKind::Kill,
-            "restart" => FaultKind::Restart { seconds: self.restart_seconds(index, h, duration)? },
-            "pause" => FaultKind::Pause {
-                seconds: match self.seconds {
-                    Some(v) if v.is_finite() && v > 0.0 && v <= 3600.0 => v,
-                    Some(v) => return Err(bad(key("seconds"), format!("must be in (0, 3600] s of wall time, got {v}"))),
-                    None => return Err(bad(key("seconds"), "missing: a pause fault needs `seconds` (wall time the process stays stopped)")),
-                },
-            },
-            "freeze" => FaultKind::Freeze,
-            "partition" => FaultKind::Partition,
-            "bias" => FaultKind::Bias {
-                quantity: self.quantity(index)?,
-                value: match self.value {
-                    Some(v) if v.is_finite() => v,
-                    Some(v) => return Err(bad(key("value"), format!("must be finite, got {v}"))),
-                    None => return Err(bad(key("value"), "missing: a bias fault needs `value` (in the quantity's unit)")),
-                },
-            },
-            "stuck" => FaultKind::Stuck { quantity: self.quantity(index)? },
-            "dropout" => FaultKind::Dropout { quantity: self.quantity(index)? },
-            "spikes" => FaultKind::Spikes {
-                quantity: self.quantity(index)?,
-                p: self.prob(index, "probability", self.probability, None)?,
-                magnitude: match self.magnitude {
-                    Some(v) if v.is_finite() && v > 0.0 => v,
-                    Some(v) => return Err(bad(key("magnitude"), format!("must be finite and > 0, got {v}"))),
-                    None => return Err(bad(key("magnitude"), "missing: a spikes fault needs `magnitude`")),
-                },
-            },
-            other => unreachable!("{other}: the kinds were checked against KINDS"),
         })
     }
 
