@@ -713,7 +713,19 @@ impl Bus {
         t: f64,
         detail: impl Into<String>,
     ) -> Result<(), BusError> {
-        self.publish_event(step, t, kind, detail.into(), None)
+        self.publish_event(step, t, kind, detail.into(), None, None)
+    }
+
+    /// Publish an event of this node about node `about` (one that left or joined).
+    pub fn event_about(
+        &mut self,
+        kind: EventKind,
+        about: Node,
+        step: u64,
+        t: f64,
+        detail: impl Into<String>,
+    ) -> Result<(), BusError> {
+        self.publish_event(step, t, kind, detail.into(), None, Some(about))
     }
 
     /// Publish a `fault` event with its typed note (`detail` is for people).
@@ -724,7 +736,7 @@ impl Bus {
         note: protocol::FaultNote,
         detail: String,
     ) -> Result<(), BusError> {
-        self.publish_event(step, t, EventKind::Fault, detail, Some(note))
+        self.publish_event(step, t, EventKind::Fault, detail, Some(note), None)
     }
 
     fn publish_event(
@@ -734,6 +746,7 @@ impl Bus {
         kind: EventKind,
         detail: String,
         fault: Option<protocol::FaultNote>,
+        about: Option<Node>,
     ) -> Result<(), BusError> {
         if self.tallied {
             // After the Done tally: an event now would be one the tally does not count.
@@ -744,6 +757,7 @@ impl Bus {
             node: self.node,
             detail,
             fault,
+            about,
         };
         self.publish(step, t, &ev)
     }

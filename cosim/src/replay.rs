@@ -244,7 +244,7 @@ pub fn exact_until(log: &RecordedRun, s: &Scenario, node: ReplayNode) -> Option<
             return None;
         }
         match e.body.kind {
-            EventKind::NodeLeft if feeds_me(d.split_whitespace().next().unwrap_or("")) => Some((
+            EventKind::NodeLeft if e.body.about.is_some_and(|n| feeds_me(n.name())) => Some((
                 e.step,
                 format!("the log says: {d} (a failure: no plan decided it)"),
             )),
@@ -721,6 +721,7 @@ mod tests {
                 node: Node::Controller,
                 detail: format!("controller skipped steps {}..{step} to catch up", step - 6),
                 fault: None,
+                about: None,
             },
         }
     }

@@ -501,14 +501,16 @@ impl Run<'_> {
                     self.supervision.max_restarts,
                     restarted.as_ref().err().map(|e| format!(": {e}")).unwrap_or_default()
                 );
-                let _ = self.bus.event(EventKind::NodeLeft, step, t, what.clone());
+                let _ = self
+                    .bus
+                    .event_about(EventKind::NodeLeft, node, step, t, what.clone());
                 bus::eline!("cosim: {what}");
                 return restarted.err();
             }
             if self.supervision.tolerates(node) {
                 self.children.excuse(node, TOLERATED);
                 let what = format!("{node} exited with {} at about step {step}; the run goes on without it ([supervisor])", status.text);
-                let _ = self.bus.event(EventKind::NodeLeft, step, t, what);
+                let _ = self.bus.event_about(EventKind::NodeLeft, node, step, t, what);
                 return None;
             }
             return Some(exited(node, &status, "before"));

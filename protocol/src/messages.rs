@@ -199,6 +199,8 @@ pub struct Event {
     pub detail: String,
     /// For a `fault` event: which fault of the scenario acted on which link.
     pub fault: Option<FaultNote>,
+    /// The node the event is about when it is not the reporter: the one that left or joined.
+    pub about: Option<crate::Node>,
 }
 
 /// The typed account of one fault applied: by a fault layer to one message, or by the

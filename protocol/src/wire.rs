@@ -15,7 +15,7 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 /// Version of the wire format carried in every envelope. Bump on any layout change.
 /// 5: `Event.node` is a `Node`, and a `fault` event carries a typed `FaultNote`.
-/// 6: the `receipts/<node>` topic ([`crate::Receipts`]).
+/// 6: the `receipts/<node>` topic ([`crate::Receipts`]), and `Event.about`.
 pub const WIRE_VERSION: u16 = 6;
 
 /// Bytes of the CRC-32 trailer after the postcard envelope.

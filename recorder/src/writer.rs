@@ -967,6 +967,7 @@ impl McapRecorder {
                 node,
                 detail: detail.to_string(),
                 fault: None,
+                about: Some(node),
             },
         };
         let json = serde_json::to_vec(&ev).unwrap_or_default();

@@ -103,6 +103,7 @@ fn valid(rng: &mut Rng) -> Vec<u8> {
         }
         7 => {
             let body = Event {
+                about: None,
                 kind: EventKind::Fault,
                 node: protocol::Node::Plant,
                 detail: "x".repeat(rng.below(64)),

@@ -395,7 +395,7 @@ impl<P: PlantModel> Stepper<'_, P> {
                     let t = k as f64 * self.opts.h;
                     let _ = self
                         .bus
-                        .event(EventKind::NodeLeft, k, t, format!("{node} left"));
+                        .event_about(EventKind::NodeLeft, node, k, t, format!("{node} left"));
                     return Err(PlantError::NodeLeft {
                         node,
                         step: k,
@@ -434,7 +434,7 @@ impl<P: PlantModel> Stepper<'_, P> {
                 };
                 if let Some(detail) = detail {
                     let t = k as f64 * self.opts.h;
-                    self.bus.event(EventKind::NodeLeft, k, t, detail)?;
+                    self.bus.event_about(EventKind::NodeLeft, node, k, t, detail)?;
                 }
             }
             Incoming::Node { node, alive: true } => self.peers.came(node),
@@ -469,8 +469,9 @@ impl<P: PlantModel> Stepper<'_, P> {
                 self.peers.rejoined(&due, &returned);
                 for n in &returned {
                     let t = k as f64 * self.opts.h;
-                    self.bus.event(
+                    self.bus.event_about(
                         EventKind::NodeJoined,
+                        *n,
                         k,
                         t,
                         format!("{n} is back at step {k}"),
