@@ -191,7 +191,7 @@ pub fn latency(run: &RecordedRun) -> Option<Latency> {
         .collect();
     Some(Latency {
         links,
-        critical_path: critical_path(run, &receipts, offset.unwrap_or(0.0)),
+        critical_path: critical_path(run, offset.unwrap_or(0.0)),
         hosts,
         clocks,
         offset_controller_plant_us: offset,
@@ -199,13 +199,26 @@ pub fn latency(run: &RecordedRun) -> Option<Latency> {
     })
 }
 
-/// The parts of each step that has all of them (see the module's table), summarised.
-/// `offset`: the controller's clock − the plant's, µs, taken out where a part crosses.
-fn critical_path(run: &RecordedRun, receipts: &[(Node, Receipt)], offset: f64) -> Vec<Span> {
+/// The names of the parts of a step, in order (see the module's table).
+pub const PARTS: [&str; 7] = [
+    "plant → controller (plant/measurement k)",
+    "controller wake-up",
+    "controller waits for estimate k",
+    "controller step (→ command k published)",
+    "controller → plant (controller/command k)",
+    "plant wake-up",
+    "plant step (→ measurement k+1 published)",
+];
+
+/// The parts of each step that has all of them, µs ([`PARTS`] order; they add up to the
+/// whole step, measurement k published → measurement k + 1 published). `offset`: the
+/// controller's clock − the plant's, µs, taken out where a part crosses.
+pub fn step_parts(run: &RecordedRun, offset: f64) -> BTreeMap<u64, [f64; 7]> {
+    let receipts = first_receipts(run);
     // Per step: the newest copy of each (a restarted process's over its predecessor's).
     let mut at_controller: BTreeMap<(Topic, u64), &Receipt> = BTreeMap::new();
     let mut at_plant: BTreeMap<u64, &Receipt> = BTreeMap::new();
-    for (node, r) in receipts {
+    for (node, r) in &receipts {
         match (node, r.topic) {
             (Node::Controller, Topic::Measurement | Topic::Estimate) => {
                 at_controller.insert((r.topic, r.step), r);
@@ -218,32 +231,24 @@ fn critical_path(run: &RecordedRun, receipts: &[(Node, Receipt)], offset: f64) -
     }
     let measurements = by_step(&run.measurements);
     let commands = by_step(&run.commands);
-    const PARTS: [&str; 7] = [
-        "plant → controller (plant/measurement k)",
-        "controller wake-up",
-        "controller waits for estimate k",
-        "controller step (→ command k published)",
-        "controller → plant (controller/command k)",
-        "plant wake-up",
-        "plant step (→ measurement k+1 published)",
-    ];
-    let mut parts: Vec<Vec<f64>> = vec![Vec::new(); PARTS.len()];
-    let mut whole = Vec::new();
+    let mut out = BTreeMap::new();
     for (&k, &(m_sender, m_seq, m_pub)) in &measurements {
-        let Some(rm) = at_controller.get(&(Topic::Measurement, k)) else {
+        // The receipt must be of this very measurement (not a predecessor's copy).
+        let Some(rm) = at_controller
+            .get(&(Topic::Measurement, k))
+            .filter(|r| (r.sender, r.seq) == (m_sender, m_seq))
+        else {
             continue;
         };
-        // The receipt must be of this very measurement (not a predecessor's copy).
-        if (rm.sender, rm.seq) != (m_sender, m_seq) {
-            continue;
-        }
         let Some(re) = at_controller.get(&(Topic::Estimate, k)) else {
             continue;
         };
         let Some(&(c_sender, c_seq, c_pub)) = commands.get(&k) else {
             continue;
         };
-        let Some(rc) = at_plant.get(&k).filter(|r| (r.sender, r.seq) == (c_sender, c_seq))
+        let Some(rc) = at_plant
+            .get(&k)
+            .filter(|r| (r.sender, r.seq) == (c_sender, c_seq))
         else {
             continue;
         };
@@ -251,25 +256,34 @@ fn critical_path(run: &RecordedRun, receipts: &[(Node, Receipt)], offset: f64) -
             continue;
         };
         let start = rm.taken_ns.max(re.taken_ns);
-        let p = [
-            us(m_pub, rm.arrived_ns) - offset,
-            us(rm.arrived_ns, rm.taken_ns),
-            us(rm.taken_ns, start),
-            us(start, c_pub),
-            us(c_pub, rc.arrived_ns) + offset,
-            us(rc.arrived_ns, rc.taken_ns),
-            us(rc.taken_ns, next_pub),
-        ];
-        for (v, x) in parts.iter_mut().zip(p) {
-            v.push(x);
-        }
-        whole.push(us(m_pub, next_pub));
+        out.insert(
+            k,
+            [
+                us(m_pub, rm.arrived_ns) - offset,
+                us(rm.arrived_ns, rm.taken_ns),
+                us(rm.taken_ns, start),
+                us(start, c_pub),
+                us(c_pub, rc.arrived_ns) + offset,
+                us(rc.arrived_ns, rc.taken_ns),
+                us(rc.taken_ns, next_pub),
+            ],
+        );
     }
+    out
+}
+
+/// The parts of the steps (see the module's table) and the whole step, summarised.
+fn critical_path(run: &RecordedRun, offset: f64) -> Vec<Span> {
+    let steps = step_parts(run, offset);
+    let part = |i: usize| steps.values().map(|p| p[i]).collect::<Vec<f64>>();
     PARTS
         .iter()
-        .zip(parts)
-        .filter_map(|(name, v)| summarise(name, v))
-        .chain(summarise("whole step (measurement k → k+1)", whole))
+        .enumerate()
+        .filter_map(|(i, name)| summarise(name, part(i)))
+        .chain(summarise(
+            "whole step (measurement k → k+1)",
+            steps.values().map(|p| p.iter().sum()).collect(),
+        ))
         .collect()
 }
 

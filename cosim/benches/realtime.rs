@@ -1,0 +1,197 @@
+//! Real time at RTF 20 on the paper circle (2.5 ms of wall time a step), with the recorder and
+//! one live Foxglove viewer: the deadline misses of three consecutive runs, and for each miss
+//! the part of its step that took the time (from the nodes' receipts: `analysis::latency`).
+//!
+//! `cargo bench --profile release -p cosim --bench realtime [-- RTF [RUNS]]`. Prints a table.
+
+use anyhow::{Context, Result};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+const CIRCLE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../scenarios/paper-circle.toml"
+);
+
+fn bin_dir() -> PathBuf {
+    // target/release/deps/realtime-… → target/release
+    let exe = std::env::current_exe().expect("the bench knows its own path");
+    exe.parent()
+        .and_then(|p| p.parent())
+        .map(PathBuf::from)
+        .expect("bench lives in target/<profile>/deps")
+}
+
+/// A Foxglove WebSocket viewer on `port`: subscribes to every channel advertised and reads
+/// until the server closes or `limit` passes; the messages it got.
+fn viewer(port: u16, limit: Duration) -> Result<u64> {
+    use tungstenite::client::IntoClientRequest;
+    use tungstenite::Message;
+    let deadline = Instant::now() + limit;
+    let stream = loop {
+        match std::net::TcpStream::connect(("127.0.0.1", port)) {
+            Ok(s) => break s,
+            Err(_) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(50)),
+            Err(e) => return Err(e).context("connect to the live view"),
+        }
+    };
+    stream.set_read_timeout(Some(Duration::from_secs(5)))?;
+    let mut req = format!("ws://127.0.0.1:{port}/").into_client_request()?;
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.websocket.v1".parse()?);
+    let (mut ws, _) = tungstenite::client(req, stream).context("websocket handshake")?;
+    let mut got = 0;
+    while Instant::now() < deadline {
+        let Ok(msg) = ws.read() else { break };
+        match msg {
+            Message::Text(t) => {
+                let v: serde_json::Value = serde_json::from_str(t.as_str())?;
+                if v["op"] == "advertise" {
+                    let subs: Vec<serde_json::Value> = v["channels"]
+                        .as_array()
+                        .into_iter()
+                        .flatten()
+                        .filter_map(|c| c["id"].as_u64())
+                        .map(|id| serde_json::json!({"id": id, "channelId": id}))
+                        .collect();
+                    let sub = serde_json::json!({"op": "subscribe", "subscriptions": subs});
+                    if ws.send(Message::Text(sub.to_string().into())).is_err() {
+                        break;
+                    }
+                }
+            }
+            Message::Binary(_) => got += 1,
+            Message::Close(_) => break,
+            _ => {}
+        }
+    }
+    Ok(got)
+}
+
+/// What one run gave.
+struct RunResult {
+    misses: u64,
+    viewer_messages: u64,
+    /// Per missed step k (the plant held at k + 1): its parts, µs.
+    missed: Vec<(u64, [f64; 7])>,
+    /// p50 and p99 of each part over the run, µs.
+    p50: [f64; 7],
+    p99: [f64; 7],
+}
+
+fn run_once(rtf: f64, dir: &Path, i: usize) -> Result<RunResult> {
+    let port = bus::free_loopback_port()?;
+    let mcap = dir.join(format!("rt{i}.mcap"));
+    let mut child = std::process::Command::new(bin_dir().join("cosim"))
+        .args(["run", CIRCLE, "--quiet", "--realtime", &rtf.to_string()])
+        .args(["--live", &port.to_string(), "--out"])
+        .arg(&mcap)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .context("start cosim run")?;
+    // 800 s of run at RTF: its wall time, and a margin for the start and the end.
+    let limit = Duration::from_secs_f64(800.0 / rtf + 60.0);
+    let seen = std::thread::spawn(move || viewer(port, limit));
+    let status = child.wait()?;
+    anyhow::ensure!(status.success(), "cosim run exited with {status}");
+    let viewer_messages = seen
+        .join()
+        .map_err(|_| anyhow::anyhow!("the viewer panicked"))??;
+    let rec = analysis::report::open(&mcap)?;
+    let misses = rec.log.end.as_ref().map_or(0, |e| e.deadline_misses);
+    let parts = analysis::latency::step_parts(&rec.log, 0.0);
+    let held: Vec<u64> = rec
+        .log
+        .truths
+        .iter()
+        .filter(|t| t.body.command_held)
+        .map(|t| t.step)
+        .collect();
+    let missed = held
+        .iter()
+        .filter_map(|&k| Some((k - 1, *parts.get(&k.checked_sub(1)?)?)))
+        .collect();
+    let mut p50 = [0.0; 7];
+    let mut p99 = [0.0; 7];
+    for j in 0..7 {
+        let mut v: Vec<f64> = parts.values().map(|p| p[j]).collect();
+        v.sort_by(f64::total_cmp);
+        if !v.is_empty() {
+            p50[j] = v[v.len() / 2];
+            p99[j] = v[(v.len() * 99 / 100).min(v.len() - 1)];
+        }
+    }
+    let _ = std::fs::remove_file(&mcap);
+    Ok(RunResult {
+        misses,
+        viewer_messages,
+        missed,
+        p50,
+        p99,
+    })
+}
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    let rtf: f64 = args.first().map(|a| a.parse()).transpose()?.unwrap_or(20.0);
+    let runs: usize = args.get(1).map(|a| a.parse()).transpose()?.unwrap_or(3);
+    let dir = std::env::temp_dir().join(format!("cosim-bench-rt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    println!("| run (paper circle, RTF {rtf}, recorder and one live viewer) | deadline misses | viewer messages | causes (part of the late step over its p99, µs) |");
+    println!("|---|---:|---:|---|");
+    let mut total = 0;
+    let mut causes: BTreeMap<&str, u64> = BTreeMap::new();
+    for i in 1..=runs {
+        let r = run_once(rtf, &dir, i)?;
+        total += r.misses;
+        let mut said = Vec::new();
+        for (k, p) in &r.missed {
+            // The part furthest over its own p99.
+            let (j, over) = (0..7)
+                .map(|j| (j, p[j] - r.p99[j]))
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .unwrap_or((0, 0.0));
+            let name = analysis::latency::PARTS[j];
+            *causes.entry(name).or_insert(0) += 1;
+            said.push(format!("step {k}: {name} +{over:.0}"));
+        }
+        println!(
+            "| {i} | {} | {} | {} |",
+            r.misses,
+            r.viewer_messages,
+            if said.is_empty() {
+                "—".to_string()
+            } else {
+                said.join("; ")
+            }
+        );
+        if i == 1 {
+            let parts: Vec<String> = (0..7)
+                .map(|j| {
+                    format!(
+                        "{} {:.0}/{:.0}",
+                        analysis::latency::PARTS[j],
+                        r.p50[j],
+                        r.p99[j]
+                    )
+                })
+                .collect();
+            println!("| run 1's parts, p50/p99 µs | | | {} |", parts.join("; "));
+        }
+    }
+    let causes: Vec<String> = causes.iter().map(|(k, n)| format!("{k} {n}")).collect();
+    println!(
+        "| all {runs} runs | {total} | | {} |",
+        if causes.is_empty() {
+            "—".to_string()
+        } else {
+            causes.join(", ")
+        }
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
