@@ -612,6 +612,10 @@ impl Transport for FaultLayer {
         self.inner.diagnose(run)
     }
 
+    fn spins(&self) -> bool {
+        self.inner.spins()
+    }
+
     fn put(&mut self, frame: Frame) -> Result<(), TransportError> {
         self.inner.put(frame)
     }

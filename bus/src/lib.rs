@@ -64,7 +64,7 @@ use protocol::{
     RunId, Topic, WIRE_VERSION,
 };
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -236,6 +236,8 @@ pub struct Bus {
     newest_received: (u64, f64),
     /// This machine's host name, for the receipts.
     host: String,
+    /// Poll the inbox for up to [`Bus::SPIN`] before blocking ([`Transport::spins`]).
+    spin: bool,
 }
 
 impl Bus {
@@ -249,6 +251,9 @@ impl Bus {
     /// Receipts per [`protocol::Receipts`] message (about 9 KB; the controller, with two
     /// inputs a step, publishes one every 128 steps).
     pub const RECEIPTS_BATCH: usize = 256;
+    /// How long a node on the memory transport polls its inbox before it blocks: a lockstep
+    /// hand-over between threads comes within it, and a longer wait (a timeout) blocks.
+    pub const SPIN: Duration = Duration::from_micros(200);
 
     /// Join run `run` as `node` over `transport`.
     pub fn new(transport: Box<dyn Transport>, run: RunId, node: Node) -> Bus {
@@ -266,7 +271,9 @@ impl Bus {
     fn assemble(transport: Box<dyn Transport>, faults: FaultHandle, run: RunId, node: Node) -> Bus {
         let (tx, rx) = mpsc::channel();
         let now = wall_ns();
+        let spin = transport.spins();
         Bus {
+            spin,
             transport,
             faults,
             cache: Arc::new(Mutex::new(cache::PublicationCache::new(cache::CACHE_DEPTH))),
@@ -533,9 +540,8 @@ impl Bus {
         let deadline = Instant::now() + timeout;
         loop {
             let wait = deadline.saturating_duration_since(Instant::now());
-            let item = match self.rx.recv_timeout(wait) {
-                Ok(item) => item,
-                Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => return Ok(None),
+            let Some(item) = self.next_inbound(wait) else {
+                return Ok(None);
             };
             match item {
                 Inbound::Token { key, alive } => {
@@ -566,6 +572,31 @@ impl Bus {
             if !timeout.is_zero() && Instant::now() >= deadline {
                 return Ok(None);
             }
+        }
+    }
+
+    /// The next item of the inbox within `wait`: polled for up to [`Bus::SPIN`] first when
+    /// the transport spins (a yield between two looks lets the other threads run), then
+    /// blocking for the rest.
+    fn next_inbound(&self, wait: Duration) -> Option<Inbound> {
+        let start = Instant::now();
+        if self.spin && !wait.is_zero() {
+            let until = start + wait.min(Self::SPIN);
+            loop {
+                match self.rx.try_recv() {
+                    Ok(item) => return Some(item),
+                    Err(TryRecvError::Disconnected) => return None,
+                    Err(TryRecvError::Empty) => {}
+                }
+                if Instant::now() >= until {
+                    break;
+                }
+                std::thread::yield_now();
+            }
+        }
+        match self.rx.recv_timeout(wait.saturating_sub(start.elapsed())) {
+            Ok(item) => Some(item),
+            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => None,
         }
     }
 

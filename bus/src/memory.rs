@@ -3,6 +3,7 @@
 //! in threads exactly as over zenoh, so tests need no processes and no sockets.
 
 use crate::transport::{Arrival, Deliver, Frame, Responder, Transport, TransportError};
+use std::collections::HashMap;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
@@ -26,6 +27,9 @@ pub fn keyexpr_matches(pattern: &str, key: &str) -> bool {
 #[derive(Default)]
 struct Hub {
     next_id: usize,
+    /// +1 whenever the subscribers change: a transport's cached routes of an older
+    /// generation are matched again.
+    generation: u64,
     subscribers: Vec<(usize, String, Deliver)>,
     watchers: Vec<(usize, String, Deliver)>,
     tokens: Vec<(usize, String)>,
@@ -69,6 +73,7 @@ impl MemoryNetwork {
             net: self.clone(),
             id: hub.next_id,
             closed: false,
+            routes: HashMap::new(),
         }
     }
 }
@@ -78,6 +83,9 @@ pub struct MemoryTransport {
     net: MemoryNetwork,
     id: usize,
     closed: bool,
+    /// Per key put on: the subscribers it reaches, as of a generation of the hub (a key's
+    /// matching is done once, not on every put).
+    routes: HashMap<String, (u64, Vec<Deliver>)>,
 }
 
 impl MemoryTransport {
@@ -96,18 +104,33 @@ impl MemoryTransport {
 
 impl Transport for MemoryTransport {
     fn put(&mut self, frame: Frame) -> Result<(), TransportError> {
-        self.check_open(&format!("publish on {}", frame.key))?;
+        if self.closed {
+            return self.check_open(&format!("publish on {}", frame.key));
+        }
         // Deliver outside the lock: a callback may be slow or publish itself.
-        let targets: Vec<Deliver> = self
-            .net
-            .hub()
-            .subscribers
-            .iter()
-            .filter(|(_, p, _)| keyexpr_matches(p, &frame.key))
-            .map(|(_, _, d)| d.clone())
-            .collect();
-        for d in targets {
-            d(Arrival::Frame(frame.clone()));
+        let targets: Vec<Deliver> = {
+            let hub = self.net.hub();
+            match self.routes.get(&frame.key) {
+                Some((generation, targets)) if *generation == hub.generation => targets.clone(),
+                _ => {
+                    let targets: Vec<Deliver> = hub
+                        .subscribers
+                        .iter()
+                        .filter(|(_, p, _)| keyexpr_matches(p, &frame.key))
+                        .map(|(_, _, d)| d.clone())
+                        .collect();
+                    self.routes
+                        .insert(frame.key.clone(), (hub.generation, targets.clone()));
+                    targets
+                }
+            }
+        };
+        // The last target takes the frame itself, the others a copy.
+        if let Some((last, others)) = targets.split_last() {
+            for d in others {
+                d(Arrival::Frame(frame.clone()));
+            }
+            last(Arrival::Frame(frame));
         }
         Ok(())
     }
@@ -116,12 +139,16 @@ impl Transport for MemoryTransport {
         self.check_open(&format!("declare publisher {key}"))
     }
 
+    fn spins(&self) -> bool {
+        true
+    }
+
     fn subscribe(&mut self, keyexpr: &str, deliver: Deliver) -> Result<(), TransportError> {
         self.check_open(&format!("subscribe to {keyexpr}"))?;
-        self.net
-            .hub()
-            .subscribers
+        let mut hub = self.net.hub();
+        hub.subscribers
             .push((self.id, keyexpr.to_string(), deliver));
+        hub.generation += 1;
         Ok(())
     }
 
@@ -207,6 +234,7 @@ impl Transport for MemoryTransport {
         let id = self.id;
         let mut hub = self.net.hub();
         hub.subscribers.retain(|(o, _, _)| *o != id);
+        hub.generation += 1;
         hub.watchers.retain(|(o, _, _)| *o != id);
         hub.queryables.retain(|(o, _, _)| *o != id);
         let gone: Vec<String> = hub

@@ -117,6 +117,12 @@ pub trait Transport: Send {
     fn diagnose(&self, _run: &RunId) -> Option<String> {
         None
     }
+    /// Whether a node's inbox is better polled for a moment before it blocks: its peers are
+    /// threads of this process (the memory transport), a hand-over comes microseconds after
+    /// the put, and waking a blocked thread costs more than that.
+    fn spins(&self) -> bool {
+        false
+    }
 }
 
 /// What [`Intercept`] does with one outgoing frame: send it (possibly changed), swallow it
@@ -169,5 +175,8 @@ impl Transport for Intercept {
     }
     fn diagnose(&self, run: &RunId) -> Option<String> {
         self.inner.diagnose(run)
+    }
+    fn spins(&self) -> bool {
+        self.inner.spins()
     }
 }
