@@ -193,6 +193,13 @@ fn main() -> Result<()> {
         println!("|---|---:|");
         return fmu_controller();
     }
+    // `… -- tune`: only the transport settings that may bring lockstep nearer the round trip,
+    // each against the default, alternating.
+    if args.iter().skip(1).any(|a| a == "tune") {
+        println!("| measurement | value |");
+        println!("|---|---:|");
+        return tune();
+    }
     let (rt_per_s, p50) = ping()?;
     // Runs with and without the recorder alternate, three each, and the medians are
     // compared: single runs on a shared 2-core machine vary by ±10 %.
@@ -293,6 +300,44 @@ fn main() -> Result<()> {
         "| lockstep paper circle, node loops on threads over the in-memory transport | {:.0} steps/s ({msteps} steps in {mwall:.2} s) |",
         msteps as f64 / mwall
     );
+    Ok(())
+}
+
+/// Lockstep with one setting changed against the default, alternating, three runs each:
+/// zenoh's low-latency transport (`--low-latency`), and one receiving thread per process
+/// instead of two (`ZENOH_RUNTIME`, read by every process the launcher starts).
+fn tune() -> Result<()> {
+    let (rt_per_s, p50) = ping()?;
+    println!("| zenoh ping-pong, 2 processes ({ROUND_TRIPS} round trips) | {rt_per_s:.0} round trips/s (p50 {p50:.0} µs) |");
+    let low = ZenohArgs {
+        low_latency: true,
+        ..ZenohArgs::default()
+    };
+    let settings: [(&str, Option<ZenohArgs>, Option<&str>); 2] = [
+        ("zenoh's low-latency transport (--low-latency)", Some(low), None),
+        (
+            "one rx thread per process (ZENOH_RUNTIME='(rx: (worker_threads: 1))')",
+            None,
+            Some("(rx: (worker_threads: 1))"),
+        ),
+    ];
+    for (name, zenoh, runtime) in settings {
+        let (mut base, mut changed) = (Vec::new(), Vec::new());
+        for _ in 0..3 {
+            base.push(lockstep(None)?);
+            if let Some(r) = runtime {
+                std::env::set_var("ZENOH_RUNTIME", r);
+            }
+            let got = lockstep_with(None, zenoh.clone().unwrap_or_default());
+            std::env::remove_var("ZENOH_RUNTIME");
+            changed.push(got?);
+        }
+        let (bsteps, bstepping, _) = median(&mut base);
+        let (csteps, cstepping, _) = median(&mut changed);
+        let (b, c) = (bsteps as f64 / bstepping, csteps as f64 / cstepping);
+        println!("| lockstep paper circle, default (median of 3, alternating) | {b:.0} steps/s ({:.2} × ping-pong) |", b / rt_per_s);
+        println!("| lockstep paper circle, {name} (median of 3) | {c:.0} steps/s ({:.2} × ping-pong; {:.3} × default) |", c / rt_per_s, c / b);
+    }
     Ok(())
 }
 
