@@ -271,7 +271,9 @@ impl Bus {
     fn assemble(transport: Box<dyn Transport>, faults: FaultHandle, run: RunId, node: Node) -> Bus {
         let (tx, rx) = mpsc::channel();
         let now = wall_ns();
-        let spin = transport.spins();
+        // The loop's nodes only: the sinks wait most of the time, off the critical path.
+        let spin =
+            transport.spins() && matches!(node, Node::Plant | Node::Observer | Node::Controller);
         Bus {
             spin,
             transport,

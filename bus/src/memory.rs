@@ -113,6 +113,14 @@ impl Transport for MemoryTransport {
             match self.routes.get(&frame.key) {
                 Some((generation, targets)) if *generation == hub.generation => targets.clone(),
                 _ => {
+                    // Routes of an older generation may hold closed subscribers: all go.
+                    if self
+                        .routes
+                        .values()
+                        .any(|(generation, _)| *generation != hub.generation)
+                    {
+                        self.routes.clear();
+                    }
                     let targets: Vec<Deliver> = hub
                         .subscribers
                         .iter()

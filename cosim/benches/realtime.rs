@@ -98,6 +98,10 @@ fn run_once(rtf: f64, dir: &Path, i: usize) -> Result<RunResult> {
     let viewer_messages = seen
         .join()
         .map_err(|_| anyhow::anyhow!("the viewer panicked"))??;
+    anyhow::ensure!(
+        viewer_messages > 0,
+        "the live viewer got no message (it connects within the run's first seconds)"
+    );
     let rec = analysis::report::open(&mcap)?;
     let misses = rec.log.end.as_ref().map_or(0, |e| e.deadline_misses);
     let parts = analysis::latency::step_parts(&rec.log, 0.0);
@@ -110,7 +114,10 @@ fn run_once(rtf: f64, dir: &Path, i: usize) -> Result<RunResult> {
         .collect();
     let missed = held
         .iter()
-        .filter_map(|&k| Some((k - 1, *parts.get(&k.checked_sub(1)?)?)))
+        .filter_map(|&k| {
+            let late = k.checked_sub(1)?;
+            Some((late, *parts.get(&late)?))
+        })
         .collect();
     let mut p50 = [0.0; 7];
     let mut p99 = [0.0; 7];

@@ -967,7 +967,7 @@ impl McapRecorder {
                 node,
                 detail: detail.to_string(),
                 fault: None,
-                about: Some(node),
+                about: matches!(kind, EventKind::NodeJoined | EventKind::NodeLeft).then_some(node),
             },
         };
         let json = serde_json::to_vec(&ev).unwrap_or_default();
