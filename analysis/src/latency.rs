@@ -73,6 +73,9 @@ pub struct Latency {
     pub unmatched: u64,
 }
 
+/// A link: (from, to, topic).
+type LinkKey = (Node, Node, Topic);
+
 /// Who published what when: (topic, sender numbering, seq) → publish time, ns.
 fn published(run: &RecordedRun) -> BTreeMap<(Topic, u64, u64), u64> {
     fn add<T>(map: &mut BTreeMap<(Topic, u64, u64), u64>, topic: Topic, v: &[Envelope<T>]) {
@@ -131,7 +134,7 @@ pub fn latency(run: &RecordedRun) -> Option<Latency> {
     let receipts = first_receipts(run);
     let mut unmatched = 0;
     // Per link: (one-way, wake-up) samples, µs.
-    let mut samples: BTreeMap<(Node, Node, Topic), (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    let mut samples: BTreeMap<LinkKey, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
     for (to, r) in &receipts {
         let Some(&sent) = pubs.get(&(r.topic, r.sender, r.seq)) else {
             unmatched += 1;
@@ -336,10 +339,34 @@ mod tests {
                 .push(env(k, k, at(base + 80), protocol::Estimate::default()));
             run.commands
                 .push(env(k, k, at(base + 150), protocol::Command::default()));
-            ctl.push(receipt(Topic::Measurement, Node::Plant, k, at(base + 60), at(base + 70)));
-            ctl.push(receipt(Topic::Estimate, Node::Observer, k, at(base + 85), at(base + 90)));
-            plant.push(receipt(Topic::Command, Node::Controller, k, at(base + 200), at(base + 220)));
-            obs.push(receipt(Topic::Measurement, Node::Plant, k, at(base + 70), at(base + 75)));
+            ctl.push(receipt(
+                Topic::Measurement,
+                Node::Plant,
+                k,
+                at(base + 60),
+                at(base + 70),
+            ));
+            ctl.push(receipt(
+                Topic::Estimate,
+                Node::Observer,
+                k,
+                at(base + 85),
+                at(base + 90),
+            ));
+            plant.push(receipt(
+                Topic::Command,
+                Node::Controller,
+                k,
+                at(base + 200),
+                at(base + 220),
+            ));
+            obs.push(receipt(
+                Topic::Measurement,
+                Node::Plant,
+                k,
+                at(base + 70),
+                at(base + 75),
+            ));
         }
         let batch = |host: &str, entries| {
             env(
@@ -370,7 +397,10 @@ mod tests {
                 .unwrap_or_else(|| panic!("{from} → {to} in {:?}", l.links))
         };
         let pc = link(Node::Plant, Node::Controller);
-        assert_eq!((pc.one_way.p50_us, pc.wake_up.p50_us, pc.one_way.steps), (60.0, 10.0, 3));
+        assert_eq!(
+            (pc.one_way.p50_us, pc.wake_up.p50_us, pc.one_way.steps),
+            (60.0, 10.0, 3)
+        );
         let cp = link(Node::Controller, Node::Plant);
         assert_eq!((cp.one_way.p50_us, cp.wake_up.p50_us), (50.0, 20.0));
         let po = link(Node::Plant, Node::Observer);
@@ -381,7 +411,10 @@ mod tests {
         assert!(l.clocks.starts_with("one host"), "{}", l.clocks);
         // Steps 0 and 1 have a next measurement: 60 + 10 + 20 + 60 + 50 + 20 + 780 = 1000.
         let parts: Vec<f64> = l.critical_path.iter().map(|s| s.p50_us).collect();
-        assert_eq!(parts, vec![60.0, 10.0, 20.0, 60.0, 50.0, 20.0, 780.0, 1000.0]);
+        assert_eq!(
+            parts,
+            vec![60.0, 10.0, 20.0, 60.0, 50.0, 20.0, 780.0, 1000.0]
+        );
         assert!(l.critical_path.iter().all(|s| s.steps == 2));
         assert_eq!(l.unmatched, 0);
     }
@@ -407,7 +440,11 @@ mod tests {
         }
         let l = latency(&run).unwrap();
         assert_eq!(l.offset_controller_plant_us, Some(305.0));
-        let pc = l.links.iter().find(|x| x.to == Node::Controller && x.topic == Topic::Measurement).unwrap();
+        let pc = l
+            .links
+            .iter()
+            .find(|x| x.to == Node::Controller && x.topic == Topic::Measurement)
+            .unwrap();
         let cp = l.links.iter().find(|x| x.to == Node::Plant).unwrap();
         assert_eq!((pc.one_way.p50_us, cp.one_way.p50_us), (55.0, 55.0));
         assert!(!pc.one_clock && l.clocks.contains("305 µs"), "{}", l.clocks);

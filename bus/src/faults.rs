@@ -299,17 +299,18 @@ impl Shared {
                 );
                 Effect::Corrupted(bytes, detail)
             }
-            FaultKind::Duplicate { p, copies: n } if drawn(*p) => Effect::Copies(
-                *n,
-                format!("step {step} delivered {} times", n + 1),
-            ),
+            FaultKind::Duplicate { p, copies: n } if drawn(*p) => {
+                Effect::Copies(*n, format!("step {step} delivered {} times", n + 1))
+            }
             FaultKind::Freeze => {
-                match st.last_good.get(&link).and_then(|old| refresh(old, &frame.payload)) {
+                match st
+                    .last_good
+                    .get(&link)
+                    .and_then(|old| refresh(old, &frame.payload))
+                {
                     Some(p) => {
                         frame.payload = p;
-                        Effect::Changed(format!(
-                            "step {step} carries the value of an earlier step"
-                        ))
+                        Effect::Changed(format!("step {step} carries the value of an earlier step"))
                     }
                     None => Effect::Pass,
                 }
@@ -341,7 +342,15 @@ impl Shared {
     /// The Gilbert–Elliott chain of fault `f` on `link`, advanced over every step since its
     /// last one (its state at a step depends on the steps only, not on which messages
     /// arrived): is it in the bad state at `step`?
-    fn burst_state(&self, st: &mut State, f: &Fault, link: Link, step: u64, p: f64, r: f64) -> bool {
+    fn burst_state(
+        &self,
+        st: &mut State,
+        f: &Fault,
+        link: Link,
+        step: u64,
+        p: f64,
+        r: f64,
+    ) -> bool {
         let chain = st
             .chains
             .entry((f.index, link))

@@ -64,7 +64,7 @@ use protocol::{
     RunId, Topic, WIRE_VERSION,
 };
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
+use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -596,10 +596,10 @@ impl Bus {
                 std::thread::yield_now();
             }
         }
-        match self.rx.recv_timeout(wait.saturating_sub(start.elapsed())) {
-            Ok(item) => Some(item),
-            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => None,
-        }
+        // Timed out or disconnected (the bus holds a sender: only at its end): nothing.
+        self.rx
+            .recv_timeout(wait.saturating_sub(start.elapsed()))
+            .ok()
     }
 
     /// Every inbox item already queued, without waiting.
@@ -641,9 +641,7 @@ impl Bus {
     /// taken; publish the receipts once a batch is full. Nothing after the `Done` tally.
     fn note_receipt(&mut self, data: &Data, from: Node, arrived_ns: u64) {
         let topic = data.topic();
-        if self.tallied
-            || !matches!(topic, Topic::Measurement | Topic::Estimate | Topic::Command)
-        {
+        if self.tallied || !matches!(topic, Topic::Measurement | Topic::Estimate | Topic::Command) {
             return;
         }
         let Some(receipts) = self.receipts.as_mut() else {

@@ -264,7 +264,9 @@ fn main() -> Result<()> {
     let (nsteps, nstepping, _) = median(&mut without_runs);
     let (with_rate, without_rate) = (wsteps as f64 / wstepping, nsteps as f64 / nstepping);
     println!("| lockstep paper circle with the nodes' receipts (median of 3, alternating) | {with_rate:.0} steps/s |");
-    println!("| lockstep paper circle without receipts (median of 3) | {without_rate:.0} steps/s |");
+    println!(
+        "| lockstep paper circle without receipts (median of 3) | {without_rate:.0} steps/s |"
+    );
     println!(
         "| ratio with receipts / without | {:.3} (target ≥ 0.95) |",
         with_rate / without_rate
@@ -314,7 +316,11 @@ fn tune() -> Result<()> {
         ..ZenohArgs::default()
     };
     let settings: [(&str, Option<ZenohArgs>, Option<&str>); 2] = [
-        ("zenoh's low-latency transport (--low-latency)", Some(low), None),
+        (
+            "zenoh's low-latency transport (--low-latency)",
+            Some(low),
+            None,
+        ),
         (
             "one rx thread per process (ZENOH_RUNTIME='(rx: (worker_threads: 1))')",
             None,

@@ -510,7 +510,9 @@ impl Run<'_> {
             if self.supervision.tolerates(node) {
                 self.children.excuse(node, TOLERATED);
                 let what = format!("{node} exited with {} at about step {step}; the run goes on without it ([supervisor])", status.text);
-                let _ = self.bus.event_about(EventKind::NodeLeft, node, step, t, what);
+                let _ = self
+                    .bus
+                    .event_about(EventKind::NodeLeft, node, step, t, what);
                 return None;
             }
             return Some(exited(node, &status, "before"));
@@ -641,11 +643,7 @@ impl Run<'_> {
         // Rounds go on while they bring something back (a busy machine's replies can
         // come late), at least REPAIR_ROUNDS, never past the drain's timeout.
         let another = self.final_repairs < REPAIR_ROUNDS || self.last_round_got > 0;
-        if done
-            && another
-            && since.elapsed() < DRAIN_TIMEOUT
-            && !self.sink.holes(1).is_empty()
-        {
+        if done && another && since.elapsed() < DRAIN_TIMEOUT && !self.sink.holes(1).is_empty() {
             self.final_repairs += 1;
             self.last_round_got = self.repair();
             return Ok(phase);

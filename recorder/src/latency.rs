@@ -75,9 +75,14 @@ mod tests {
             arrived_ns: 1_060_000,
             taken_ns: 1_070_500,
         };
-        let v: serde_json::Value = serde_json::from_slice(&sent.message(&r, 0.05).unwrap()).unwrap();
+        let v: serde_json::Value =
+            serde_json::from_slice(&sent.message(&r, 0.05).unwrap()).unwrap();
         assert_eq!(
-            (v["one_way_us"].as_f64(), v["wake_up_us"].as_f64(), v["t"].as_f64()),
+            (
+                v["one_way_us"].as_f64(),
+                v["wake_up_us"].as_f64(),
+                v["t"].as_f64()
+            ),
             (Some(60.0), Some(10.5), Some(0.2))
         );
         assert_eq!(sent.at.len(), 1, "truths are not kept");
@@ -86,6 +91,9 @@ mod tests {
         }
         assert_eq!(sent.at.len(), SENT_KEPT);
         assert!(sent.message(&r, 0.05).is_none(), "the oldest went first");
-        assert_eq!(latency_topic(Node::Plant, Node::Controller), "/latency/plant-controller");
+        assert_eq!(
+            latency_topic(Node::Plant, Node::Controller),
+            "/latency/plant-controller"
+        );
     }
 }

@@ -316,21 +316,17 @@ fn write_run_info(
         "frames".to_string(),
         "NED inside messages; /tf and /scene in ENU (x east, y north, z up)".to_string(),
     );
-    writer
-        .write_metadata(&mcap::records::Metadata {
-            name: RUN_METADATA.to_string(),
-            metadata: meta,
-        })
-        ?;
-    writer
-        .attach(&mcap::Attachment {
-            log_time: 0,
-            create_time: 0,
-            name: SCENARIO_ATTACHMENT.to_string(),
-            media_type: "application/toml".to_string(),
-            data: std::borrow::Cow::Owned(info.scenario_text.clone().into_bytes()),
-        })
-        ?;
+    writer.write_metadata(&mcap::records::Metadata {
+        name: RUN_METADATA.to_string(),
+        metadata: meta,
+    })?;
+    writer.attach(&mcap::Attachment {
+        log_time: 0,
+        create_time: 0,
+        name: SCENARIO_ATTACHMENT.to_string(),
+        media_type: "application/toml".to_string(),
+        data: std::borrow::Cow::Owned(info.scenario_text.clone().into_bytes()),
+    })?;
     Ok(())
 }
 

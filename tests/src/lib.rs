@@ -178,8 +178,16 @@ pub fn cosim() -> Command {
 /// the lockstep trace to `trace` (quietly).
 pub fn trace_sink(run: &str, connect: &str, trace: &Path) -> Command {
     let mut c = cosim();
-    c.args(["trace", "--run-id", run, "--connect", connect, "--quiet", "--trace"])
-        .arg(trace);
+    c.args([
+        "trace",
+        "--run-id",
+        run,
+        "--connect",
+        connect,
+        "--quiet",
+        "--trace",
+    ])
+    .arg(trace);
     c
 }
 

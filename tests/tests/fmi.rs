@@ -12,7 +12,7 @@ use analysis::metrics::TimeToPath;
 use cosim_fmu::mapping::{Field, Mapping};
 use cosim_fmu::{master, Instance, Role, Scalar};
 use cosim_fmu_import::Fmu;
-use cosim_tests::{assert_ok, cosim, output, python, scenario, Scratch};
+use cosim_tests::{assert_ok, cosim, output, python, scenario, trace_sink, Scratch};
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

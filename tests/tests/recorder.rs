@@ -169,7 +169,12 @@ fn latency_matches_the_raw_receipts(mcap: &std::path::Path, report: &serde_json:
             .map(|r| us(published[&(r.sender, r.seq)], r.arrived_ns))
             .collect(),
     );
-    let wake_up = stats(receipts.iter().map(|r| us(r.arrived_ns, r.taken_ns)).collect());
+    let wake_up = stats(
+        receipts
+            .iter()
+            .map(|r| us(r.arrived_ns, r.taken_ns))
+            .collect(),
+    );
     let l = &report["latency"];
     let link = l["links"]
         .as_array()
@@ -177,8 +182,14 @@ fn latency_matches_the_raw_receipts(mcap: &std::path::Path, report: &serde_json:
         .iter()
         .find(|k| k["from"] == "plant" && k["to"] == "controller")
         .unwrap_or_else(|| panic!("no plant → controller link in {l}"));
-    assert!(same(stats_of(&link["one_way"]), one_way), "{link} against {one_way:?}");
-    assert!(same(stats_of(&link["wake_up"]), wake_up), "{link} against {wake_up:?}");
+    assert!(
+        same(stats_of(&link["one_way"]), one_way),
+        "{link} against {one_way:?}"
+    );
+    assert!(
+        same(stats_of(&link["wake_up"]), wake_up),
+        "{link} against {wake_up:?}"
+    );
     // Every measurement the controller answered, received once.
     assert_eq!(one_way.0, 16001);
     assert_eq!(link["one_clock"], true, "{link}");
@@ -187,10 +198,16 @@ fn latency_matches_the_raw_receipts(mcap: &std::path::Path, report: &serde_json:
     let parts = l["critical_path"].as_array().unwrap();
     assert_eq!(parts.len(), 8, "{parts:?}");
     let whole = parts[7]["p50_us"].as_f64().unwrap();
-    let sum: f64 = parts[..7].iter().map(|p| p["p50_us"].as_f64().unwrap()).sum();
+    let sum: f64 = parts[..7]
+        .iter()
+        .map(|p| p["p50_us"].as_f64().unwrap())
+        .sum();
     // The p50s of the parts need not add up to the p50 of the whole (each step's do); on
     // a run of 16 000 steps they come within half of it.
-    assert!(sum > 0.5 * whole && sum < 1.5 * whole, "{sum} against {whole}: {parts:?}");
+    assert!(
+        sum > 0.5 * whole && sum < 1.5 * whole,
+        "{sum} against {whole}: {parts:?}"
+    );
 }
 
 /// Byte identity of the trace exported from the log, the run's own trace and the
@@ -733,6 +750,17 @@ fn every_recorded_run_holds_every_message_that_was_due() {
         let mut data_keys = 0;
         for (key, st) in &run.stats {
             if key.contains("/done/") || key.contains("/events/") {
+                continue;
+            }
+            if key.contains("/receipts/") {
+                // A batch per 256 messages received and the last at the end: all that was
+                // published is in.
+                assert_eq!(
+                    (st.due, st.missing, st.duplicates),
+                    (Some(st.received), 0, 0),
+                    "run {i}: {key}"
+                );
+                assert!(st.received >= 1, "run {i}: {key}");
                 continue;
             }
             data_keys += 1;

@@ -443,8 +443,7 @@ impl<'o, C: ControllerModel> Loop<'o, C> {
     }
 
     fn on_node(&mut self, node: protocol::Node, alive: bool) {
-        if node == protocol::Node::Observer && !alive && self.opts.follow.tolerate_observer_loss
-        {
+        if node == protocol::Node::Observer && !alive && self.opts.follow.tolerate_observer_loss {
             self.observer = Observer::Gone;
             // Measurements already in wait for estimates that will not come.
             let waiting: Vec<u64> = self.inputs.measurements.keys().copied().collect();
@@ -634,7 +633,10 @@ impl<'o, C: ControllerModel> Loop<'o, C> {
                 EventKind::StaleMessage,
                 k,
                 t_k,
-                format!("controller skipped steps {}..{k} to catch up", self.inputs.next),
+                format!(
+                    "controller skipped steps {}..{k} to catch up",
+                    self.inputs.next
+                ),
             )?;
         }
         let (m_slot, e_slot) = (self.inputs.measurements[&k], self.inputs.estimates[&k]);
@@ -654,7 +656,7 @@ impl<'o, C: ControllerModel> Loop<'o, C> {
             .step(k, &m, &e)
             .map_err(ControllerError::model)?;
         let opts = self.opts;
-        if !opts.debug_delay.is_zero() && k % opts.debug_delay_every.max(1) == 0 {
+        if !opts.debug_delay.is_zero() && k.is_multiple_of(opts.debug_delay_every.max(1)) {
             std::thread::sleep(opts.debug_delay);
         }
         // Command first: the plant waits for it.
@@ -668,9 +670,11 @@ impl<'o, C: ControllerModel> Loop<'o, C> {
     /// Leave the run: the last step answered, the sinks told.
     fn finish(self) -> Result<(), ControllerError> {
         let last = self.inputs.next.saturating_sub(1);
-        let left = self
-            .bus
-            .finish(last, last as f64 * self.opts.follow.h, self.opts.follow.linger)?;
+        let left = self.bus.finish(
+            last,
+            last as f64 * self.opts.follow.h,
+            self.opts.follow.linger,
+        )?;
         bus::warn_sinks_left(protocol::Node::Controller, &left);
         Ok(())
     }

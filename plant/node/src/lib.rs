@@ -355,17 +355,7 @@ impl<P: PlantModel> Stepper<'_, P> {
                         return Ok(Wait::Command(env.body));
                     }
                     if env.step < k {
-                        // Late (a delay): newer than the command held, it is held instead.
-                        let what = match self.hold.late(env.step, env.body) {
-                            Late::Held => "is held from now on",
-                            Late::Discarded => "was discarded",
-                        };
-                        self.bus.event(
-                            EventKind::StaleMessage,
-                            k,
-                            env.t,
-                            format!("command {} arrived during step {k} and {what}", env.step),
-                        )?;
+                        self.late_command(k, env.step, env.t, env.body)?;
                     }
                 }
                 Some(Incoming::Lost {
@@ -393,9 +383,13 @@ impl<P: PlantModel> Stepper<'_, P> {
                     if self.opts.required.contains(&node) =>
                 {
                     let t = k as f64 * self.opts.h;
-                    let _ = self
-                        .bus
-                        .event_about(EventKind::NodeLeft, node, k, t, format!("{node} left"));
+                    let _ = self.bus.event_about(
+                        EventKind::NodeLeft,
+                        node,
+                        k,
+                        t,
+                        format!("{node} left"),
+                    );
                     return Err(PlantError::NodeLeft {
                         node,
                         step: k,
@@ -405,6 +399,22 @@ impl<P: PlantModel> Stepper<'_, P> {
                 _ => {}
             }
         }
+    }
+
+    /// Command `step` (at t) arrived late, during step k (a delay): newer than the command
+    /// held, it is held instead.
+    fn late_command(&mut self, k: u64, step: u64, t: f64, c: Command) -> Result<(), PlantError> {
+        let what = match self.hold.late(step, c) {
+            Late::Held => "is held from now on",
+            Late::Discarded => "was discarded",
+        };
+        self.bus.event(
+            EventKind::StaleMessage,
+            k,
+            t,
+            format!("command {step} arrived during step {k} and {what}"),
+        )?;
+        Ok(())
     }
 
     /// Note a liveliness change or a stop request seen outside the wait for a command.
@@ -434,7 +444,8 @@ impl<P: PlantModel> Stepper<'_, P> {
                 };
                 if let Some(detail) = detail {
                     let t = k as f64 * self.opts.h;
-                    self.bus.event_about(EventKind::NodeLeft, node, k, t, detail)?;
+                    self.bus
+                        .event_about(EventKind::NodeLeft, node, k, t, detail)?;
                 }
             }
             Incoming::Node { node, alive: true } => self.peers.came(node),

@@ -327,8 +327,7 @@ impl<'o> Recording<'o> {
                 self.phase
             }
             Phase::Draining { since } => {
-                if self.bus.dones_due(&g.done_from).is_empty() || since.elapsed() > DRAIN_TIMEOUT
-                {
+                if self.bus.dones_due(&g.done_from).is_empty() || since.elapsed() > DRAIN_TIMEOUT {
                     drop(g);
                     while self.repair.run(&mut self.bus, &self.shared)? > 0 {}
                     return Ok(Some(self.bus.without_done(&lock(&self.shared).done_from)));
@@ -428,11 +427,7 @@ impl<'o> Recording<'o> {
 
 /// Record the run until it ended and every node's last message is in, a stop signal, or
 /// silence.
-pub fn run(
-    bus: Bus,
-    mut opts: Options,
-    stop: Arc<AtomicBool>,
-) -> Result<Recorded, RecorderError> {
+pub fn run(bus: Bus, mut opts: Options, stop: Arc<AtomicBool>) -> Result<Recorded, RecorderError> {
     let live = opts.live.take();
     let mut recording = Recording::start(bus, &opts, live)?;
     let ending = recording.go(&stop);
