@@ -139,11 +139,10 @@ const KILL_WAIT: Duration = Duration::from_secs(2);
 /// holds the last 300 s of run, a lockstep run goes through that in a few seconds.
 const REPAIR_EVERY: Duration = Duration::from_secs(1);
 /// Rounds of the sink's repair once everything due is in, at least (more while a round
-/// brings something back): with [`REPAIR_BATCH`] a round, a whole cache
-/// ([`bus::cache::CACHE_DEPTH`]) per key.
+/// brings something back).
 const REPAIR_ROUNDS: u32 = 5;
-/// Sequence numbers asked for per key and round.
-const REPAIR_BATCH: usize = 2000;
+/// Sequence numbers asked for per key and round: a whole cache.
+const REPAIR_BATCH: usize = bus::cache::CACHE_DEPTH;
 /// How long one cache query may take.
 const REPAIR_TIMEOUT: Duration = Duration::from_millis(500);
 
@@ -610,8 +609,13 @@ impl Run<'_> {
                     });
                 }
                 self.receive(POLL)?;
-                if self.last_repair.is_none_or(|t| t.elapsed() >= REPAIR_EVERY) {
-                    let _ = self.repair();
+                // A round that brought something back goes on at once (as the recorder's
+                // does): a lockstep run goes through a cache in seconds, so the holes of a
+                // stalled sink must be fetched before the caches roll over them.
+                if self.last_round_got > 0
+                    || self.last_repair.is_none_or(|t| t.elapsed() >= REPAIR_EVERY)
+                {
+                    self.last_round_got = self.repair();
                 }
                 if self.sink.end.is_some() {
                     Phase::Draining {
