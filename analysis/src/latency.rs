@@ -32,6 +32,7 @@
 //! | plant wake-up | → taken by its loop |
 //! | plant step | → measurement k + 1 published (in real time, with its wait for the tick) |
 
+use crate::record::newest_by_step_env;
 use crate::timeline::{summarise, us, Span};
 use protocol::{Envelope, Node, Receipt, Topic};
 use recorder::RecordedRun;
@@ -111,11 +112,12 @@ fn first_receipts(run: &RecordedRun) -> Vec<(Node, Receipt)> {
     v
 }
 
-/// Per step, the newest message's (sender, seq, publish time): a restarted process's over
-/// its predecessor's.
+/// Per step, the newest process's message ([`newest_by_step_env`]: a restarted process's
+/// over its predecessor's): (sender, seq, publish time).
 fn by_step<T>(v: &[Envelope<T>]) -> BTreeMap<u64, (u64, u64, u64)> {
-    v.iter()
-        .map(|e| (e.step, (e.sender, e.seq, e.wall_ns)))
+    newest_by_step_env(v)
+        .into_iter()
+        .map(|(k, e)| (k, (e.sender, e.seq, e.wall_ns)))
         .collect()
 }
 
