@@ -68,8 +68,9 @@ use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-/// A lock that survives a panicked holder (the data is a cache: still usable).
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+/// A lock that survives a panicked holder (the data is a cache, or a sink's tally: still
+/// usable).
+pub fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
@@ -775,14 +776,14 @@ impl Bus {
         protocol::decode_envelope(&bytes).ok()
     }
 
-    /// Answer [`protocol::RecordedRequest`]s on `cosim/<run>/recorded` with `answer` (the
-    /// recorder does: what its recording holds of a sender). A request that does not decode
-    /// gets no answer.
+    /// Answer [`protocol::RecordedRequest`]s with `answer`: on `cosim/<run>/recorded` for the
+    /// recorder (what its recording holds of a sender), on `cosim/<run>/traced` for the trace
+    /// sink ([`protocol::RunId::held_by`]). A request that does not decode gets no answer.
     pub fn serve_recorded(
         &mut self,
         answer: impl Fn(&protocol::RecordedRequest) -> protocol::RecordedReply + Send + Sync + 'static,
     ) -> Result<(), BusError> {
-        let key = self.run.recorded();
+        let key = self.run.held_by(self.node);
         Ok(self.transport.serve(
             &key,
             Arc::new(move |bytes| {
@@ -799,22 +800,34 @@ impl Bus {
         req: &protocol::RecordedRequest,
         timeout: Duration,
     ) -> Result<Option<protocol::RecordedReply>, BusError> {
-        let key = self.run.recorded();
+        self.ask_held(Node::Recorder, req, timeout)
+    }
+
+    /// Ask the sink `sink` (recorder or trace sink) what it holds of `req`
+    /// ([`Bus::serve_recorded`]); `None` if it did not answer within `timeout`.
+    fn ask_held(
+        &mut self,
+        sink: Node,
+        req: &protocol::RecordedRequest,
+        timeout: Duration,
+    ) -> Result<Option<protocol::RecordedReply>, BusError> {
+        let key = self.run.held_by(sink);
         match self.transport.query(&key, &encode(req)?, timeout)? {
             Some(bytes) => Ok(Some(protocol::decode(&bytes)?)),
             None => Ok(None),
         }
     }
 
-    /// Ask the recorder, if there is one, how many of the messages this process published so
-    /// far it has not received (`want`: [`protocol::RecordedWant`]); `None`: no recorder, or
-    /// no answer within `timeout`.
-    fn ask_recorder_about_self(
+    /// Ask the sink `sink`, if it is there, how many of the messages this process published
+    /// so far it has not received (`want`: [`protocol::RecordedWant`]); `None`: no such sink,
+    /// or no answer within `timeout`.
+    fn ask_sink_about_self(
         &mut self,
+        sink: Node,
         want: protocol::RecordedWant,
         timeout: Duration,
     ) -> Option<u64> {
-        if !self.is_alive(Node::Recorder) {
+        if !self.is_alive(sink) {
             return None;
         }
         let req = protocol::RecordedRequest {
@@ -822,18 +835,19 @@ impl Bus {
             counts: self.tally().published,
             want,
         };
-        self.ask_recorded(&req, timeout)
+        self.ask_held(sink, &req, timeout)
             .ok()
             .flatten()
             .map(|r| r.missing)
     }
 
-    /// How far the recorder lags behind this process: how many of the messages it published
-    /// have not reached the recording yet (in flight, queued, or lost on the wire and not
-    /// repaired yet). Nothing becomes due. `None`: no recorder, or no answer within
+    /// How far the sink `sink` (recorder or trace sink) lags behind this process: how many of
+    /// the messages it published have not reached it yet (in flight, queued, or lost on the
+    /// wire and not repaired yet; the trace sink adds the holes it is still repairing in the
+    /// others' messages). Nothing becomes due. `None`: no such sink, or no answer within
     /// `timeout`. (The lockstep plant's flow control.)
-    pub fn recorder_lag(&mut self, timeout: Duration) -> Option<u64> {
-        self.ask_recorder_about_self(protocol::RecordedWant::Count, timeout)
+    pub fn sink_lag(&mut self, sink: Node, timeout: Duration) -> Option<u64> {
+        self.ask_sink_about_self(sink, protocol::RecordedWant::Count, timeout)
     }
 
     /// Before this process ends without its `Done` (a crash it noticed itself): wait until the
@@ -847,7 +861,11 @@ impl Bus {
             if !bus.is_alive(Node::Recorder) {
                 return Ok(Some(()));
             }
-            missing = bus.ask_recorder_about_self(protocol::RecordedWant::Due, Self::QUERY_TIMEOUT);
+            missing = bus.ask_sink_about_self(
+                Node::Recorder,
+                protocol::RecordedWant::Due,
+                Self::QUERY_TIMEOUT,
+            );
             Ok((missing == Some(0)).then_some(()))
         });
         missing

@@ -13,11 +13,12 @@ use crate::progress::Progress;
 use crate::record::StepRecord;
 use crate::sink::TraceSink;
 use anyhow::Result;
-use bus::{Bus, Incoming};
+use bus::{lock, Bus, Incoming};
 use protocol::{EndOfRun, EndReason, EventKind, Node, StopRequest, Topic};
 use scenario::Scenario;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// After a stop request (Ctrl-C), how long the nodes have to end the run before they are
@@ -149,7 +150,8 @@ const REPAIR_TIMEOUT: Duration = Duration::from_millis(500);
 struct Run<'a> {
     bus: Bus,
     children: &'a mut dyn Supervisor,
-    sink: TraceSink,
+    /// Shared with the bus's answer to the plant's flow control ([`TraceSink::lag`]).
+    sink: Arc<Mutex<TraceSink>>,
     progress: Progress,
     h: f64,
     quiet_limit: Duration,
@@ -221,13 +223,14 @@ impl Run<'_> {
         }
         for item in first.into_iter().chain(self.bus.drain()?) {
             match item {
-                Incoming::Data { from, data } => self.sink.take(from, data),
+                Incoming::Data { from, data } => lock(&self.sink).take(from, data),
                 // The bus notes who left and when.
                 // (a sink gets no faults, so no lost notices either).
                 Incoming::Node { .. } | Incoming::Token { .. } | Incoming::Lost { .. } => {}
             }
         }
-        if let Some(k) = self.sink.last_measurement {
+        let last = lock(&self.sink).last_measurement;
+        if let Some(k) = last {
             self.progress.update(k as f64 * self.h, k.saturating_add(1));
         }
         Ok(())
@@ -236,7 +239,8 @@ impl Run<'_> {
     /// Every node's `Done` is in and every message it says it published on a subscribed key.
     /// (Not "every row complete": a real-time controller that skipped steps never sends them.)
     fn all_due_in(&self) -> bool {
-        self.bus.dones_due(&self.sink.done_from).is_empty() && self.sink.has_all_due()
+        let sink = lock(&self.sink);
+        self.bus.dones_due(&sink.done_from).is_empty() && sink.has_all_due()
     }
 
     /// Ask the live publishers' caches for the holes in the loop's messages the sink
@@ -249,11 +253,14 @@ impl Run<'_> {
     /// Returns how many it fetched.
     fn repair(&mut self) -> u64 {
         self.last_repair = Some(Instant::now());
-        let before = self.sink.recovered;
+        let before = lock(&self.sink).recovered;
         let run = self.bus.run_id().as_str().to_string();
-        for hole in self.sink.holes(REPAIR_BATCH) {
+        // The sink is not locked while a cache is asked: the plant's flow-control question
+        // waits for it.
+        let holes = lock(&self.sink).holes(REPAIR_BATCH);
+        for hole in holes {
             if hole.node == self.bus.node() || !self.bus.is_alive(hole.node) {
-                self.sink.give_up(&hole, None);
+                lock(&self.sink).give_up(&hole, None);
                 continue;
             }
             // A process this launcher stopped (SIGSTOP) answers once it goes on: not waited
@@ -272,27 +279,27 @@ impl Run<'_> {
             // Only the cache of the same numbering holds them (a process restarted since
             // numbers from 0 again).
             if reply.incarnation != hole.sender {
-                self.sink.give_up(&hole, None);
+                lock(&self.sink).give_up(&hole, None);
                 continue;
             }
             for frame in &reply.frames {
                 match protocol::Data::decode(hole.topic, frame) {
                     Ok(data) if data.header().0 == run => {
-                        self.sink.take_recovered(hole.node, data);
+                        lock(&self.sink).take_recovered(hole.node, data);
                     }
                     _ => {}
                 }
             }
-            self.sink.give_up(&hole, reply.oldest);
+            lock(&self.sink).give_up(&hole, reply.oldest);
         }
-        self.sink.recovered - before
+        lock(&self.sink).recovered - before
     }
 
     /// Issue the process faults whose time has come (sim time of the newest measurement) and
     /// continue the paused nodes whose pause is over. A fault that cannot be issued fails the
     /// run.
     fn process_faults(&mut self) -> Result<(), String> {
-        let t = self.sink.last_measurement.map(|k| k as f64 * self.h);
+        let t = lock(&self.sink).last_measurement.map(|k| k as f64 * self.h);
         while let Some(f) = self.process_faults.first().cloned() {
             // A planned plant restart is due once the plant published its checkpoint of that
             // step (it waits there to be replaced); the others at their simulated time.
@@ -361,7 +368,7 @@ impl Run<'_> {
         };
         let wait = self.fault_wait.get_or_insert_with(FaultWait::now);
         let since = wait.since;
-        if !self.sink.has_outputs(node, k) && since.elapsed() < KILL_WAIT {
+        if !lock(&self.sink).has_outputs(node, k) && since.elapsed() < KILL_WAIT {
             return false;
         }
         if matches!(f.kind, scenario::FaultKind::Pause { .. }) {
@@ -372,7 +379,7 @@ impl Run<'_> {
         // What the sink holds of it now: the process goes on publishing until it is killed,
         // and what it publishes from step K on is nobody's input.
         if wait.kill_counts.is_none() {
-            wait.kill_counts = self.sink.published_by(node);
+            wait.kill_counts = lock(&self.sink).published_by(node);
         }
         let Some((numbering, counts)) = wait.kill_counts.clone() else {
             self.fault_wait = None;
@@ -483,7 +490,7 @@ impl Run<'_> {
     /// A child failure or the children's end before the run's, if any.
     fn child_trouble(&mut self) -> Option<String> {
         if let Some((node, status)) = self.children.poll() {
-            let step = self.sink.last_measurement.unwrap_or(0);
+            let step = lock(&self.sink).last_measurement.unwrap_or(0);
             let t = step as f64 * self.h;
             let done = self.restarts.get(&node).copied().unwrap_or(0);
             if self.supervision.restart_on_failure.contains(&node)
@@ -529,8 +536,7 @@ impl Run<'_> {
                 self.children.excuse(node, TOLERATED);
                 return;
             }
-            let completed = self
-                .sink
+            let completed = lock(&self.sink)
                 .end
                 .as_ref()
                 .is_some_and(|e| e.reason == EndReason::Completed);
@@ -541,7 +547,7 @@ impl Run<'_> {
 
     /// The plant's end of run is in and says the run failed.
     fn end_failed(&self) -> bool {
-        self.sink
+        lock(&self.sink)
             .end
             .as_ref()
             .is_some_and(|e| e.reason == EndReason::Failed)
@@ -550,12 +556,12 @@ impl Run<'_> {
     /// The plant ended the run as failed: why, as the launcher saw it (the node that failed
     /// first, else the plant's word).
     fn failed_end(&self) -> Option<String> {
-        let end = self.sink.end.as_ref()?;
+        let steps = lock(&self.sink).end.as_ref()?.steps;
         self.end_failed().then(|| {
             self.late_failure.clone().unwrap_or_else(|| {
                 format!(
                     "the plant ended the run as failed after {} steps (its error and the run's events say why)",
-                    end.steps
+                    steps
                 )
             })
         })
@@ -590,7 +596,7 @@ impl Run<'_> {
                 }
                 if let Some(reason) = self.child_trouble() {
                     self.receive(Duration::ZERO)?;
-                    if self.sink.end.is_none() {
+                    if lock(&self.sink).end.is_none() {
                         return Ok(Phase::Failing {
                             reason,
                             since: Instant::now(),
@@ -617,7 +623,7 @@ impl Run<'_> {
                 {
                     self.last_round_got = self.repair();
                 }
-                if self.sink.end.is_some() {
+                if lock(&self.sink).end.is_some() {
                     Phase::Draining {
                         since: Instant::now(),
                     }
@@ -627,14 +633,15 @@ impl Run<'_> {
             }
             Phase::Draining { since } => {
                 self.note_late_failure();
-                let done = self.sink.end.is_some() && self.all_due_in();
+                let ended = lock(&self.sink).end.is_some();
+                let done = ended && self.all_due_in();
                 // Rounds go on while they bring something back (a busy machine's replies can
                 // come late), at least REPAIR_ROUNDS, never past the drain's timeout.
                 let another = self.final_repairs < REPAIR_ROUNDS || self.last_round_got > 0;
                 if done
                     && another
                     && since.elapsed() < DRAIN_TIMEOUT
-                    && !self.sink.holes(1).is_empty()
+                    && !lock(&self.sink).holes(1).is_empty()
                 {
                     self.final_repairs += 1;
                     self.last_round_got = self.repair();
@@ -707,7 +714,9 @@ impl Run<'_> {
         if since.elapsed() < LAST_WORDS {
             return true;
         }
-        if since.elapsed() >= FAIL_GRACE || self.sink.last_words.contains_key(&Node::Recorder) {
+        if since.elapsed() >= FAIL_GRACE
+            || lock(&self.sink).last_words.contains_key(&Node::Recorder)
+        {
             return false;
         }
         let recorder = self
@@ -742,7 +751,10 @@ pub fn collect(
     let mut run = Run {
         bus,
         children,
-        sink: TraceSink::new(scenario.steps() as usize + 1, sink_topics(full)),
+        sink: Arc::new(Mutex::new(TraceSink::new(
+            scenario.steps() as usize + 1,
+            sink_topics(full),
+        ))),
         progress: Progress::new(scenario.duration, quiet),
         h: scenario.h,
         quiet_limit: Duration::from_secs_f64(
@@ -763,7 +775,12 @@ pub fn collect(
         final_repairs: 0,
         last_round_got: 0,
     };
-    run.sink.outages = scenario.faults.outages();
+    lock(&run.sink).outages = scenario.faults.outages();
+    // The plant's flow control asks how far this sink lags (`cosim/<run>/traced`).
+    let shared = run.sink.clone();
+    run.bus.serve_recorded(move |req| protocol::RecordedReply {
+        missing: lock(&shared).lag(req.numbering, &req.counts),
+    })?;
     let mut phase = Phase::Running;
     let failure = loop {
         phase = run.step(phase, stop)?;
@@ -774,20 +791,19 @@ pub fn collect(
     run.progress.finish();
     run.note_late_failure();
     let failure = failure.or_else(|| run.failed_end());
-    let without_done = run.bus.without_done(&run.sink.done_from);
+    let without_done = run.bus.without_done(&lock(&run.sink).done_from);
     run.bus.close();
     let statuses = run.children.statuses();
     if let Some(f) = failure {
         // What the failed nodes said last (a recorder's full disk, …).
-        let words: String = run
-            .sink
+        let words: String = lock(&run.sink)
             .last_words
             .values()
             .map(|w| format!("; {w}"))
             .collect();
         return Err(RunFailed(format!("{f} ({}){words}", status_report(&statuses))).into());
     }
-    let sink = run.sink;
+    let sink = std::mem::replace(&mut *lock(&run.sink), TraceSink::new(0, &[]));
     let interrupted = run.stop_sent
         || sink
             .end

@@ -100,6 +100,14 @@ impl Arrived {
         }
     }
 
+    /// Of the numbers below `n`, how many have not arrived and are not `lost` (in flight,
+    /// queued, or in a hole being repaired); none before the first seen.
+    fn pending_below(&self, n: u64, lost: impl Fn(u64) -> bool) -> u64 {
+        (self.contiguous..n)
+            .filter(|s| !self.ahead.contains(s) && !lost(*s))
+            .count() as u64
+    }
+
     /// The holes below the highest number that arrived, ascending.
     fn holes(&self) -> impl Iterator<Item = u64> + '_ {
         let top = self.ahead.last().copied().unwrap_or(self.contiguous);
@@ -184,6 +192,49 @@ impl TraceSink {
                 })
             })
             .collect()
+    }
+
+    /// How far this sink lags behind the sender of numbering `numbering` that published
+    /// `counts` so far (per key suffix): of those on subscribed keys, the messages not in yet
+    /// (in flight, queued, or lost and not repaired; what it gave up on is not coming), plus
+    /// every hole it is still repairing in the other senders' messages. The lockstep plant's
+    /// flow control ([`protocol::RecordedWant::Count`]) waits while it is large, so that what
+    /// a stalled sink missed is still in the publishers' caches when it asks.
+    pub fn lag(&self, numbering: u64, counts: &[protocol::KeyCount]) -> u64 {
+        let mut lag = 0;
+        let mut own = BTreeSet::new();
+        for kc in counts {
+            let Some((topic, node)) = Topic::parse_suffix(&kc.key) else {
+                continue;
+            };
+            if !self.subscribed.contains(&topic) {
+                continue;
+            }
+            if !REPAIRED.contains(&topic) {
+                let got = self
+                    .newest
+                    .get(&node)
+                    .filter(|(sender, _)| *sender == numbering)
+                    .and_then(|(_, keys)| keys.get(&kc.key).copied())
+                    .unwrap_or(0);
+                lag += kc.messages.saturating_sub(got);
+                continue;
+            }
+            let of = (topic, node, numbering);
+            own.insert(of);
+            lag += self.arrived.get(&of).map_or(kc.messages, |a| {
+                a.pending_below(kc.messages, |s| {
+                    self.given_up.contains(&(topic, node, numbering, s))
+                })
+            });
+        }
+        let others: usize = self
+            .holes(usize::MAX)
+            .iter()
+            .filter(|h| !own.contains(&(h.topic, h.node, h.sender)))
+            .map(|h| h.seqs.len())
+            .sum();
+        lag + others as u64
     }
 
     /// Every hole left (given up on or not), counted per key suffix (`observer/estimate`);
@@ -556,6 +607,100 @@ mod tests {
     /// A copy dropped on the way to the sink is a hole below the newest number that arrived
     /// (not before the first one the sink saw); filled from a cache, its row is the sender's
     /// again, and the late live copy is not taken twice.
+    /// The flow-control answer, counted here by hand from what arrived: the asker's
+    /// messages not in (from the first seen, not given up, on subscribed keys) plus the open
+    /// holes of the others.
+    #[test]
+    fn the_lag_counts_the_askers_missing_messages_and_the_others_open_holes() {
+        let meas = |seq: u64| {
+            Data::Measurement(Envelope {
+                seq,
+                ..env(seq, Measurement::default())
+            })
+        };
+        let truth = |seq: u64| {
+            Data::Truth(Envelope {
+                seq,
+                ..env(seq, protocol::Truth::default())
+            })
+        };
+        let est = |seq: u64| {
+            Data::Estimate(Envelope {
+                seq,
+                ..env(seq, Estimate::default())
+            })
+        };
+        let event = |seq: u64| {
+            Data::Event(Envelope {
+                seq,
+                ..env(
+                    seq,
+                    protocol::Event {
+                        kind: EventKind::Recovered,
+                        node: Node::Plant,
+                        detail: String::new(),
+                        fault: None,
+                    },
+                )
+            })
+        };
+        let subscribed: Vec<Topic> = Topic::ALL
+            .iter()
+            .copied()
+            .filter(|&t| t != Topic::Checkpoint)
+            .collect();
+        let mut sink = TraceSink::new(16, &subscribed);
+        for seq in [0, 1, 2, 4, 7] {
+            sink.take(Node::Plant, meas(seq));
+        }
+        for seq in 0..4 {
+            sink.take(Node::Plant, truth(seq));
+        }
+        for seq in 0..3 {
+            sink.take(Node::Plant, event(seq));
+        }
+        for seq in [0, 2, 5] {
+            sink.take(Node::Observer, est(seq));
+        }
+        // The observer's hole 3 was asked for and not given back.
+        let hole = Hole {
+            topic: Topic::Estimate,
+            node: Node::Observer,
+            sender: 1,
+            seqs: vec![3],
+        };
+        sink.give_up(&hole, Some(0));
+        let counts = |list: &[(&str, u64)]| -> Vec<protocol::KeyCount> {
+            list.iter()
+                .map(|&(key, messages)| protocol::KeyCount {
+                    key: key.to_string(),
+                    messages,
+                })
+                .collect()
+        };
+        let plant = counts(&[
+            ("plant/measurement", 10),
+            ("plant/truth", 4),
+            ("events/plant", 5),
+            ("plant/end", 1),
+            ("plant/checkpoint", 3),
+        ]);
+        // Measurements 3 5 6 8 9, no truth, events 3 4, the end, no checkpoint (not
+        // subscribed); the observer's holes 1 and 4.
+        assert_eq!(sink.lag(1, &plant), 5 + 2 + 1 + 2);
+        // A plant of another numbering (restarted): nothing of it is in, and the holes of
+        // its predecessor (3 5 6, until a repair gives them up) are the others'.
+        assert_eq!(sink.lag(2, &plant), 10 + 4 + 5 + 1 + 2 + 3);
+        // Once the observer's holes are filled only the plant's own count.
+        for seq in [1, 4] {
+            assert!(sink.take_recovered(Node::Observer, est(seq)));
+        }
+        assert_eq!(sink.lag(1, &plant), 5 + 2 + 1);
+        // Asked without counts: the asker's own holes (measurements 3 5 6) are open holes
+        // like any other's.
+        assert_eq!(sink.lag(1, &[]), 3);
+    }
+
     #[test]
     fn a_hole_is_found_filled_from_the_cache_and_its_late_copy_ignored() {
         let est = |seq: u64, x_hat: f64| {

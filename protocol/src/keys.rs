@@ -188,6 +188,16 @@ impl RunId {
         format!("{ROOT}/{}/recorded", self.0)
     }
 
+    /// The key on which the sink `sink` answers [`RecordedRequest`](crate::RecordedRequest)s:
+    /// the recorder on [`RunId::recorded`], the trace sink on `cosim/<run>/traced` (what it
+    /// holds of a sender: the lockstep plant's flow control asks both).
+    pub fn held_by(&self, sink: Node) -> String {
+        match sink {
+            Node::Trace => format!("{ROOT}/{}/traced", self.0),
+            _ => self.recorded(),
+        }
+    }
+
     /// `cosim/<run>/alive/<node>` (liveliness token).
     pub fn alive(&self, node: Node) -> String {
         self.token(&Token::Alive(node))

@@ -240,7 +240,7 @@ pub struct EndOfRun {
     pub steps: u64,
     /// Number of commands that missed their deadline and were held.
     pub deadline_misses: u64,
-    /// Wall time the lockstep plant spent waiting for a lagging recorder (flow control:
+    /// Wall time the lockstep plant spent waiting for a lagging sink, recorder or trace sink (flow control:
     /// the plant's `RECORDER_LAG_LIMIT`), ms.
     pub recorder_wait_ms: u64,
     /// Why the run ended.

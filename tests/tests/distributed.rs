@@ -324,6 +324,16 @@ fn a_stalled_trace_sink_fetches_what_it_missed_from_the_caches() {
         .unwrap_or_else(|| panic!("the sink fetched nothing: {log}"));
     eprintln!("the stalled sink fetched {fetched} messages from the caches");
     assert!(fetched > 0, "{log}");
+    // The plant's flow control held the loop for the stopped sink: "waited 0.4 s for a
+    // lagging sink" on its last line (without it the plant never waits for a trace sink).
+    let plant_log = std::fs::read_to_string(dir.path("plant.log")).unwrap();
+    let waited: f64 = plant_log
+        .split(", waited ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next()?.parse().ok())
+        .unwrap_or_else(|| panic!("the plant never waited for the stalled sink: {plant_log}"));
+    eprintln!("the plant waited {waited} s for it");
+    assert!((0.05..5.0).contains(&waited), "{plant_log}");
     assert!(!log.contains("warning"), "{log}");
     let reference = dir.path("ref.csv");
     run_trace(&["run", line.to_str().unwrap(), "--in-process"], &reference);

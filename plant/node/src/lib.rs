@@ -19,8 +19,9 @@ use protocol::{
 use std::convert::Infallible;
 use std::time::{Duration, Instant};
 
-/// Flow control in lockstep: every this many steps the plant asks the recorder how many of
-/// its messages have not reached the recording yet ([`Bus::recorder_lag`]).
+/// Flow control in lockstep: every this many steps the plant asks each sink (the recorder, the
+/// trace sink) how many of its messages have not reached it yet ([`Bus::sink_lag`]; the trace
+/// sink adds the holes it is still repairing in the observer's and the controller's).
 pub const RECORDER_CHECK_EVERY: u64 = 250;
 /// If more than this many are missing (measurement and truth: two a step), the plant waits
 /// until at most half of it is, for at most [`RECORDER_WAIT`]. A sixth of a publication cache
@@ -28,16 +29,35 @@ pub const RECORDER_CHECK_EVERY: u64 = 250;
 /// is still in every publisher's cache when its repair asks (the others publish in step
 /// with the plant).
 pub const RECORDER_LAG_LIMIT: u64 = 2000;
-/// The longest the plant waits for the recorder at one check; then it goes on (an event
+/// The longest the plant waits for a sink at one check; then it goes on (an event
 /// says so) and asks again [`RECORDER_BACKOFF_CHECKS`] checks later.
 pub const RECORDER_WAIT: Duration = Duration::from_secs(5);
-/// After a wait that hit [`RECORDER_WAIT`], or while the recorder has never answered, the
-/// plant asks again this many checks later (a recorder that cannot keep up at all must not
-/// stall the run).
+/// After a wait that hit [`RECORDER_WAIT`], or while a sink has never answered, the plant
+/// asks it again this many checks later (a sink that cannot keep up at all must not stall the
+/// run).
 const RECORDER_BACKOFF_CHECKS: u64 = 10;
 /// How long one flow-control question waits for its answer (none: asked again, within
 /// [`RECORDER_WAIT`]).
 pub const RECORDER_ASK: Duration = Duration::from_millis(200);
+
+/// The lockstep plant's flow control towards one sink ([`Stepper::keep_sinks_close`]).
+struct SinkFlow {
+    node: Node,
+    /// The next step at which the plant asks how far it lags.
+    check_at: u64,
+    /// It answered a question at least once.
+    answered: bool,
+}
+
+impl SinkFlow {
+    fn new(node: Node) -> SinkFlow {
+        SinkFlow {
+            node,
+            check_at: RECORDER_CHECK_EVERY,
+            answered: false,
+        }
+    }
+}
 
 /// How the plant runs.
 #[derive(Debug, Clone)]
@@ -282,12 +302,10 @@ struct Stepper<'a, P: PlantModel> {
     /// The step of the checkpoint this process went on from (it does not publish that one
     /// again).
     resumed_at: Option<u64>,
-    /// Flow control: the next step at which the plant asks how far the recorder lags.
-    recorder_check_at: u64,
-    /// Flow control: how long the plant waited for the recorder so far.
+    /// Flow control: when to ask each sink how far it lags, and whether it ever answered.
+    sinks: [SinkFlow; 2],
+    /// Flow control: how long the plant waited for the sinks so far.
     recorder_wait: Duration,
-    /// Flow control: the recorder answered a question of it at least once.
-    recorder_answered: bool,
 }
 
 impl<P: PlantModel> Stepper<'_, P> {
@@ -538,8 +556,8 @@ impl<P: PlantModel> Stepper<'_, P> {
         if self.opts.crash_at == Some(k) {
             return Err(PlantError::DebugCrash(k));
         }
-        if self.opts.realtime.is_none() && k >= self.recorder_check_at {
-            self.keep_recorder_close(k, t)?;
+        if self.opts.realtime.is_none() {
+            self.keep_sinks_close(k, t)?;
         }
         let restart_here = self.opts.restart_at.contains(&k) && self.opts.resume != Resume::At(k);
         let every = self.opts.checkpoint_every;
@@ -609,65 +627,78 @@ impl<P: PlantModel> Stepper<'_, P> {
 }
 
 impl<P: PlantModel> Stepper<'_, P> {
-    /// Lockstep flow control: a recorder that lags more than [`RECORDER_LAG_LIMIT`] of the
-    /// plant's messages behind (starved of CPU: nothing else slows the loop for it) is waited
-    /// for, so that what it misses on the wire stays within the publishers' caches. Waiting
-    /// changes no value of the run, only its pace.
-    fn keep_recorder_close(&mut self, k: u64, t: f64) -> Result<(), PlantError> {
-        self.recorder_check_at = k + RECORDER_CHECK_EVERY;
-        if !self.bus.is_alive(Node::Recorder) {
-            return Ok(());
+    /// Lockstep flow control: a sink (the recorder, the trace sink) that lags more than
+    /// [`RECORDER_LAG_LIMIT`] messages behind (starved of CPU, or stopped: nothing else slows
+    /// the loop for it) is waited for, so that what it misses on the wire stays within the
+    /// publishers' caches. Waiting changes no value of the run, only its pace.
+    fn keep_sinks_close(&mut self, k: u64, t: f64) -> Result<(), PlantError> {
+        for i in 0..self.sinks.len() {
+            if k < self.sinks[i].check_at {
+                continue;
+            }
+            self.sinks[i].check_at = k + RECORDER_CHECK_EVERY;
+            let sink = self.sinks[i].node;
+            if !self.bus.is_alive(sink) {
+                continue;
+            }
+            // No answer is no all-clear: the question queues behind the data towards a lagging
+            // sink, and is dropped with it when that queue is full. But a sink that never
+            // answered (access rules without `cosim/*/recorded`, an older recorder) is not
+            // waited for.
+            let lag = self.bus.sink_lag(sink, RECORDER_ASK);
+            self.sinks[i].answered |= lag.is_some();
+            if lag.is_some_and(|l| l <= RECORDER_LAG_LIMIT) {
+                continue;
+            }
+            if !self.sinks[i].answered {
+                self.sinks[i].check_at = k + RECORDER_BACKOFF_CHECKS * RECORDER_CHECK_EVERY;
+                continue;
+            }
+            let since = Instant::now();
+            let waited = self.wait_for_sink(i, k, t, lag, since);
+            self.recorder_wait += since.elapsed();
+            waited?;
         }
-        // No answer is no all-clear: the question queues behind the data towards a lagging
-        // recorder, and is dropped with it when that queue is full. But a recorder that never
-        // answered (access rules without `cosim/*/recorded`, an older recorder) is not waited
-        // for.
-        let lag = self.bus.recorder_lag(RECORDER_ASK);
-        self.recorder_answered |= lag.is_some();
-        if lag.is_some_and(|l| l <= RECORDER_LAG_LIMIT) {
-            return Ok(());
-        }
-        if !self.recorder_answered {
-            self.recorder_check_at = k + RECORDER_BACKOFF_CHECKS * RECORDER_CHECK_EVERY;
-            return Ok(());
-        }
-        let since = Instant::now();
-        let waited = self.wait_for_recorder(k, t, lag, since);
-        self.recorder_wait += since.elapsed();
-        waited
+        Ok(())
     }
 
-    /// [`Stepper::keep_recorder_close`]'s wait, from `since`, while the recorder lags by
-    /// `lag` (`None`: it did not answer).
-    fn wait_for_recorder(
+    /// [`Stepper::keep_sinks_close`]'s wait for sink `i`, from `since`, while it lags by `lag`
+    /// (`None`: it did not answer).
+    fn wait_for_sink(
         &mut self,
+        i: usize,
         k: u64,
         t: f64,
         mut lag: Option<u64>,
         since: Instant,
     ) -> Result<(), PlantError> {
+        let sink = self.sinks[i].node;
         while lag.is_none_or(|l| l > RECORDER_LAG_LIMIT / 2) {
-            if !self.bus.is_alive(Node::Recorder) {
+            if !self.bus.is_alive(sink) {
                 return Ok(());
             }
             if since.elapsed() >= RECORDER_WAIT {
                 let what = lag.map_or("has not answered".to_string(), |l| {
-                    format!("still lacks {l} of the plant's messages")
+                    format!("still lacks {l} messages")
                 });
+                let who = match sink {
+                    Node::Trace => "trace sink",
+                    _ => "recorder",
+                };
                 self.bus.event(
                     EventKind::Degraded,
                     k,
                     t,
                     format!(
-                        "the recorder {what} after the plant waited {:.0} s for it at step {k}; going on (what the publishers' caches no longer hold when it repairs stays missing)",
+                        "the {who} {what} after the plant waited {:.0} s for it at step {k}; going on (what the publishers' caches no longer hold when it repairs stays missing)",
                         RECORDER_WAIT.as_secs_f64()
                     ),
                 )?;
-                self.recorder_check_at = k + RECORDER_BACKOFF_CHECKS * RECORDER_CHECK_EVERY;
+                self.sinks[i].check_at = k + RECORDER_BACKOFF_CHECKS * RECORDER_CHECK_EVERY;
                 return Ok(());
             }
             std::thread::sleep(Duration::from_millis(5));
-            lag = self.bus.recorder_lag(RECORDER_ASK);
+            lag = self.bus.sink_lag(sink, RECORDER_ASK);
         }
         Ok(())
     }
@@ -923,9 +954,8 @@ pub fn run<P: PlantModel>(mut bus: Bus, plant: P, opts: &Options) -> Result<EndO
         published: 0,
         start: Instant::now(),
         resumed_at: None,
-        recorder_check_at: RECORDER_CHECK_EVERY,
+        sinks: [Node::Recorder, Node::Trace].map(SinkFlow::new),
         recorder_wait: Duration::ZERO,
-        recorder_answered: false,
     };
     let mut phase = match stepper.resume(opts.resume)? {
         0 if opts.resume == Resume::Fresh => Phase::Joining,
@@ -1280,14 +1310,24 @@ mod tests {
     /// a step), without making anything due.
     #[test]
     fn a_lagging_recorder_holds_the_lockstep_plant_back() {
+        a_lagging_sink_holds_the_lockstep_plant_back(Node::Recorder);
+    }
+
+    /// The same for a trace sink (asked on its own key, `cosim/<run>/traced`).
+    #[test]
+    fn a_lagging_trace_sink_holds_the_lockstep_plant_back() {
+        a_lagging_sink_holds_the_lockstep_plant_back(Node::Trace);
+    }
+
+    fn a_lagging_sink_holds_the_lockstep_plant_back(sink: Node) {
         use protocol::RecordedWant;
         use std::sync::atomic::{AtomicU64, Ordering};
         use std::sync::Mutex;
         let net = MemoryNetwork::new();
-        let run = RunId::new("flow").unwrap();
+        let run = RunId::new(&format!("flow-{sink}")).unwrap();
         let lag = Arc::new(AtomicU64::new(RECORDER_LAG_LIMIT + 1));
         let asked = Arc::new(Mutex::new(Vec::<(RecordedWant, u64)>::new()));
-        let mut rec = Bus::new(Box::new(net.transport()), run.clone(), Node::Recorder);
+        let mut rec = Bus::new(Box::new(net.transport()), run.clone(), sink);
         rec.watch_liveliness().unwrap();
         {
             let (lag, asked) = (lag.clone(), asked.clone());

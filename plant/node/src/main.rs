@@ -64,7 +64,7 @@ fn run(args: Args) -> Result<ExitCode> {
     let end = plant_node::run(bus, Plant::new(&scenario.plant()), &opts)?;
     let waited = if end.recorder_wait_ms > 0 {
         format!(
-            ", waited {:.1} s for a lagging recorder",
+            ", waited {:.1} s for a lagging sink",
             end.recorder_wait_ms as f64 / 1000.0
         )
     } else {
