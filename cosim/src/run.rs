@@ -653,7 +653,11 @@ impl Run<'_> {
         // Rounds go on while they bring something back (a busy machine's replies can
         // come late), at least REPAIR_ROUNDS, never past the drain's timeout.
         let another = self.final_repairs < REPAIR_ROUNDS || self.last_round_got > 0;
-        if done && another && since.elapsed() < DRAIN_TIMEOUT && !lock(&self.sink).holes(1).is_empty() {
+        if done
+            && another
+            && since.elapsed() < DRAIN_TIMEOUT
+            && !lock(&self.sink).holes(1).is_empty()
+        {
             self.final_repairs += 1;
             self.last_round_got = self.repair();
             return Ok(phase);

@@ -640,6 +640,7 @@ mod tests {
                         node: Node::Plant,
                         detail: String::new(),
                         fault: None,
+                        about: None,
                     },
                 )
             })
