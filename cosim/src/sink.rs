@@ -100,12 +100,20 @@ impl Arrived {
         }
     }
 
-    /// Of the numbers below `n`, how many have not arrived and are not `lost` (in flight,
-    /// queued, or in a hole being repaired); none before the first seen.
-    fn pending_below(&self, n: u64, lost: impl Fn(u64) -> bool) -> u64 {
-        (self.contiguous..n)
-            .filter(|s| !self.ahead.contains(s) && !lost(*s))
-            .count() as u64
+    /// Of the numbers below `n`, how many have not arrived and are not in `lost` (in flight,
+    /// queued, or in a hole being repaired); none before the first seen. Counted over what
+    /// arrived and what was given up, so a huge `n` (a foreign request) costs nothing.
+    fn pending_below(&self, n: u64, lost: impl Iterator<Item = u64>) -> u64 {
+        if n <= self.contiguous {
+            return 0;
+        }
+        let arrived = self.ahead.range(self.contiguous..n).count() as u64;
+        let given_up = lost
+            .filter(|s| (self.contiguous..n).contains(s) && !self.ahead.contains(s))
+            .count() as u64;
+        (n - self.contiguous)
+            .saturating_sub(arrived)
+            .saturating_sub(given_up)
     }
 
     /// The holes below the highest number that arrived, ascending.
@@ -201,7 +209,7 @@ impl TraceSink {
     /// flow control ([`protocol::RecordedWant::Count`]) waits while it is large, so that what
     /// a stalled sink missed is still in the publishers' caches when it asks.
     pub fn lag(&self, numbering: u64, counts: &[protocol::KeyCount]) -> u64 {
-        let mut lag = 0;
+        let mut lag: u64 = 0;
         let mut own = BTreeSet::new();
         for kc in counts {
             let Some((topic, node)) = Topic::parse_suffix(&kc.key) else {
@@ -217,16 +225,20 @@ impl TraceSink {
                     .filter(|(sender, _)| *sender == numbering)
                     .and_then(|(_, keys)| keys.get(&kc.key).copied())
                     .unwrap_or(0);
-                lag += kc.messages.saturating_sub(got);
+                lag = lag.saturating_add(kc.messages.saturating_sub(got));
                 continue;
             }
             let of = (topic, node, numbering);
             own.insert(of);
-            lag += self.arrived.get(&of).map_or(kc.messages, |a| {
-                a.pending_below(kc.messages, |s| {
-                    self.given_up.contains(&(topic, node, numbering, s))
-                })
-            });
+            let lost = self
+                .given_up
+                .range((topic, node, numbering, 0)..=(topic, node, numbering, u64::MAX))
+                .map(|&(_, _, _, s)| s);
+            let pending = self
+                .arrived
+                .get(&of)
+                .map_or(kc.messages, |a| a.pending_below(kc.messages, lost));
+            lag = lag.saturating_add(pending);
         }
         let others: usize = self
             .holes(usize::MAX)
@@ -234,7 +246,7 @@ impl TraceSink {
             .filter(|h| !own.contains(&(h.topic, h.node, h.sender)))
             .map(|h| h.seqs.len())
             .sum();
-        lag + others as u64
+        lag.saturating_add(others as u64)
     }
 
     /// Every hole left (given up on or not), counted per key suffix (`observer/estimate`);
@@ -604,9 +616,6 @@ mod tests {
         );
     }
 
-    /// A copy dropped on the way to the sink is a hole below the newest number that arrived
-    /// (not before the first one the sink saw); filled from a cache, its row is the sender's
-    /// again, and the late live copy is not taken twice.
     /// The flow-control answer, counted here by hand from what arrived: the asker's
     /// messages not in (from the first seen, not given up, on subscribed keys) plus the open
     /// holes of the others.
@@ -689,19 +698,34 @@ mod tests {
         // Measurements 3 5 6 8 9, no truth, events 3 4, the end, no checkpoint (not
         // subscribed); the observer's holes 1 and 4.
         assert_eq!(sink.lag(1, &plant), 5 + 2 + 1 + 2);
-        // A plant of another numbering (restarted): nothing of it is in, and the holes of
-        // its predecessor (3 5 6, until a repair gives them up) are the others'.
+        // A sender of another numbering: nothing of it is in, and the holes of numbering 1
+        // (3 5 6) are the others'.
         assert_eq!(sink.lag(2, &plant), 10 + 4 + 5 + 1 + 2 + 3);
+        // A foreign request with a huge count is answered at once, and saturates.
+        let huge = counts(&[("plant/measurement", u64::MAX), ("events/plant", u64::MAX)]);
+        assert_eq!(sink.lag(1, &huge), u64::MAX);
         // Once the observer's holes are filled only the plant's own count.
         for seq in [1, 4] {
             assert!(sink.take_recovered(Node::Observer, est(seq)));
         }
         assert_eq!(sink.lag(1, &plant), 5 + 2 + 1);
-        // Asked without counts: the asker's own holes (measurements 3 5 6) are open holes
-        // like any other's.
-        assert_eq!(sink.lag(1, &[]), 3);
+        // The plant's measurement 5 given up on: not coming, not counted.
+        let lost = Hole {
+            topic: Topic::Measurement,
+            node: Node::Plant,
+            sender: 1,
+            seqs: vec![5],
+        };
+        sink.give_up(&lost, Some(0));
+        assert_eq!(sink.lag(1, &plant), 4 + 2 + 1);
+        // Asked without counts: the asker's own open holes (measurements 3 and 6; 5 was given
+        // up) count like any other's.
+        assert_eq!(sink.lag(1, &[]), 2);
     }
 
+    /// A copy dropped on the way to the sink is a hole below the newest number that arrived
+    /// (not before the first one the sink saw); filled from a cache, its row is the sender's
+    /// again, and the late live copy is not taken twice.
     #[test]
     fn a_hole_is_found_filled_from_the_cache_and_its_late_copy_ignored() {
         let est = |seq: u64, x_hat: f64| {
