@@ -80,6 +80,9 @@ struct RunResult {
     p99: [f64; 7],
 }
 
+/// A missed step none of whose parts was over its p99.
+const NO_PART: &str = "no part over its p99";
+
 fn run_once(rtf: f64, dir: &Path, i: usize) -> Result<RunResult> {
     let port = bus::free_loopback_port()?;
     let mcap = dir.join(format!("rt{i}.mcap"));
@@ -148,23 +151,40 @@ fn main() -> Result<()> {
     let runs: usize = args.get(1).map(|a| a.parse()).transpose()?.unwrap_or(3);
     let dir = std::env::temp_dir().join(format!("cosim-bench-rt-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    println!("| run (paper circle, RTF {rtf}, recorder and one live viewer) | deadline misses | viewer messages | causes (part of the late step over its p99, µs) |");
+    println!("| run (paper circle, RTF {rtf}, recorder and one live viewer) | deadline misses | viewer messages | causes: missed steps by the part of the step furthest over its p99, and the 5 worst (step, part, µs over) |");
     println!("|---|---:|---:|---|");
     let mut total = 0;
     let mut causes: BTreeMap<&str, u64> = BTreeMap::new();
     for i in 1..=runs {
         let r = run_once(rtf, &dir, i)?;
         total += r.misses;
-        let mut said = Vec::new();
+        // Per missed step, the part furthest over its own p99 (none over it: the lateness is
+        // spread over the parts, or outside them, in the pacing sleep).
+        let mut worst: Vec<(f64, u64, &str)> = Vec::new();
+        let mut tally: BTreeMap<&str, u64> = BTreeMap::new();
         for (k, p) in &r.missed {
-            // The part furthest over its own p99.
             let (j, over) = (0..7)
                 .map(|j| (j, p[j] - r.p99[j]))
                 .max_by(|a, b| a.1.total_cmp(&b.1))
                 .unwrap_or((0, 0.0));
-            let name = analysis::latency::PARTS[j];
+            let name = if over > 0.0 {
+                analysis::latency::PARTS[j]
+            } else {
+                NO_PART
+            };
+            *tally.entry(name).or_insert(0) += 1;
             *causes.entry(name).or_insert(0) += 1;
-            said.push(format!("step {k}: {name} +{over:.0}"));
+            worst.push((over, *k, name));
+        }
+        worst.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let mut said: Vec<String> = tally.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        if !worst.is_empty() {
+            let top: Vec<String> = worst
+                .iter()
+                .take(5)
+                .map(|(over, k, name)| format!("{k} {name} +{over:.0}"))
+                .collect();
+            said.push(format!("worst steps: {}", top.join(", ")));
         }
         println!(
             "| {i} | {} | {} | {} |",
