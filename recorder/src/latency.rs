@@ -14,6 +14,18 @@ pub const SENT_KEPT: usize = 65_536;
 /// The JSON schema of a `/latency/…` message.
 pub const LATENCY_SCHEMA: &str = r#"{"type":"object","title":"cosim one-way time of a link","properties":{"t":{"type":"number","description":"t_k of the message's step, s"},"step":{"type":"integer"},"one_way_us":{"type":"number","description":"arrived at the receiver − published by the sender, µs (two clocks across hosts)"},"wake_up_us":{"type":"number","description":"taken by the receiver's loop − arrived, µs"}},"required":["t","step","one_way_us","wake_up_us"]}"#;
 
+/// The loop's links whose receipts the nodes publish (what each subscribes to: the observer
+/// and the controller the measurement, the controller the estimate, the plant the command).
+/// Their channels exist from the start of a recording, like the mirrors: a channel declared
+/// in mid-run can miss a live viewer's subscription (the `foxglove` server advertises a
+/// channel before it knows it, and refuses a subscription that comes in between).
+pub const LINKS: [(Node, Node); 4] = [
+    (Node::Plant, Node::Observer),
+    (Node::Plant, Node::Controller),
+    (Node::Observer, Node::Controller),
+    (Node::Controller, Node::Plant),
+];
+
 /// The Foxglove topic of a link.
 pub fn latency_topic(from: Node, to: Node) -> String {
     format!("/latency/{from}-{to}")

@@ -2,7 +2,7 @@
 //! JSON mirrors for Foxglove, the 3D scene, metadata, the scenario attachment, and per-topic
 //! received/missing/duplicate counts.
 
-use crate::latency::{latency_topic, Sent, LATENCY_SCHEMA};
+use crate::latency::{latency_topic, Sent, LATENCY_SCHEMA, LINKS};
 use crate::mirror::{self, mirror_topic, topic_of_suffix};
 use crate::scene;
 use protocol::{Data, Envelope, Event, EventKind, RecordedWant, Topic, WIRE_VERSION};
@@ -528,7 +528,10 @@ impl McapRecorder {
     /// The mirror channels, and the path in the scene: what a viewer sees first.
     fn begin(&mut self, scene_channel: u16, path_polyline: &[[f64; 2]]) -> Result<(), RecordError> {
         // Mirror channels exist from the start, so a live client sees them advertised before
-        // their first message (the stop channel appears only if a stop is requested).
+        // their first message: the `foxglove` server sends a new channel's advertisement
+        // before it adds the channel to its own table, and refuses a subscription that comes
+        // in between (a viewer then gets nothing on it). The stop channel appears only if a
+        // stop is requested, the checkpoints' if the plant publishes them.
         for topic in [
             Topic::Measurement,
             Topic::Truth,
@@ -538,8 +541,12 @@ impl McapRecorder {
             Topic::Event,
             Topic::End,
             Topic::Done,
+            Topic::Receipts,
         ] {
             self.mirror_channel(topic)?;
+        }
+        for (from, to) in LINKS {
+            self.latency_channel(from, to)?;
         }
         let path_msg = scene::path_entity(0.0, path_polyline);
         self.write_channel(scene_channel, 0, 0, &path_msg)?;
