@@ -621,38 +621,21 @@ mod tests {
     /// holes of the others.
     #[test]
     fn the_lag_counts_the_askers_missing_messages_and_the_others_open_holes() {
-        let meas = |seq: u64| {
-            Data::Measurement(Envelope {
-                seq,
-                ..env(seq, Measurement::default())
-            })
-        };
-        let truth = |seq: u64| {
-            Data::Truth(Envelope {
-                seq,
-                ..env(seq, protocol::Truth::default())
-            })
-        };
-        let est = |seq: u64| {
-            Data::Estimate(Envelope {
-                seq,
-                ..env(seq, Estimate::default())
-            })
-        };
+        // `env` numbers a message by its step.
+        let meas = |seq: u64| Data::Measurement(env(seq, Measurement::default()));
+        let truth = |seq: u64| Data::Truth(env(seq, protocol::Truth::default()));
+        let est = |seq: u64| Data::Estimate(env(seq, Estimate::default()));
         let event = |seq: u64| {
-            Data::Event(Envelope {
+            Data::Event(env(
                 seq,
-                ..env(
-                    seq,
-                    protocol::Event {
-                        kind: EventKind::Recovered,
-                        node: Node::Plant,
-                        detail: String::new(),
-                        fault: None,
-                        about: None,
-                    },
-                )
-            })
+                protocol::Event {
+                    kind: EventKind::Recovered,
+                    node: Node::Plant,
+                    detail: String::new(),
+                    fault: None,
+                    about: None,
+                },
+            ))
         };
         let subscribed: Vec<Topic> = Topic::ALL
             .iter()
