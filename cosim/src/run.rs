@@ -221,15 +221,19 @@ impl Run<'_> {
         if first.is_some() {
             self.last_activity = Instant::now();
         }
-        for item in first.into_iter().chain(self.bus.drain()?) {
+        let rest = self.bus.drain()?;
+        // One lock for what arrived (the bus is not waited on while it is held).
+        let mut sink = lock(&self.sink);
+        for item in first.into_iter().chain(rest) {
             match item {
-                Incoming::Data { from, data } => lock(&self.sink).take(from, data),
+                Incoming::Data { from, data } => sink.take(from, data),
                 // The bus notes who left and when.
                 // (a sink gets no faults, so no lost notices either).
                 Incoming::Node { .. } | Incoming::Token { .. } | Incoming::Lost { .. } => {}
             }
         }
-        let last = lock(&self.sink).last_measurement;
+        let last = sink.last_measurement;
+        drop(sink);
         if let Some(k) = last {
             self.progress.update(k as f64 * self.h, k.saturating_add(1));
         }
