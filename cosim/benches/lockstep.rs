@@ -3,7 +3,8 @@
 //! `bus` crate: peer mode, loopback TCP, CongestionControl::Block, express, one inbox).
 //!
 //! Needs the node binaries: `cargo build --release --workspace` first, then
-//! `cargo bench -p cosim --bench lockstep` (`-- fmu`: only our controller FMU in fmu-node
+//! `cargo bench -p cosim --bench lockstep` (`-- recorder`: only the recorder's cost, with and
+//! without receipts; `-- fmu`: only our controller FMU in fmu-node
 //! against the built-in controller). Target: lockstep ≥ 0.5 × ping-pong; the FMU controller
 //! ≥ 0.9 × the built-in one.
 
@@ -200,6 +201,12 @@ fn main() -> Result<()> {
         println!("|---|---:|");
         return tune();
     }
+    // `… -- recorder`: only the recorder's cost, five runs each, alternating.
+    if args.iter().skip(1).any(|a| a == "recorder") {
+        println!("| measurement | value |");
+        println!("|---|---:|");
+        return recorder_cost();
+    }
     let (rt_per_s, p50) = ping()?;
     // Runs with and without the recorder alternate, three each, and the medians are
     // compared: single runs on a shared 2-core machine vary by ±10 %.
@@ -344,6 +351,38 @@ fn tune() -> Result<()> {
         println!("| lockstep paper circle, default (median of 3, alternating) | {b:.0} steps/s ({:.2} × ping-pong) |", b / rt_per_s);
         println!("| lockstep paper circle, {name} (median of 3) | {c:.0} steps/s ({:.2} × ping-pong; {:.3} × default) |", c / rt_per_s, c / b);
     }
+    Ok(())
+}
+
+/// The recorder's cost: runs without it, with it, and with it but no receipts
+/// (`COSIM_RECEIPTS=off`: no `/latency` messages, no receipts batches), alternating, five
+/// each; the medians' rates and the slow-downs.
+fn recorder_cost() -> Result<()> {
+    let mcap = std::env::temp_dir().join(format!("cosim-bench-{}.mcap", std::process::id()));
+    let (mut plain, mut recorded, mut bare) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..5 {
+        plain.push(lockstep(None)?);
+        recorded.push(lockstep(Some(mcap.clone()))?);
+        std::env::set_var("COSIM_RECEIPTS", "off");
+        let got = lockstep(Some(mcap.clone()));
+        std::env::remove_var("COSIM_RECEIPTS");
+        bare.push(got?);
+    }
+    let _ = std::fs::remove_file(&mcap);
+    let rate = |runs: &mut Vec<(u64, f64, f64)>| {
+        let (steps, stepping, _) = median(runs);
+        steps as f64 / stepping
+    };
+    let (p, r, b) = (rate(&mut plain), rate(&mut recorded), rate(&mut bare));
+    println!("| lockstep paper circle, no recorder (median of 5, alternating) | {p:.0} steps/s |");
+    println!(
+        "| with the recorder | {r:.0} steps/s: {:+.1} % (target ≤ 10 %) |",
+        100.0 * (p / r - 1.0)
+    );
+    println!(
+        "| with the recorder, no receipts (`COSIM_RECEIPTS=off`) | {b:.0} steps/s: {:+.1} % |",
+        100.0 * (p / b - 1.0)
+    );
     Ok(())
 }
 
