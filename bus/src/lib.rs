@@ -32,6 +32,7 @@
 //! overtakes its last messages, and a sink knows what was due.
 
 pub mod cache;
+pub mod coop;
 pub mod faults;
 mod follow;
 pub mod ledger;
@@ -583,6 +584,25 @@ impl Bus {
     /// blocking for the rest.
     fn next_inbound(&self, wait: Duration) -> Option<Inbound> {
         let start = Instant::now();
+        if coop::active() {
+            // Node loops taking turns on this thread: where this one would block, the others
+            // go on (a loop suspends; the root gives them turns).
+            let until = start + wait;
+            loop {
+                match self.rx.try_recv() {
+                    Ok(item) => {
+                        coop::moved();
+                        return Some(item);
+                    }
+                    Err(TryRecvError::Disconnected) => return None,
+                    Err(TryRecvError::Empty) => {}
+                }
+                if wait.is_zero() || Instant::now() >= until {
+                    return None;
+                }
+                coop::idle(until);
+            }
+        }
         if self.spin && !wait.is_zero() {
             let until = start + wait.min(Self::SPIN);
             loop {
@@ -1021,7 +1041,7 @@ impl Bus {
             if let Some(v) = attempt(self)? {
                 return Ok(Some(v));
             }
-            std::thread::sleep(Self::QUERY_RETRY);
+            coop::pause(Self::QUERY_RETRY);
         }
         Ok(None)
     }

@@ -1,5 +1,5 @@
-//! What the fault layer costs when no fault is configured: the paper circle's node loops on
-//! threads over the in-memory transport (the fastest lockstep there is, so the layer's share
+//! What the fault layer costs when no fault is configured: the paper circle's node loops
+//! taking turns on one thread over the in-memory transport (the fastest lockstep there is, so the layer's share
 //! is largest there), with every node's transport wrapped in the fault layer (no faults) and
 //! without a layer at all, 12 runs each in rotating order; then the same with a fault configured
 //! that never acts on a message (its window is past the end of the run) and with the 10 %

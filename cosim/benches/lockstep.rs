@@ -119,7 +119,8 @@ fn circle() -> Result<(Scenario, ScenarioText)> {
     Ok((scenario, text))
 }
 
-/// The same node loops on threads over the in-memory transport: (steps, stepping s).
+/// The same node loops taking turns on one thread over the in-memory transport (`bus::coop`):
+/// (steps, stepping s).
 fn in_memory() -> Result<(u64, f64)> {
     let (scenario, text) = circle()?;
     let opts = cosim::memory::Options {
@@ -306,7 +307,7 @@ fn main() -> Result<()> {
     fmu_controller()?;
     let (msteps, mwall) = in_memory()?;
     println!(
-        "| lockstep paper circle, node loops on threads over the in-memory transport | {:.0} steps/s ({msteps} steps in {mwall:.2} s) |",
+        "| lockstep paper circle, node loops taking turns on one thread over the in-memory transport | {:.0} steps/s (target ≥ 100 000) ({msteps} steps in {mwall:.2} s) |",
         msteps as f64 / mwall
     );
     Ok(())

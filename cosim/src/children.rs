@@ -5,7 +5,7 @@ use anyhow::{bail, Context, Result};
 use protocol::Node;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus, Stdio};
-use std::thread::JoinHandle;
+use bus::coop::{Ended, Scheduler};
 
 /// How a child ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -283,65 +283,64 @@ impl Drop for Processes {
     }
 }
 
-/// A node loop's thread; its `Err` is the node's failure.
-type NodeThread = JoinHandle<Result<(), String>>;
-
-/// Node loops on threads of this process (in-memory runs).
-#[derive(Default)]
-pub struct Threads {
-    /// Per node: the thread until it is joined, then its status.
-    list: Vec<(Node, Option<NodeThread>, Option<ChildStatus>)>,
+/// Node loops taking turns on this thread (in-memory runs, [`bus::coop`]): the launcher's
+/// own waits give them their turns.
+pub struct Loops {
+    turns: Scheduler,
+    /// Per node: its loop's number, and its status once it ended.
+    list: Vec<(Node, usize, Option<ChildStatus>)>,
 }
 
-impl Threads {
+impl Loops {
+    /// The loops of this thread (one set a thread).
+    pub fn new() -> Result<Loops> {
+        Ok(Loops {
+            turns: Scheduler::install().map_err(anyhow::Error::msg)?,
+            list: Vec::new(),
+        })
+    }
+
     pub fn spawn(
         &mut self,
         node: Node,
-        body: impl FnOnce() -> Result<(), String> + Send + 'static,
+        body: impl FnOnce() -> Result<(), String> + 'static,
     ) -> Result<()> {
-        let handle = std::thread::Builder::new()
-            .name(node.name().to_string())
-            .spawn(body)
-            .with_context(|| format!("cannot start the {node} thread"))?;
-        self.list.push((node, Some(handle), None));
+        let i = self
+            .turns
+            .spawn(node.name(), body)
+            .map_err(|e| anyhow::anyhow!("cannot start the {node} loop: {e}"))?;
+        self.list.push((node, i, None));
         Ok(())
     }
 
-    fn join(handle: NodeThread) -> ChildStatus {
-        match handle.join() {
-            Ok(Ok(())) => ChildStatus {
+    fn status(ended: Ended) -> ChildStatus {
+        match ended {
+            Ended::Done => ChildStatus {
                 success: true,
                 text: "ended".into(),
                 ended_on_error: false,
             },
-            Ok(Err(e)) => ChildStatus {
+            Ended::Failed(e) => ChildStatus {
                 success: false,
                 text: format!("failed: {e}"),
                 ended_on_error: true,
             },
-            Err(payload) => ChildStatus {
+            Ended::Panicked(what) => ChildStatus {
                 success: false,
                 ended_on_error: false,
-                text: format!(
-                    "panicked: {}",
-                    payload
-                        .downcast_ref::<&str>()
-                        .map(|s| s.to_string())
-                        .or_else(|| payload.downcast_ref::<String>().cloned())
-                        .unwrap_or_else(|| "(no message)".into())
-                ),
+                text: format!("panicked: {what}"),
             },
         }
     }
 }
 
-impl Supervisor for Threads {
+impl Supervisor for Loops {
     fn poll(&mut self) -> Option<(Node, ChildStatus)> {
         let mut failed = None;
-        for (node, handle, status) in &mut self.list {
-            if handle.as_ref().is_some_and(JoinHandle::is_finished) {
-                if let Some(h) = handle.take() {
-                    let s = Threads::join(h);
+        for (node, i, status) in &mut self.list {
+            if status.is_none() {
+                if let Some(ended) = self.turns.ended(*i) {
+                    let s = Loops::status(ended);
                     name_first(&mut failed, *node, &s);
                     *status = Some(s);
                 }
@@ -351,7 +350,7 @@ impl Supervisor for Threads {
     }
 
     fn all_exited(&self) -> bool {
-        self.list.iter().all(|(_, h, _)| h.is_none())
+        self.list.iter().all(|(_, _, s)| s.is_some())
     }
 
     fn excuse(&mut self, node: Node, why: &str) {
@@ -360,7 +359,7 @@ impl Supervisor for Threads {
 
     fn signal(&mut self, node: Node, signal: ProcessSignal) -> Result<(), String> {
         Err(format!(
-            "cannot {signal:?} {node}: process faults act on processes, and this run's nodes are threads (run without --in-memory)"
+            "cannot {signal:?} {node}: process faults act on processes, and this run's nodes are loops of one thread (run without --in-memory)"
         ))
     }
 
@@ -369,11 +368,9 @@ impl Supervisor for Threads {
     }
 
     fn kill_all(&mut self) {
-        for (_, handle, status) in &mut self.list {
-            if let Some(h) = handle.take() {
-                *status = Some(Threads::join(h));
-            }
-        }
+        // Loops end by their own timeouts, as joined threads do: turns until they have.
+        self.turns.run_to_end();
+        self.poll();
     }
 
     fn statuses(&self) -> Vec<(Node, Option<ChildStatus>)> {

@@ -1,9 +1,10 @@
-//! The in-memory run: the same node loops as the distributed run (`plant_node::run`, …), on
-//! threads of this process over a [`MemoryNetwork`] instead of zenoh, with this thread as the
-//! trace sink. No sockets, no processes: the transport seam's proof that a node loop does not
-//! care what carries its messages, and a lockstep trace byte-identical to the other two modes.
+//! The in-memory run: the same node loops as the distributed run (`plant_node::run`, …), over
+//! a [`MemoryNetwork`] instead of zenoh, taking turns on this thread ([`bus::coop`]: each loop
+//! a coroutine, given its turns while this thread, the trace sink, waits). No sockets, no
+//! processes, no thread hand-overs: the transport seam's proof that a node loop does not care
+//! what carries its messages, and a lockstep trace byte-identical to the other two modes.
 
-use crate::children::Threads;
+use crate::children::Loops;
 use crate::run::{collect, Outcome};
 use anyhow::Result;
 use bus::{Bus, MemoryNetwork};
@@ -57,7 +58,7 @@ pub fn run_with(
     sink.serve_scenario(text)?;
     sink.declare_alive()?;
 
-    let mut threads = Threads::default();
+    let mut loops = Loops::new()?;
     let mut required = vec![Node::Plant, Node::Observer, Node::Controller, Node::Trace];
 
     if let Some(out) = &opts.record {
@@ -65,7 +66,7 @@ pub fn run_with(
         let mut bus = start(&net, run, Node::Recorder, scenario);
         recorder_node::subscribe(&mut bus)?;
         let ropts = recorder_node::Options::of(scenario, text, run, out.clone(), None)?;
-        threads.spawn(Node::Recorder, move || {
+        loops.spawn(Node::Recorder, move || {
             recorder_node::run(bus, ropts, Arc::new(AtomicBool::new(false)))
                 .map(|_| ())
                 .map_err(|e| e.to_string())
@@ -76,7 +77,7 @@ pub fn run_with(
     observer_node::subscribe(&mut bus)?;
     let config = scenario.observer();
     let oopts = bus::Follow::of(scenario);
-    threads.spawn(Node::Observer, move || {
+    loops.spawn(Node::Observer, move || {
         observer_node::run(bus, config, &oopts)
             .map(|_| ())
             .map_err(|e| e.to_string())
@@ -91,7 +92,7 @@ pub fn run_with(
         debug_delay_every: 1,
         outages: scenario.faults.outages(),
     };
-    threads.spawn(Node::Controller, move || {
+    loops.spawn(Node::Controller, move || {
         controller_node::run(bus, controller, &copts)
             .map(|_| ())
             .map_err(|e| e.to_string())
@@ -101,13 +102,13 @@ pub fn run_with(
     plant_node::subscribe(&mut bus)?;
     let plant = Plant::new(&scenario.plant());
     let popts = plant_node::Options::of(scenario, required, None);
-    threads.spawn(Node::Plant, move || {
+    loops.spawn(Node::Plant, move || {
         plant_node::run(bus, plant, &popts)
             .map(|_| ())
             .map_err(|e| e.to_string())
     })?;
 
-    let mut outcome = collect(sink, scenario, &mut threads, &stop, opts.quiet, full)?;
+    let mut outcome = collect(sink, scenario, &mut loops, &stop, opts.quiet, full)?;
     if let Some(path) = &opts.record {
         crate::recorded::take_log(&mut outcome, path, &scenario.faults.outages(), false)?;
     }

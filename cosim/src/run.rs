@@ -693,7 +693,7 @@ impl Run<'_> {
             self.children.kill_all();
             Phase::Over(None)
         } else {
-            std::thread::sleep(Duration::from_millis(20));
+            bus::coop::pause(Duration::from_millis(20));
             phase
         }
     }
@@ -714,7 +714,7 @@ impl Run<'_> {
             self.children.kill_all();
             Phase::Over(Some(reason))
         } else {
-            std::thread::sleep(Duration::from_millis(20));
+            bus::coop::pause(Duration::from_millis(20));
             Phase::Failing { reason, since }
         }
     }

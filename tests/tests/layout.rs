@@ -209,9 +209,11 @@ fn sources(root: &std::path::Path, dir: &std::path::Path, out: &mut Vec<String>)
 
 /// The workspace denies unsafe code; the two crates that must have it allow it, each in its
 /// root file: FMI's C entry points (`fmi/export`, called by a master) and the FMU importer
-/// (`fmi/import`, calling into an FMU). No other file does.
+/// (`fmi/import`, calling into an FMU); and the bus's cooperative scheduler allows one block
+/// (`bus/src/coop.rs`: a loop's wait reaches the coroutine's yielder through a pointer). No
+/// other file does.
 #[test]
-fn only_the_fmi_c_crates_allow_unsafe_code() {
+fn only_the_fmi_c_crates_and_the_scheduler_allow_unsafe_code() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut files = Vec::new();
     sources(&root, &root, &mut files);
@@ -227,5 +229,12 @@ fn only_the_fmi_c_crates_allow_unsafe_code() {
         .collect();
     let mut allowing: Vec<&str> = allowing.iter().map(|s| s.as_str()).collect();
     allowing.sort_unstable();
-    assert_eq!(allowing, ["fmi/export/src/lib.rs", "fmi/import/src/lib.rs"]);
+    assert_eq!(
+        allowing,
+        [
+            "bus/src/coop.rs",
+            "fmi/export/src/lib.rs",
+            "fmi/import/src/lib.rs"
+        ]
+    );
 }

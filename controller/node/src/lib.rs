@@ -657,7 +657,7 @@ impl<'o, C: ControllerModel> Loop<'o, C> {
             .map_err(ControllerError::model)?;
         let opts = self.opts;
         if !opts.debug_delay.is_zero() && k.is_multiple_of(opts.debug_delay_every.max(1)) {
-            std::thread::sleep(opts.debug_delay);
+            bus::coop::pause(opts.debug_delay);
         }
         // Command first: the plant waits for it.
         self.bus.publish(k, t, &command)?;

@@ -20,8 +20,8 @@ pub struct RunArgs {
     /// separate processes.
     #[arg(long, conflicts_with = "in_memory")]
     in_process: bool,
-    /// Run the node loops on threads of this process over the in-memory transport (the same
-    /// code as the separate processes, without zenoh).
+    /// Run the node loops over the in-memory transport, taking turns on one thread of this
+    /// process (the same code as the separate processes, without zenoh).
     #[arg(long)]
     in_memory: bool,
     #[command(flatten)]
@@ -88,7 +88,7 @@ fn default_run_id(s: &Scenario) -> String {
 pub enum RunMode {
     /// Plant, observer and controller in one loop of this process (`--in-process`).
     InProcess,
-    /// The node loops on threads of this process over the in-memory transport
+    /// The node loops taking turns on one thread of this process over the in-memory transport
     /// (`--in-memory`), in lockstep.
     InMemory,
     /// Separate processes over zenoh, in lockstep (the default).

@@ -649,7 +649,7 @@ impl<P: PlantModel> Stepper<'_, P> {
             // Pace: measurement k+1 goes out at its wall time.
             let now = Instant::now();
             if d > now {
-                std::thread::sleep(d - now);
+                bus::coop::pause(d - now);
             }
         }
         Ok(Phase::Stepping { k: k + 1 })
@@ -727,7 +727,7 @@ impl<P: PlantModel> Stepper<'_, P> {
                 self.sinks[i].check_at = k + RECORDER_BACKOFF_CHECKS * RECORDER_CHECK_EVERY;
                 return Ok(());
             }
-            std::thread::sleep(Duration::from_millis(5));
+            bus::coop::pause(Duration::from_millis(5));
             lag = self.bus.sink_lag(sink, RECORDER_ASK);
         }
         Ok(())
