@@ -10,9 +10,10 @@
 //! hand-over is then a switch of stacks, and the loops' code is the same as on threads or in
 //! processes: nothing in a node knows whether it runs here.
 //!
-//! Rules the loops keep (they hold on threads too, where breaking them would deadlock as
-//! well): no lock guard is held across a wait on the inbox or a pause; a transport callback
-//! does not wait.
+//! Rules the loops keep: no lock guard is held across a wait on the inbox or a pause (on
+//! threads that would deadlock as well); a transport callback does not wait; and no loop (nor
+//! the root) runs longer than a step's timeout without a wait, or the loops that check their
+//! deadline before they look at their inbox would fail for want of a turn.
 //!
 //! Everything here is per thread: a thread without a scheduler ([`active`] false) blocks as
 //! before, so processes and the thread-based tests are unchanged.
@@ -120,10 +121,21 @@ pub fn pause(d: Duration) {
     }
 }
 
+/// Ends a round however it ends (a panic out of a turn included): the root is running again.
+struct RoundEnd;
+
+impl Drop for RoundEnd {
+    fn drop(&mut self) {
+        CURRENT.with(|c| c.set(std::ptr::null()));
+        IN_ROUND.with(|r| r.set(false));
+    }
+}
+
 /// One turn for every loop that has not ended; the earliest time one of them waits for.
 fn round() -> Instant {
     let mut next = Instant::now() + IDLE_NAP;
     IN_ROUND.with(|r| r.set(true));
+    let _end = RoundEnd;
     let count = TASKS.with(|t| t.borrow().as_ref().map_or(0, Vec::len));
     for i in 0..count {
         // Take the loop out while it runs: nothing of the scheduler is borrowed across a turn.
@@ -151,7 +163,6 @@ fn round() -> Instant {
             }
         });
     }
-    IN_ROUND.with(|r| r.set(false));
     next
 }
 
@@ -248,6 +259,7 @@ impl Drop for Scheduler {
     fn drop(&mut self) {
         // Unfinished loops are dropped here: corosensei unwinds their stacks, and a loop that
         // waits then (a `Drop` that waits) must not start another round.
+        CURRENT.with(|c| c.set(std::ptr::null()));
         IN_ROUND.with(|r| r.set(true));
         DROPPING.with(|d| d.set(true));
         let slots = TASKS.with(|t| t.borrow_mut().take());

@@ -253,8 +253,10 @@ impl Bus {
     /// Receipts per [`protocol::Receipts`] message (about 9 KB; the controller, with two
     /// inputs a step, publishes one every 128 steps).
     pub const RECEIPTS_BATCH: usize = 256;
-    /// How long a node on the memory transport polls its inbox before it blocks: a lockstep
-    /// hand-over between threads comes within it, and a longer wait (a timeout) blocks.
+    /// How long a node on the memory transport, on a thread of its own (the tests), polls its
+    /// inbox before it blocks: a lockstep hand-over between threads comes within it, and a
+    /// longer wait (a timeout) blocks. (Loops taking turns on one thread, [`coop`], never
+    /// block on it.)
     pub const SPIN: Duration = Duration::from_micros(200);
 
     /// Join run `run` as `node` over `transport`.
@@ -579,9 +581,10 @@ impl Bus {
         }
     }
 
-    /// The next item of the inbox within `wait`: polled for up to [`Bus::SPIN`] first when
-    /// the transport spins (a yield between two looks lets the other threads run), then
-    /// blocking for the rest.
+    /// The next item of the inbox within `wait`. Where loops take turns on this thread
+    /// ([`coop::active`]): polled, with a turn for the others ([`coop::idle`]) between two
+    /// looks. Otherwise polled for up to [`Bus::SPIN`] first when the transport spins (a
+    /// yield between two looks lets the other threads run), then blocking for the rest.
     fn next_inbound(&self, wait: Duration) -> Option<Inbound> {
         let start = Instant::now();
         if coop::active() {

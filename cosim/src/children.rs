@@ -1,17 +1,18 @@
-//! Child supervision: the nodes of a run as processes (distributed runs) or threads
-//! (in-memory runs), behind one [`Supervisor`] interface that the run's state machine polls.
+//! Child supervision: the nodes of a run as processes (distributed runs) or loops taking
+//! turns on the launcher's thread (in-memory runs), behind one [`Supervisor`] interface that
+//! the run's state machine polls.
 
 use anyhow::{bail, Context, Result};
+use bus::coop::{Ended, Scheduler};
 use protocol::Node;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ExitStatus, Stdio};
-use bus::coop::{Ended, Scheduler};
 
 /// How a child ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChildStatus {
     pub success: bool,
-    /// `exit status: 0`, `signal: 9 (SIGKILL)`, or a thread's error.
+    /// `exit status: 0`, `signal: 9 (SIGKILL)`, or a loop's error.
     pub text: String,
     /// It ended by itself, on an error: a node that does says why first (its last words, a
     /// `degraded` event). Not so for a signal, a panic or a success.
@@ -66,8 +67,8 @@ pub trait Supervisor {
     fn all_exited(&self) -> bool;
     /// No child at all (nodes started by hand).
     fn is_empty(&self) -> bool;
-    /// End every child still running (processes are killed; threads end by their own
-    /// timeouts and are waited for).
+    /// End every child still running (processes are killed; loops end by their own
+    /// timeouts and are given turns until they have).
     fn kill_all(&mut self);
     /// Status per child, in start order (`None`: killed or not ended).
     fn statuses(&self) -> Vec<(Node, Option<ChildStatus>)>;

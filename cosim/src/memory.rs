@@ -21,12 +21,13 @@ use std::time::Duration;
 #[derive(Debug, Clone)]
 pub struct Options {
     pub run_id: RunId,
-    /// Record the run into this MCAP file (the recorder node's loop on a thread).
+    /// Record the run into this MCAP file (the recorder node's loop among the others).
     pub record: Option<PathBuf>,
     pub quiet: bool,
 }
 
-/// Run a scenario with every node on a thread over the in-memory transport.
+/// Run a scenario with every node's loop over the in-memory transport, taking turns on this
+/// thread.
 pub fn run(scenario: &Scenario, text: &ScenarioText, opts: &Options) -> Result<Outcome> {
     run_with(scenario, text, opts, true)
 }

@@ -1,5 +1,5 @@
 //! The fault catalogue (`scenarios/faults/`) over the in-memory transport: the node loops of
-//! the real processes, the fault layer in each node's transport, the recorder on a thread.
+//! the real processes, the fault layer in each node's transport, the recorder's loop among them.
 //! Every scenario runs twice: recorded (and checked through `cosim report`), then again for
 //! the trace, which must be byte-identical.
 

@@ -1,6 +1,6 @@
-//! The node loops over the in-memory transport (threads, no sockets) give the in-process
-//! trace byte for byte, on both paper scenarios and the waypoints; with the recorder on a
-//! thread too, the log holds every message that was due.
+//! The node loops over the in-memory transport (coroutines taking turns on one thread, no
+//! sockets) give the in-process trace byte for byte, on both paper scenarios and the
+//! waypoints; with the recorder's loop among them, the log holds every message that was due.
 
 #![allow(clippy::unwrap_used)]
 
