@@ -56,16 +56,45 @@ fn pong(port: u16, run: &str) -> Result<()> {
     Ok(())
 }
 
+/// A silent subscriber of the measurement (as the observer, the recorder and the trace sink
+/// are in lockstep): takes every one and answers nothing.
+fn listen(port: u16, run: &str, node: &str) -> Result<()> {
+    let node = Node::from_name(node).context("a node's name")?;
+    let args = ZenohArgs::loopback(vec![format!("tcp/127.0.0.1:{port}")]);
+    let mut bus = Bus::open(&args, RunId::new(run)?, node)?;
+    bus.subscribe(Topic::Measurement)?;
+    bus.watch_liveliness()?;
+    bus.declare_alive()?;
+    loop {
+        match bus.recv_timeout(Duration::from_secs(5))? {
+            Some(Incoming::Data {
+                data: Data::Measurement(env),
+                ..
+            }) if env.step + 1 == ROUND_TRIPS => break,
+            Some(_) => {}
+            None => break,
+        }
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    bus.close();
+    Ok(())
+}
+
 /// Ping side: returns (round trips/s, p50 µs). The two buses keep no receipts (the wire's
 /// round trip alone; the pong process inherits the setting).
 fn ping() -> Result<(f64, f64)> {
+    ping_with(&[])
+}
+
+/// The same with `listeners` also subscribed to the ping (each its own process).
+fn ping_with(listeners: &[Node]) -> Result<(f64, f64)> {
     std::env::set_var("COSIM_RECEIPTS", "off");
-    let got = ping_pong();
+    let got = ping_pong(listeners);
     std::env::remove_var("COSIM_RECEIPTS");
     got
 }
 
-fn ping_pong() -> Result<(f64, f64)> {
+fn ping_pong(listeners: &[Node]) -> Result<(f64, f64)> {
     let port = bus::free_loopback_port()?;
     let run = format!("pingpong-{}", std::process::id());
     let args = ZenohArgs {
@@ -81,11 +110,18 @@ fn ping_pong() -> Result<(f64, f64)> {
         .args(["--pong", &port.to_string(), &run])
         .spawn()
         .context("start the pong process")?;
-    bus.wait_for_mesh(
-        &[Node::Plant, Node::Controller],
-        Duration::from_secs(10),
-        |_| true,
-    )?;
+    let mut others = Vec::new();
+    for node in listeners {
+        others.push(
+            std::process::Command::new(std::env::current_exe()?)
+                .args(["--listen-only", &port.to_string(), &run, &node.to_string()])
+                .spawn()
+                .context("start a listening process")?,
+        );
+    }
+    let mut mesh = vec![Node::Plant, Node::Controller];
+    mesh.extend_from_slice(listeners);
+    bus.wait_for_mesh(&mesh, Duration::from_secs(10), |_| true)?;
     let mut lat = Vec::with_capacity(ROUND_TRIPS as usize);
     let start = Instant::now();
     for k in 0..ROUND_TRIPS {
@@ -102,6 +138,9 @@ fn ping_pong() -> Result<(f64, f64)> {
     }
     let wall = start.elapsed().as_secs_f64();
     let _ = child.wait();
+    for mut other in others {
+        let _ = other.wait();
+    }
     bus.close();
     lat.sort_by(f64::total_cmp);
     Ok((ROUND_TRIPS as f64 / wall, lat[lat.len() / 2]))
@@ -176,6 +215,9 @@ fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     if let Some(i) = args.iter().position(|a| a == "--pong") {
         return pong(args[i + 1].parse()?, &args[i + 2]);
+    }
+    if let Some(i) = args.iter().position(|a| a == "--listen-only") {
+        return listen(args[i + 1].parse()?, &args[i + 2], &args[i + 3]);
     }
     for n in [
         "plant",
@@ -318,11 +360,17 @@ fn main() -> Result<()> {
 fn tune() -> Result<()> {
     let (rt_per_s, p50) = ping()?;
     println!("| zenoh ping-pong, 2 processes ({ROUND_TRIPS} round trips) | {rt_per_s:.0} round trips/s (p50 {p50:.0} µs) |");
+    // The ping as lockstep's measurement goes: to three more subscribers (the observer, the
+    // recorder and the trace sink's processes), which answer nothing.
+    let (fan_per_s, fan_p50) = ping_with(&[Node::Observer, Node::Recorder, Node::Trace])?;
+    println!("| zenoh ping-pong with 3 more subscribers of the ping (5 processes) | {fan_per_s:.0} round trips/s (p50 {fan_p50:.0} µs; {:.2} × ping-pong) |", fan_per_s / rt_per_s);
     let low = ZenohArgs {
         low_latency: true,
         ..ZenohArgs::default()
     };
-    let settings: [(&str, Option<ZenohArgs>, Option<&str>); 2] = [
+    // zenoh writes a process's links on one tx thread, one after another: a put to four
+    // subscribers reaches the last after three other writes.
+    let settings: [(&str, Option<ZenohArgs>, Option<&str>); 4] = [
         (
             "zenoh's low-latency transport (--low-latency)",
             Some(low),
@@ -332,6 +380,16 @@ fn tune() -> Result<()> {
             "one rx thread per process (ZENOH_RUNTIME='(rx: (worker_threads: 1))')",
             None,
             Some("(rx: (worker_threads: 1))"),
+        ),
+        (
+            "two tx threads per process (ZENOH_RUNTIME='(tx: (worker_threads: 2))')",
+            None,
+            Some("(tx: (worker_threads: 2))"),
+        ),
+        (
+            "four tx threads per process (ZENOH_RUNTIME='(tx: (worker_threads: 4))')",
+            None,
+            Some("(tx: (worker_threads: 4))"),
         ),
     ];
     for (name, zenoh, runtime) in settings {
