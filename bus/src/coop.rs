@@ -195,6 +195,9 @@ impl Scheduler {
     ) -> Result<usize, String> {
         let stack = DefaultStack::new(STACK_BYTES)
             .map_err(|e| format!("cannot map a stack for the {name} loop: {e}"))?;
+        // Boxed: corosensei moves the closure onto the new stack, and a loop's state (a bus,
+        // a plant) is too big for that.
+        let body: Box<dyn FnOnce() -> Result<(), String>> = Box::new(body);
         let task: Task = Coroutine::with_stack(stack, move |turn: &Turn, ()| {
             CURRENT.with(|c| c.set(turn as *const Turn));
             match std::panic::catch_unwind(std::panic::AssertUnwindSafe(body)) {
@@ -234,7 +237,12 @@ impl Scheduler {
 
     /// The name loop `i` was spawned with.
     pub fn name(&self, i: usize) -> Option<String> {
-        TASKS.with(|t| t.borrow().as_ref().and_then(|s| s.get(i)).map(|s| s.name.clone()))
+        TASKS.with(|t| {
+            t.borrow()
+                .as_ref()
+                .and_then(|s| s.get(i))
+                .map(|s| s.name.clone())
+        })
     }
 
     /// Whether every loop has ended.
@@ -342,7 +350,11 @@ mod tests {
         assert_eq!(got, (0..N).collect::<Vec<_>>());
         sched.run_to_end();
         assert_eq!(sched.ended(a), Some(Ended::Done));
-        assert_eq!(sched.ended(b), Some(Ended::Done), "b ends when a's end closes its inbox");
+        assert_eq!(
+            sched.ended(b),
+            Some(Ended::Done),
+            "b ends when a's end closes its inbox"
+        );
         // a took 0..=N, b 0..N: every one of them on the root's thread.
         assert_eq!(threads.get(), 2 * N as usize + 1);
     }
@@ -378,7 +390,9 @@ mod tests {
             .unwrap();
         let failing = sched.spawn("failing", || Err("no plant".into())).unwrap();
         let panicking = sched
-            .spawn("panicking", || -> Result<(), String> { panic!("at step 3") })
+            .spawn("panicking", || -> Result<(), String> {
+                panic!("at step 3")
+            })
             .unwrap();
         sched.run_to_end();
         assert_eq!(sched.ended(sleeper), Some(Ended::Done));
@@ -391,7 +405,10 @@ mod tests {
         );
         assert_eq!(sched.name(ticker).as_deref(), Some("ticker"));
         drop(sched);
-        assert!(!active(), "the thread blocks as before once the scheduler is gone");
+        assert!(
+            !active(),
+            "the thread blocks as before once the scheduler is gone"
+        );
     }
 
     #[test]

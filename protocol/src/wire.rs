@@ -62,9 +62,14 @@ pub fn seal(bytes: &mut Vec<u8>) {
 
 /// The postcard envelope inside wire bytes, if their CRC-32 trailer matches.
 pub fn unseal<'a>(bytes: &'a [u8], type_name: &str) -> Result<&'a [u8], CodecError> {
+    unseal_named(bytes, || type_name.to_string())
+}
+
+/// [`unseal`], with the type's name made only for an error (it costs more than the check).
+fn unseal_named(bytes: &[u8], type_name: impl Fn() -> String) -> Result<&[u8], CodecError> {
     let Some(n) = bytes.len().checked_sub(CHECKSUM_LEN) else {
         return Err(CodecError::Malformed {
-            type_name: type_name.into(),
+            type_name: type_name(),
             len: bytes.len(),
             reason: format!("shorter than the {CHECKSUM_LEN}-byte checksum"),
         });
@@ -74,7 +79,7 @@ pub fn unseal<'a>(bytes: &'a [u8], type_name: &str) -> Result<&'a [u8], CodecErr
     let expected = crc32fast::hash(body);
     if got != expected {
         return Err(CodecError::Checksum {
-            type_name: type_name.into(),
+            type_name: type_name(),
             len: bytes.len(),
             expected,
             got,
@@ -215,7 +220,7 @@ pub fn decode_envelope<T: DeserializeOwned>(bytes: &[u8]) -> Result<Envelope<T>,
             });
         }
     }
-    decode::<Envelope<T>>(unseal(bytes, &short_name::<Envelope<T>>())?)
+    decode::<Envelope<T>>(unseal_named(bytes, short_name::<Envelope<T>>)?)
 }
 
 #[cfg(test)]
