@@ -32,6 +32,7 @@
 //! overtakes its last messages, and a sink knows what was due.
 
 pub mod cache;
+pub mod coop;
 pub mod faults;
 mod follow;
 pub mod ledger;
@@ -252,8 +253,10 @@ impl Bus {
     /// Receipts per [`protocol::Receipts`] message (about 9 KB; the controller, with two
     /// inputs a step, publishes one every 128 steps).
     pub const RECEIPTS_BATCH: usize = 256;
-    /// How long a node on the memory transport polls its inbox before it blocks: a lockstep
-    /// hand-over between threads comes within it, and a longer wait (a timeout) blocks.
+    /// How long a node on the memory transport, on a thread of its own (the tests), polls its
+    /// inbox before it blocks: a lockstep hand-over between threads comes within it, and a
+    /// longer wait (a timeout) blocks. (Loops taking turns on one thread, [`coop`], never
+    /// block on it.)
     pub const SPIN: Duration = Duration::from_micros(200);
 
     /// Join run `run` as `node` over `transport`.
@@ -578,11 +581,31 @@ impl Bus {
         }
     }
 
-    /// The next item of the inbox within `wait`: polled for up to [`Bus::SPIN`] first when
-    /// the transport spins (a yield between two looks lets the other threads run), then
-    /// blocking for the rest.
+    /// The next item of the inbox within `wait`. Where loops take turns on this thread
+    /// ([`coop::active`]): polled, with a turn for the others ([`coop::idle`]) between two
+    /// looks. Otherwise polled for up to [`Bus::SPIN`] first when the transport spins (a
+    /// yield between two looks lets the other threads run), then blocking for the rest.
     fn next_inbound(&self, wait: Duration) -> Option<Inbound> {
         let start = Instant::now();
+        if coop::active() {
+            // Node loops taking turns on this thread: where this one would block, the others
+            // go on (a loop suspends; the root gives them turns).
+            let until = start + wait;
+            loop {
+                match self.rx.try_recv() {
+                    Ok(item) => {
+                        coop::moved();
+                        return Some(item);
+                    }
+                    Err(TryRecvError::Disconnected) => return None,
+                    Err(TryRecvError::Empty) => {}
+                }
+                if wait.is_zero() || Instant::now() >= until {
+                    return None;
+                }
+                coop::idle(until);
+            }
+        }
         if self.spin && !wait.is_zero() {
             let until = start + wait.min(Self::SPIN);
             loop {
@@ -1021,7 +1044,7 @@ impl Bus {
             if let Some(v) = attempt(self)? {
                 return Ok(Some(v));
             }
-            std::thread::sleep(Self::QUERY_RETRY);
+            coop::pause(Self::QUERY_RETRY);
         }
         Ok(None)
     }
