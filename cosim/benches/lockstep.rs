@@ -28,12 +28,16 @@ fn bin_dir() -> PathBuf {
         .expect("bench lives in target/<profile>/deps")
 }
 
-/// The echo side: answers every measurement with a command.
-fn pong(port: u16, run: &str) -> Result<()> {
+/// The other side of the ping-pong, as `node`: takes every measurement and, if `answer`
+/// (the echo), answers it with a command; a silent one is a subscriber as the observer, the
+/// recorder and the trace sink are in lockstep.
+fn peer(port: u16, run: &str, node: Node, answer: bool) -> Result<()> {
     let args = ZenohArgs::loopback(vec![format!("tcp/127.0.0.1:{port}")]);
-    let mut bus = Bus::open(&args, RunId::new(run)?, Node::Controller)?;
+    let mut bus = Bus::open(&args, RunId::new(run)?, node)?;
     bus.subscribe(Topic::Measurement)?;
-    bus.advertise(Topic::Command)?;
+    if answer {
+        bus.advertise(Topic::Command)?;
+    }
     bus.watch_liveliness()?;
     bus.declare_alive()?;
     loop {
@@ -42,35 +46,13 @@ fn pong(port: u16, run: &str) -> Result<()> {
                 data: Data::Measurement(env),
                 ..
             }) => {
-                bus.publish(env.step, env.t, &Command::default())?;
+                if answer {
+                    bus.publish(env.step, env.t, &Command::default())?;
+                }
                 if env.step + 1 == ROUND_TRIPS {
                     break;
                 }
             }
-            Some(_) => {}
-            None => break,
-        }
-    }
-    std::thread::sleep(Duration::from_millis(200));
-    bus.close();
-    Ok(())
-}
-
-/// A silent subscriber of the measurement (as the observer, the recorder and the trace sink
-/// are in lockstep): takes every one and answers nothing.
-fn listen(port: u16, run: &str, node: &str) -> Result<()> {
-    let node = Node::from_name(node).context("a node's name")?;
-    let args = ZenohArgs::loopback(vec![format!("tcp/127.0.0.1:{port}")]);
-    let mut bus = Bus::open(&args, RunId::new(run)?, node)?;
-    bus.subscribe(Topic::Measurement)?;
-    bus.watch_liveliness()?;
-    bus.declare_alive()?;
-    loop {
-        match bus.recv_timeout(Duration::from_secs(5))? {
-            Some(Incoming::Data {
-                data: Data::Measurement(env),
-                ..
-            }) if env.step + 1 == ROUND_TRIPS => break,
             Some(_) => {}
             None => break,
         }
@@ -215,10 +197,11 @@ fn median(runs: &mut [(u64, f64, f64)]) -> (u64, f64, f64) {
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     if let Some(i) = args.iter().position(|a| a == "--pong") {
-        return pong(args[i + 1].parse()?, &args[i + 2]);
+        return peer(args[i + 1].parse()?, &args[i + 2], Node::Controller, true);
     }
     if let Some(i) = args.iter().position(|a| a == "--listen-only") {
-        return listen(args[i + 1].parse()?, &args[i + 2], &args[i + 3]);
+        let node = Node::from_name(&args[i + 3]).context("a node's name")?;
+        return peer(args[i + 1].parse()?, &args[i + 2], node, false);
     }
     for n in [
         "plant",
