@@ -60,13 +60,10 @@ pub fn seal(bytes: &mut Vec<u8>) {
     bytes.extend_from_slice(&crc.to_le_bytes());
 }
 
-/// The postcard envelope inside wire bytes, if their CRC-32 trailer matches.
-pub fn unseal<'a>(bytes: &'a [u8], type_name: &str) -> Result<&'a [u8], CodecError> {
-    unseal_named(bytes, || type_name.to_string())
-}
-
-/// [`unseal`], with the type's name made only for an error (it costs more than the check).
-fn unseal_named(bytes: &[u8], type_name: impl Fn() -> String) -> Result<&[u8], CodecError> {
+/// The postcard envelope inside wire bytes, if their CRC-32 trailer matches. `type_name`
+/// names the type for an error, and is called only then (making it costs more than the
+/// check).
+pub fn unseal(bytes: &[u8], type_name: impl Fn() -> String) -> Result<&[u8], CodecError> {
     let Some(n) = bytes.len().checked_sub(CHECKSUM_LEN) else {
         return Err(CodecError::Malformed {
             type_name: type_name(),
@@ -220,7 +217,7 @@ pub fn decode_envelope<T: DeserializeOwned>(bytes: &[u8]) -> Result<Envelope<T>,
             });
         }
     }
-    decode::<Envelope<T>>(unseal_named(bytes, short_name::<Envelope<T>>)?)
+    decode::<Envelope<T>>(unseal(bytes, short_name::<Envelope<T>>)?)
 }
 
 #[cfg(test)]
