@@ -8,6 +8,7 @@
 //! predicts); what a recorder lost it asks for here, by sequence number, once the link is up
 //! again, so that a recording is complete after a partition heals.
 
+use bytes::Bytes;
 use protocol::{CacheReply, CacheRequest, Topic};
 use std::collections::{BTreeMap, VecDeque};
 
@@ -21,7 +22,7 @@ pub const CACHE_DEPTH: usize = 6000;
 pub struct PublicationCache {
     depth: usize,
     /// Per topic: (sequence number, step, envelope).
-    keys: BTreeMap<Topic, VecDeque<(u64, u64, Vec<u8>)>>,
+    keys: BTreeMap<Topic, VecDeque<(u64, u64, Bytes)>>,
     /// Whose numbering it holds, when not the answering process's own (a plant that went on
     /// from a checkpoint).
     pub numbering: Option<u64>,
@@ -39,24 +40,18 @@ impl PublicationCache {
     /// Keep the envelope `payload` of step `step` published with sequence number `seq` on
     /// `topic` (sequence numbers of a topic ascend by one). The newest `seq` kept again
     /// replaces its envelope: a put that failed leaves its number to the next message.
-    pub fn keep(&mut self, topic: Topic, seq: u64, step: u64, payload: &[u8]) {
+    /// The cache shares the bytes with the frame that went out (no copy).
+    pub fn keep(&mut self, topic: Topic, seq: u64, step: u64, payload: &Bytes) {
         let q = self.keys.entry(topic).or_default();
         if let Some((_, k, buf)) = q.back_mut().filter(|(s, _, _)| *s == seq) {
             *k = step;
-            buf.clear();
-            buf.extend_from_slice(payload);
+            *buf = payload.clone();
             return;
         }
         if q.len() == self.depth {
-            // Reuse the evicted buffer: no allocation once the cache is full.
-            if let Some((_, _, mut buf)) = q.pop_front() {
-                buf.clear();
-                buf.extend_from_slice(payload);
-                q.push_back((seq, step, buf));
-                return;
-            }
+            q.pop_front();
         }
-        q.push_back((seq, step, payload.to_vec()));
+        q.push_back((seq, step, payload.clone()));
     }
 
     /// The answer to `req` from the process `incarnation`.
@@ -78,14 +73,14 @@ impl PublicationCache {
                 let first = oldest?;
                 // Consecutive sequence numbers: the entry's index is its distance to the oldest.
                 let (s, _, p) = q.get(usize::try_from(seq.checked_sub(first)?).ok()?)?;
-                (*s == seq).then(|| p.clone())
+                (*s == seq).then(|| p.to_vec())
             })
             .collect();
         if let Some(from) = req.from_step {
             frames.extend(
                 q.iter()
                     .filter(|(s, k, _)| *k >= from && !req.seqs.contains(s))
-                    .map(|(_, _, p)| p.clone()),
+                    .map(|(_, _, p)| p.to_vec()),
             );
         }
         CacheReply {
@@ -112,7 +107,7 @@ mod tests {
     fn answers_what_it_holds_and_says_what_is_gone() {
         let mut c = PublicationCache::new(3);
         for seq in 0..5u64 {
-            c.keep(Topic::Command, seq, seq, &[seq as u8; 4]);
+            c.keep(Topic::Command, seq, seq, &Bytes::from(vec![seq as u8; 4]));
         }
         let r = c.answer(&req(&[0, 1, 2, 4, 9]), 7);
         assert_eq!(r.incarnation, 7);
@@ -143,7 +138,7 @@ mod tests {
         let mut c = PublicationCache::new(10);
         // Steps 0, 2, 4, …: one envelope every other step.
         for seq in 0..6u64 {
-            c.keep(Topic::Command, seq, 2 * seq, &[seq as u8]);
+            c.keep(Topic::Command, seq, 2 * seq, &Bytes::from(vec![seq as u8]));
         }
         let r = c.answer(
             &CacheRequest {
@@ -170,10 +165,10 @@ mod tests {
     #[test]
     fn a_number_kept_again_replaces_the_failed_one() {
         let mut c = PublicationCache::new(4);
-        c.keep(Topic::Command, 0, 0, b"a");
-        c.keep(Topic::Command, 1, 1, b"failed");
-        c.keep(Topic::Command, 1, 1, b"b");
-        c.keep(Topic::Command, 2, 2, b"c");
+        c.keep(Topic::Command, 0, 0, &Bytes::from_static(b"a"));
+        c.keep(Topic::Command, 1, 1, &Bytes::from_static(b"failed"));
+        c.keep(Topic::Command, 1, 1, &Bytes::from_static(b"b"));
+        c.keep(Topic::Command, 2, 2, &Bytes::from_static(b"c"));
         let r = c.answer(&req(&[0, 1, 2]), 1);
         assert_eq!(r.frames, vec![b"a".to_vec(), b"b".to_vec(), b"c".to_vec()]);
         assert_eq!(r.oldest, Some(0));

@@ -80,7 +80,10 @@ pub fn moved() {
 
 /// Wait for a moment, at most until `until`: a loop suspends and gets its next turn; the
 /// root gives every loop a turn (and, when none moved, sleeps a little). The caller looks at
-/// its inbox again afterwards. On a thread without a scheduler: sleeps until `until`.
+/// its inbox again afterwards, and at the clock: once `until` has passed, it calls
+/// [`moved`] (its wait ended) and stops waiting. (No clock is read here: a lockstep step
+/// passes through a few of these waits, and the reads were a tenth of its time.) On a thread
+/// without a scheduler: sleeps until `until`.
 pub fn idle(until: Instant) {
     let current = CURRENT.with(Cell::get);
     if !current.is_null() {
@@ -100,12 +103,10 @@ pub fn idle(until: Instant) {
         let before = MOVED.with(Cell::get);
         let next = round();
         if MOVED.with(Cell::get) == before {
-            let nap = until.min(next).min(Instant::now() + IDLE_NAP);
-            std::thread::sleep(nap.saturating_duration_since(Instant::now()));
+            let now = Instant::now();
+            let nap = next.map_or(until, |n| until.min(n)).min(now + IDLE_NAP);
+            std::thread::sleep(nap.saturating_duration_since(now));
         }
-    }
-    if Instant::now() >= until {
-        moved();
     }
 }
 
@@ -119,6 +120,7 @@ pub fn pause(d: Duration) {
     while Instant::now() < until {
         idle(until);
     }
+    moved();
 }
 
 /// Ends a round however it ends (a panic out of a turn included): the root is running again.
@@ -131,9 +133,10 @@ impl Drop for RoundEnd {
     }
 }
 
-/// One turn for every loop that has not ended; the earliest time one of them waits for.
-fn round() -> Instant {
-    let mut next = Instant::now() + IDLE_NAP;
+/// One turn for every loop that has not ended; the earliest time one of them waits for
+/// (none if none waits).
+fn round() -> Option<Instant> {
+    let mut next: Option<Instant> = None;
     IN_ROUND.with(|r| r.set(true));
     let _end = RoundEnd;
     let count = TASKS.with(|t| t.borrow().as_ref().map_or(0, Vec::len));
@@ -152,7 +155,7 @@ fn round() -> Instant {
             if let Some(slot) = t.borrow_mut().as_mut().and_then(|s| s.get_mut(i)) {
                 match result {
                     CoroutineResult::Yield(until) => {
-                        next = next.min(until);
+                        next = Some(next.map_or(until, |n| n.min(until)));
                         slot.task = Some(task);
                     }
                     CoroutineResult::Return(ended) => {
@@ -296,6 +299,7 @@ mod tests {
                 Err(mpsc::TryRecvError::Empty) => {}
             }
             if Instant::now() >= until {
+                moved();
                 return None;
             }
             idle(until);

@@ -17,6 +17,7 @@
 //! Without a plan, or with a plan without faults for this node, a frame costs one atomic load.
 
 use crate::transport::{Arrival, Deliver, Frame, Responder, Transport, TransportError};
+use bytes::Bytes;
 use protocol::{decode_envelope, Envelope, Measurement, Node, RunId, Topic};
 use protocol::{header_len, CHECKSUM_LEN};
 use scenario::{CorruptMode, Fault, FaultKind, FaultPlan};
@@ -63,7 +64,7 @@ struct State {
     /// A frame held by a reorder, delivered after the link's next frame.
     reordered: BTreeMap<Link, Frame>,
     /// The last frame passed unfaulted per link (what a freeze repeats).
-    last_good: BTreeMap<Link, Vec<u8>>,
+    last_good: BTreeMap<Link, Bytes>,
     /// Value of a stuck quantity per fault.
     stuck: BTreeMap<usize, f64>,
 }
@@ -198,7 +199,7 @@ impl Shared {
                     self.notice(&mut o, f, link, step, detail);
                     o.now(Arrival::Frame(Frame {
                         key: frame.key.clone(),
-                        payload,
+                        payload: payload.into(),
                     }));
                     self.lost(&mut o, link, step);
                     fate_taken = true;
@@ -309,7 +310,7 @@ impl Shared {
                     .and_then(|old| refresh(old, &frame.payload))
                 {
                     Some(p) => {
-                        frame.payload = p;
+                        frame.payload = p.into();
                         Effect::Changed(format!("step {step} carries the value of an earlier step"))
                     }
                     None => Effect::Pass,
@@ -321,7 +322,7 @@ impl Shared {
             | FaultKind::Dropout { .. } => {
                 match self.value_fault(st, f, link, step, &frame.payload) {
                     Some((p, detail)) => {
-                        frame.payload = p;
+                        frame.payload = p.into();
                         Effect::Changed(detail)
                     }
                     None => Effect::Pass,

@@ -44,6 +44,7 @@ mod stderr;
 pub mod transport;
 mod zenoh_transport;
 
+pub use bytes::Bytes;
 pub use faults::{FaultHandle, FaultLayer};
 pub use follow::{end_exit_code, Follow, PlantWatch};
 pub use memory::{keyexpr_matches, MemoryNetwork, MemoryTransport};
@@ -118,9 +119,6 @@ pub enum BusError {
 }
 
 /// Something that arrived at a node, decoded.
-// `Data` is large only for the plant's checkpoint (once per 100 steps, when the plant may
-// restart); boxing it would cost an allocation for every message on the lockstep path.
-#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Incoming {
     /// A message of the run on a subscribed topic, from `from`.
@@ -205,7 +203,7 @@ pub struct Bus {
     tx: Sender<Inbound>,
     rx: Receiver<Inbound>,
     /// Own publication keys and their next sequence numbers.
-    keys: BTreeMap<Topic, (String, u64)>,
+    keys: BTreeMap<Topic, (Arc<str>, u64)>,
     /// What this node knows of the run's liveliness tokens ([`ledger`]), this process's
     /// incarnation included.
     ledger: Ledger,
@@ -340,9 +338,13 @@ impl Bus {
     /// Subscribe to a data topic of the run; its messages arrive decoded in the inbox.
     pub fn subscribe(&mut self, topic: Topic) -> Result<(), BusError> {
         let tx = self.tx.clone();
+        // The arrival time goes into a receipt ([`Bus::note_receipt`]): only the loop's
+        // messages into a loop's node get one (and a clock read on their way in).
+        let stamped = self.receipts.is_some()
+            && matches!(topic, Topic::Measurement | Topic::Estimate | Topic::Command);
         let deliver: Deliver = Arc::new(move |a| {
             let _ = match a {
-                Arrival::Frame(f) => tx.send(Inbound::Data(f, wall_ns())),
+                Arrival::Frame(f) => tx.send(Inbound::Data(f, if stamped { wall_ns() } else { 0 })),
                 Arrival::Lost { topic, from, step } => tx.send(Inbound::Lost { topic, from, step }),
                 Arrival::Fault { step, note, detail } => {
                     tx.send(Inbound::Fault { step, note, detail })
@@ -543,10 +545,10 @@ impl Bus {
         if let Some(node) = self.came_next.take() {
             return Ok(Some(Incoming::Node { node, alive: true }));
         }
-        let deadline = Instant::now() + timeout;
+        // A zero timeout (a drain) reads no clock.
+        let deadline = (!timeout.is_zero()).then(|| Instant::now() + timeout);
         loop {
-            let wait = deadline.saturating_duration_since(Instant::now());
-            let Some(item) = self.next_inbound(wait) else {
+            let Some(item) = self.next_inbound(deadline) else {
                 return Ok(None);
             };
             match item {
@@ -575,23 +577,36 @@ impl Bus {
             }
             // Bytes that did not decode were skipped: look again, unless the time is up
             // (a zero timeout drains what is queued).
-            if !timeout.is_zero() && Instant::now() >= deadline {
+            if deadline.is_some_and(|d| Instant::now() >= d) {
                 return Ok(None);
             }
         }
     }
 
-    /// The next item of the inbox within `wait`. Where loops take turns on this thread
-    /// ([`coop::active`]): polled, with a turn for the others ([`coop::idle`]) between two
-    /// looks. Otherwise polled for up to [`Bus::SPIN`] first when the transport spins (a
-    /// yield between two looks lets the other threads run), then blocking for the rest.
-    fn next_inbound(&self, wait: Duration) -> Option<Inbound> {
-        let start = Instant::now();
+    /// The next item of the inbox, waiting until `deadline` (`None`: only what is queued).
+    /// Where loops take turns on this thread ([`coop::active`]): polled, with a turn for the
+    /// others ([`coop::idle`]) between two looks, and the clock read only when a look found
+    /// nothing after a turn. Otherwise polled for up to [`Bus::SPIN`] first when the transport
+    /// spins (a yield between two looks lets the other threads run), then blocking for the
+    /// rest.
+    fn next_inbound(&self, deadline: Option<Instant>) -> Option<Inbound> {
+        let first = self.rx.try_recv();
+        let Some(until) = deadline else {
+            return first.ok().inspect(|_| coop::moved());
+        };
+        match first {
+            Ok(item) => {
+                coop::moved();
+                return Some(item);
+            }
+            Err(TryRecvError::Disconnected) => return None,
+            Err(TryRecvError::Empty) => {}
+        }
         if coop::active() {
             // Node loops taking turns on this thread: where this one would block, the others
             // go on (a loop suspends; the root gives them turns).
-            let until = start + wait;
             loop {
+                coop::idle(until);
                 match self.rx.try_recv() {
                     Ok(item) => {
                         coop::moved();
@@ -600,21 +615,22 @@ impl Bus {
                     Err(TryRecvError::Disconnected) => return None,
                     Err(TryRecvError::Empty) => {}
                 }
-                if wait.is_zero() || Instant::now() >= until {
+                if Instant::now() >= until {
+                    // The wait ended: that is a move too (the loop goes on).
+                    coop::moved();
                     return None;
                 }
-                coop::idle(until);
             }
         }
-        if self.spin && !wait.is_zero() {
-            let until = start + wait.min(Self::SPIN);
+        if self.spin {
+            let spin_until = until.min(Instant::now() + Self::SPIN);
             loop {
                 match self.rx.try_recv() {
                     Ok(item) => return Some(item),
                     Err(TryRecvError::Disconnected) => return None,
                     Err(TryRecvError::Empty) => {}
                 }
-                if Instant::now() >= until {
+                if Instant::now() >= spin_until {
                     break;
                 }
                 std::thread::yield_now();
@@ -622,7 +638,7 @@ impl Bus {
         }
         // Timed out or disconnected (the bus holds a sender: only at its end): nothing.
         self.rx
-            .recv_timeout(wait.saturating_sub(start.elapsed()))
+            .recv_timeout(until.saturating_duration_since(Instant::now()))
             .ok()
     }
 
@@ -645,7 +661,7 @@ impl Bus {
                     if let (Data::Checkpoint(e), Some(slot)) = (&data, &self.checkpoint) {
                         let mut newest = lock(slot);
                         if newest.as_ref().is_none_or(|(k, _)| e.step >= *k) {
-                            *newest = Some((e.step, f.payload.clone()));
+                            *newest = Some((e.step, f.payload.to_vec()));
                         }
                     }
                     self.note_receipt(&data, from, arrived_ns);
@@ -712,7 +728,7 @@ impl Bus {
         self.publish(step, t, &body)
     }
 
-    fn key_of(&mut self, topic: Topic) -> Result<(String, u64), BusError> {
+    fn key_of(&mut self, topic: Topic) -> Result<(Arc<str>, u64), BusError> {
         if let Some(publisher) = topic.publisher() {
             if publisher != self.node {
                 return Err(BusError::NotPublisher {
@@ -725,7 +741,7 @@ impl Bus {
         let entry = self
             .keys
             .entry(topic)
-            .or_insert_with(|| (topic.key(&self.run, self.node), 0));
+            .or_insert_with(|| (topic.key(&self.run, self.node).into(), 0));
         Ok((entry.0.clone(), entry.1))
     }
 
@@ -748,7 +764,7 @@ impl Bus {
             sender: self.numbering,
             body,
         };
-        let payload = env.to_bytes()?;
+        let payload = Bytes::from(env.to_bytes()?);
         if M::TOPIC != Topic::Done {
             lock(&self.cache).keep(M::TOPIC, seq, step, &payload);
         }
@@ -854,7 +870,7 @@ impl Bus {
         self.faults.count_on_from(faults_applied);
         let mut cache = lock(&self.cache);
         cache.numbering = Some(numbering);
-        cache.keep(topic, seq, step, envelope);
+        cache.keep(topic, seq, step, &Bytes::copy_from_slice(envelope));
     }
 
     /// Go on numbering each key from `sent` messages (a [`Done`] tally of the process this
@@ -864,7 +880,7 @@ impl Bus {
             if let Some((topic, from)) = Topic::parse_suffix(&c.key) {
                 if from == self.node {
                     let key = topic.key(&self.run, self.node);
-                    self.keys.insert(topic, (key, c.messages));
+                    self.keys.insert(topic, (key.into(), c.messages));
                 }
             }
         }
@@ -1204,8 +1220,8 @@ mod tests {
         let mut raw = net.transport();
         let key = Topic::Measurement.key(&run, Node::Plant);
         raw.put(Frame {
-            key: key.clone(),
-            payload: vec![1, 2, 3],
+            key: key.as_str().into(),
+            payload: vec![1, 2, 3].into(),
         })
         .unwrap();
         let mut other = Bus::new(
@@ -1232,7 +1248,7 @@ mod tests {
             }
         };
         raw.put(Frame {
-            key,
+            key: key.into(),
             payload: bytes,
         })
         .unwrap();

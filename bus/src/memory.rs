@@ -85,7 +85,7 @@ pub struct MemoryTransport {
     closed: bool,
     /// Per key put on: the subscribers it reaches, as of a generation of the hub (a key's
     /// matching is done once, not on every put).
-    routes: HashMap<String, (u64, Vec<Deliver>)>,
+    routes: HashMap<Arc<str>, (u64, Arc<[Deliver]>)>,
 }
 
 impl MemoryTransport {
@@ -108,9 +108,9 @@ impl Transport for MemoryTransport {
             return self.check_open(&format!("publish on {}", frame.key));
         }
         // Deliver outside the lock: a callback may be slow or publish itself.
-        let targets: Vec<Deliver> = {
+        let targets: Arc<[Deliver]> = {
             let hub = self.net.hub();
-            match self.routes.get(&frame.key) {
+            match self.routes.get(&*frame.key) {
                 Some((generation, targets)) if *generation == hub.generation => targets.clone(),
                 _ => {
                     // Routes of an older generation may hold closed subscribers: all go.
@@ -121,7 +121,7 @@ impl Transport for MemoryTransport {
                     {
                         self.routes.clear();
                     }
-                    let targets: Vec<Deliver> = hub
+                    let targets: Arc<[Deliver]> = hub
                         .subscribers
                         .iter()
                         .filter(|(_, p, _)| keyexpr_matches(p, &frame.key))
@@ -294,12 +294,12 @@ mod tests {
             .unwrap();
         a.put(Frame {
             key: "x/1".into(),
-            payload: vec![7],
+            payload: vec![7].into(),
         })
         .unwrap();
         a.put(Frame {
             key: "y/1".into(),
-            payload: vec![8],
+            payload: vec![8].into(),
         })
         .unwrap();
         a.close();
@@ -313,7 +313,7 @@ mod tests {
                 },
                 Arrival::Frame(Frame {
                     key: "x/1".into(),
-                    payload: vec![7]
+                    payload: vec![7].into()
                 }),
                 Arrival::Token {
                     key: "alive/a".into(),
@@ -324,7 +324,7 @@ mod tests {
         assert!(a
             .put(Frame {
                 key: "x/1".into(),
-                payload: vec![]
+                payload: bytes::Bytes::new()
             })
             .unwrap_err()
             .to_string()

@@ -15,18 +15,20 @@
 //! which decode the body, change it and encode it again); the node loops cannot tell it is
 //! there.
 
+use bytes::Bytes;
 use protocol::{decode_header, CodecError, Header, Node, RunId, Topic};
 use std::sync::Arc;
 use std::time::Duration;
 
 /// One message at the seam: where it is published and its bytes (a postcard envelope, or
-/// anything a foreign peer put there).
+/// anything a foreign peer put there). Both are shared, not copied, by a clone: one
+/// published frame goes to every subscriber and into the publisher's cache.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Frame {
     /// Full key expression, e.g. `cosim/<run>/controller/command`.
-    pub key: String,
+    pub key: Arc<str>,
     /// The bytes exactly as they cross the network.
-    pub payload: Vec<u8>,
+    pub payload: Bytes,
 }
 
 impl Frame {

@@ -116,8 +116,8 @@ impl Transport for ZenohTransport {
             .declare_subscriber(keyexpr.to_string())
             .callback(move |sample| {
                 deliver(Arrival::Frame(Frame {
-                    key: sample.key_expr().as_str().to_string(),
-                    payload: sample.payload().to_bytes().into_owned(),
+                    key: sample.key_expr().as_str().into(),
+                    payload: sample.payload().to_bytes().into_owned().into(),
                 }))
             })
             .wait()

@@ -227,6 +227,27 @@ fn main() -> Result<()> {
         println!("|---|---:|");
         return tune();
     }
+    // `… -- memory`: only the node loops over the in-memory transport, median of 5.
+    if args.iter().skip(1).any(|a| a == "memory") {
+        println!("| measurement | value |");
+        println!("|---|---:|");
+        let mut runs = Vec::new();
+        for _ in 0..5 {
+            let (steps, wall) = in_memory()?;
+            runs.push((steps, wall, wall));
+        }
+        let rates: Vec<String> = runs
+            .iter()
+            .map(|(n, w, _)| format!("{:.0}", *n as f64 / w))
+            .collect();
+        let (steps, wall, _) = median(&mut runs);
+        println!(
+            "| node loops taking turns on one thread over the in-memory transport (median of 5) | {:.0} steps/s (target ≥ 100 000) (runs: {}) |",
+            steps as f64 / wall,
+            rates.join(", ")
+        );
+        return Ok(());
+    }
     // `… -- recorder`: only the recorder's cost, five runs each, alternating.
     if args.iter().skip(1).any(|a| a == "recorder") {
         println!("| measurement | value |");

@@ -217,23 +217,23 @@ impl Run<'_> {
 
     /// Take every message that arrives within `wait`.
     fn receive(&mut self, wait: Duration) -> Result<()> {
-        let first = self.bus.recv_timeout(wait)?;
-        if first.is_some() {
+        let mut next = self.bus.recv_timeout(wait)?;
+        if next.is_some() {
             self.last_activity = Instant::now();
         }
-        let rest = self.bus.drain()?;
-        // One lock for what arrived (the bus is not waited on while it is held).
-        let mut sink = lock(&self.sink);
-        for item in first.into_iter().chain(rest) {
+        // Each item into the sink as it is taken (no list of them: moving decoded messages
+        // around was a tenth of an in-memory step). The sink is not held while the bus is
+        // looked at: a decode error is published as an event on the way.
+        while let Some(item) = next {
             match item {
-                Incoming::Data { from, data } => sink.take(from, data),
+                Incoming::Data { from, data } => lock(&self.sink).take(from, data),
                 // The bus notes who left and when.
                 // (a sink gets no faults, so no lost notices either).
                 Incoming::Node { .. } | Incoming::Token { .. } | Incoming::Lost { .. } => {}
             }
+            next = self.bus.recv_timeout(Duration::ZERO)?;
         }
-        let last = sink.last_measurement;
-        drop(sink);
+        let last = lock(&self.sink).last_measurement;
         if let Some(k) = last {
             self.progress.update(k as f64 * self.h, k.saturating_add(1));
         }

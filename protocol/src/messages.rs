@@ -339,8 +339,10 @@ pub struct RecordedReply {
 /// (`[runtime] checkpoint_every`; a restarted plant fetches the newest from the launcher).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Checkpoint {
-    /// The ship and its environment at t_k.
-    pub ship: ShipState,
+    /// The ship and its environment at t_k. (Boxed, the same on the wire: every decoded
+    /// message is as large as the largest, and the in-memory loops spent a tenth of a step
+    /// moving them.)
+    pub ship: Box<ShipState>,
     /// The newest command received (zero-order hold) and its step (`None`: none yet).
     pub last_command: Command,
     pub last_command_step: Option<u64>,

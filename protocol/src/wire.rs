@@ -181,11 +181,15 @@ fn short_name<T>() -> String {
 }
 
 /// Encode a message with postcard.
+/// The bytes are allocated once, at their size and room for the checksum ([`seal`]): a
+/// buffer grown as the serializer writes was a fifth of the in-memory loops' time.
 pub fn encode<T: Serialize>(msg: &T) -> Result<Vec<u8>, CodecError> {
-    postcard::to_stdvec(msg).map_err(|e| CodecError::Encode {
+    let failed = |e: postcard::Error| CodecError::Encode {
         type_name: short_name::<T>(),
         reason: e.to_string(),
-    })
+    };
+    let size = postcard::experimental::serialized_size(msg).map_err(failed)?;
+    postcard::to_extend(msg, Vec::with_capacity(size + CHECKSUM_LEN)).map_err(failed)
 }
 
 /// Decode a message with postcard; trailing bytes are an error.

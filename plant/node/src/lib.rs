@@ -747,7 +747,7 @@ impl<P: PlantModel> Stepper<'_, P> {
         }
         let (last_command, last_command_step, holding, safe) = self.hold.state();
         Checkpoint {
-            ship: self.plant.snapshot(),
+            ship: Box::new(self.plant.snapshot()),
             last_command,
             last_command_step,
             holding,

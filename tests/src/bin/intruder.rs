@@ -95,8 +95,8 @@ fn main() -> ExitCode {
         };
         let ok = transport
             .put(Frame {
-                key: key.clone(),
-                payload,
+                key: key.as_str().into(),
+                payload: payload.into(),
             })
             .is_ok();
         puts += u64::from(ok);
