@@ -231,22 +231,7 @@ fn main() -> Result<()> {
     if args.iter().skip(1).any(|a| a == "memory") {
         println!("| measurement | value |");
         println!("|---|---:|");
-        let mut runs = Vec::new();
-        for _ in 0..5 {
-            let (steps, wall) = in_memory()?;
-            runs.push((steps, wall, wall));
-        }
-        let rates: Vec<String> = runs
-            .iter()
-            .map(|(n, w, _)| format!("{:.0}", *n as f64 / w))
-            .collect();
-        let (steps, wall, _) = median(&mut runs);
-        println!(
-            "| node loops taking turns on one thread over the in-memory transport (median of 5) | {:.0} steps/s (target ≥ 100 000) (runs: {}) |",
-            steps as f64 / wall,
-            rates.join(", ")
-        );
-        return Ok(());
+        return in_memory_median();
     }
     // `… -- recorder`: only the recorder's cost, five runs each, alternating.
     if args.iter().skip(1).any(|a| a == "recorder") {
@@ -351,10 +336,26 @@ fn main() -> Result<()> {
     );
     println!("| ratio TLS (QUIC) / TCP | {:.3} |", tls_rate / tcp_rate);
     fmu_controller()?;
-    let (msteps, mwall) = in_memory()?;
+    in_memory_median()
+}
+
+/// Five in-memory runs, each one's rate and their median: one run on a shared VM varies
+/// by ±25 %.
+fn in_memory_median() -> Result<()> {
+    let mut runs = Vec::new();
+    for _ in 0..5 {
+        let (steps, wall) = in_memory()?;
+        runs.push((steps, wall, wall));
+    }
+    let rates: Vec<String> = runs
+        .iter()
+        .map(|(n, w, _)| format!("{:.0}", *n as f64 / w))
+        .collect();
+    let (steps, wall, _) = median(&mut runs);
     println!(
-        "| lockstep paper circle, node loops taking turns on one thread over the in-memory transport | {:.0} steps/s (target ≥ 100 000) ({msteps} steps in {mwall:.2} s) |",
-        msteps as f64 / mwall
+        "| lockstep paper circle, node loops taking turns on one thread over the in-memory transport (median of 5) | {:.0} steps/s (target ≥ 100 000) (runs in order: {} steps/s) |",
+        steps as f64 / wall,
+        rates.join(", ")
     );
     Ok(())
 }
