@@ -188,10 +188,43 @@ fn lockstep_fmus(
     Ok((out.records.len() as u64, out.stepping_wall_s, total))
 }
 
+/// One run: steps, the stepping wall time (s) and the whole wall time with start-up (s).
+type Run = (u64, f64, f64);
+
 /// The run of median rate (steps / stepping s) of `runs`.
-fn median(runs: &mut [(u64, f64, f64)]) -> (u64, f64, f64) {
+fn median(runs: &mut [Run]) -> Run {
     runs.sort_by(|a, b| (a.0 as f64 / a.1).total_cmp(&(b.0 as f64 / b.1)));
     runs[runs.len() / 2]
+}
+
+/// Steps per second of the stepping.
+fn rate(r: &Run) -> f64 {
+    r.0 as f64 / r.1
+}
+
+/// `rounds` runs of each of `arms`, taking turns, with the order turned round by one each
+/// round (A B, B A, A B …; A B C, B C A, C A B …): no arm always runs first, so a VM whose
+/// speed drifts within the bench, or a run that is slower for following another, is shared
+/// out. The median run of each arm, in the arms' order.
+fn alternate(rounds: usize, arms: &mut [&mut dyn FnMut() -> Result<Run>]) -> Result<Vec<Run>> {
+    let n = arms.len();
+    let mut runs: Vec<Vec<Run>> = vec![Vec::new(); n];
+    for round in 0..rounds {
+        for i in 0..n {
+            let arm = (i + round) % n;
+            runs[arm].push(arms[arm]()?);
+        }
+    }
+    Ok(runs.iter_mut().map(|r| median(r)).collect())
+}
+
+/// `f` with the environment variable `key` set to `value` (read by the processes the
+/// launcher starts), removed again afterwards.
+fn with_env<T>(key: &str, value: &str, f: impl FnOnce() -> T) -> T {
+    std::env::set_var(key, value);
+    let out = f();
+    std::env::remove_var(key);
+    out
 }
 
 fn main() -> Result<()> {
@@ -240,21 +273,21 @@ fn main() -> Result<()> {
         return recorder_cost();
     }
     let (rt_per_s, p50) = ping()?;
-    // Runs with and without the recorder alternate, three each, and the medians are
+    // Runs with and without the recorder take turns, three each, and the medians are
     // compared: single runs on a shared 2-core machine vary by ±10 %.
     let mcap = std::env::temp_dir().join(format!("cosim-bench-{}.mcap", std::process::id()));
-    let (mut plain, mut recorded) = (Vec::new(), Vec::new());
     let mut size = 0;
-    for _ in 0..3 {
-        plain.push(lockstep(None)?);
-        recorded.push(lockstep(Some(mcap.clone()))?);
-        size = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
-        let _ = std::fs::remove_file(&mcap);
-    }
-    let (steps, stepping, total) = median(&mut plain);
-    let steps_per_s = steps as f64 / stepping;
-    let (rsteps, rstepping, rtotal) = median(&mut recorded);
-    let rsteps_per_s = rsteps as f64 / rstepping;
+    let medians = alternate(
+        3,
+        &mut [&mut || lockstep(None), &mut || {
+            let run = lockstep(Some(mcap.clone()));
+            size = std::fs::metadata(&mcap).map(|m| m.len()).unwrap_or(0);
+            let _ = std::fs::remove_file(&mcap);
+            run
+        }],
+    )?;
+    let ((steps, stepping, total), (rsteps, rstepping, rtotal)) = (medians[0], medians[1]);
+    let (steps_per_s, rsteps_per_s) = (rate(&medians[0]), rate(&medians[1]));
     println!("| measurement | value |");
     println!("|---|---:|");
     println!("| zenoh ping-pong, 2 processes ({ROUND_TRIPS} round trips) | {rt_per_s:.0} round trips/s (p50 {p50:.0} µs) |");
@@ -272,17 +305,13 @@ fn main() -> Result<()> {
     // one before it (every put Block, zenoh's queue defaults: `COSIM_PUBLICATION=block`, read
     // by this process and the nodes it starts), alternating. (The 1 s TCP linger is a build
     // setting: both sides have it.)
-    let (mut drop_runs, mut block_runs) = (Vec::new(), Vec::new());
-    for _ in 0..3 {
-        drop_runs.push(lockstep(None)?);
-        std::env::set_var("COSIM_PUBLICATION", "block");
-        let before = lockstep(None);
-        std::env::remove_var("COSIM_PUBLICATION");
-        block_runs.push(before?);
-    }
-    let (dsteps, dstepping, _) = median(&mut drop_runs);
-    let (bsteps, bstepping, _) = median(&mut block_runs);
-    let (drop_rate, block_rate) = (dsteps as f64 / dstepping, bsteps as f64 / bstepping);
+    let m = alternate(
+        3,
+        &mut [&mut || lockstep(None), &mut || {
+            with_env("COSIM_PUBLICATION", "block", || lockstep(None))
+        }],
+    )?;
+    let (drop_rate, block_rate) = (rate(&m[0]), rate(&m[1]));
     println!("| lockstep paper circle, publication scheme Drop + deep queues (median of 3, alternating) | {drop_rate:.0} steps/s |");
     println!("| lockstep paper circle, the scheme before: every put Block, zenoh's queues (median of 3) | {block_rate:.0} steps/s |");
     println!(
@@ -291,17 +320,13 @@ fn main() -> Result<()> {
     );
     // The nodes' receipts (per-link latency in the report) against none (`COSIM_RECEIPTS=off`,
     // read by the nodes this process starts), alternating.
-    let (mut with_runs, mut without_runs) = (Vec::new(), Vec::new());
-    for _ in 0..3 {
-        with_runs.push(lockstep(None)?);
-        std::env::set_var("COSIM_RECEIPTS", "off");
-        let without = lockstep(None);
-        std::env::remove_var("COSIM_RECEIPTS");
-        without_runs.push(without?);
-    }
-    let (wsteps, wstepping, _) = median(&mut with_runs);
-    let (nsteps, nstepping, _) = median(&mut without_runs);
-    let (with_rate, without_rate) = (wsteps as f64 / wstepping, nsteps as f64 / nstepping);
+    let m = alternate(
+        3,
+        &mut [&mut || lockstep(None), &mut || {
+            with_env("COSIM_RECEIPTS", "off", || lockstep(None))
+        }],
+    )?;
+    let (with_rate, without_rate) = (rate(&m[0]), rate(&m[1]));
     println!("| lockstep paper circle with the nodes' receipts (median of 3, alternating) | {with_rate:.0} steps/s |");
     println!(
         "| lockstep paper circle without receipts (median of 3) | {without_rate:.0} steps/s |"
@@ -321,15 +346,15 @@ fn main() -> Result<()> {
         tls_certs: Some(pki.clone()),
         ..ZenohArgs::default()
     };
-    let (mut tcp_runs, mut tls_runs) = (Vec::new(), Vec::new());
-    for _ in 0..3 {
-        tcp_runs.push(lockstep(None)?);
-        tls_runs.push(lockstep_with(None, tls.clone())?);
-    }
+    let m = alternate(
+        3,
+        &mut [&mut || lockstep(None), &mut || {
+            lockstep_with(None, tls.clone())
+        }],
+    );
     let _ = std::fs::remove_dir_all(&pki);
-    let (tsteps, tstepping, _) = median(&mut tcp_runs);
-    let (ssteps, sstepping, _) = median(&mut tls_runs);
-    let (tcp_rate, tls_rate) = (tsteps as f64 / tstepping, ssteps as f64 / sstepping);
+    let m = m?;
+    let (tcp_rate, tls_rate) = (rate(&m[0]), rate(&m[1]));
     println!("| lockstep paper circle over plain TCP (median of 3, alternating with TLS) | {tcp_rate:.0} steps/s |");
     println!(
         "| lockstep paper circle over mutual TLS in QUIC (median of 3) | {tls_rate:.0} steps/s |"
@@ -399,23 +424,55 @@ fn tune() -> Result<()> {
         ),
     ];
     for (name, zenoh, runtime) in settings {
-        let (mut base, mut changed) = (Vec::new(), Vec::new());
-        for _ in 0..3 {
-            base.push(lockstep(None)?);
-            if let Some(r) = runtime {
-                std::env::set_var("ZENOH_RUNTIME", r);
-            }
-            let got = lockstep_with(None, zenoh.clone().unwrap_or_default());
-            std::env::remove_var("ZENOH_RUNTIME");
-            changed.push(got?);
-        }
-        let (bsteps, bstepping, _) = median(&mut base);
-        let (csteps, cstepping, _) = median(&mut changed);
-        let (b, c) = (bsteps as f64 / bstepping, csteps as f64 / cstepping);
+        let m = alternate(
+            3,
+            &mut [&mut || lockstep(None), &mut || {
+                let changed = || lockstep_with(None, zenoh.clone().unwrap_or_default());
+                match runtime {
+                    Some(r) => with_env("ZENOH_RUNTIME", r, changed),
+                    None => changed(),
+                }
+            }],
+        )?;
+        let (b, c) = (rate(&m[0]), rate(&m[1]));
         println!("| lockstep paper circle, default (median of 3, alternating) | {b:.0} steps/s ({:.2} × ping-pong) |", b / rt_per_s);
         println!("| lockstep paper circle, {name} (median of 3) | {c:.0} steps/s ({:.2} × ping-pong; {:.3} × default) |", c / rt_per_s, c / b);
     }
+    // Idle vCPUs that poll instead of halting (a wake-up without the hypervisor): a PM QoS
+    // request for 0 µs of wake-up latency, held while /dev/cpu_dma_latency is open (root).
+    let name = "idle CPUs polling (PM QoS 0 µs held on /dev/cpu_dma_latency)";
+    match hold_idle_latency() {
+        Err(e) => println!("| lockstep paper circle, {name} | not measured: {e} |"),
+        Ok(probe) => {
+            drop(probe);
+            let m = alternate(
+                3,
+                &mut [&mut || lockstep(None), &mut || {
+                    let _held = hold_idle_latency()?;
+                    lockstep(None)
+                }],
+            )?;
+            let (b, c) = (rate(&m[0]), rate(&m[1]));
+            println!("| lockstep paper circle, default (median of 3, alternating) | {b:.0} steps/s ({:.2} × ping-pong) |", b / rt_per_s);
+            println!("| lockstep paper circle, {name} (median of 3) | {c:.0} steps/s ({:.2} × ping-pong; {:.3} × default) |", c / rt_per_s, c / b);
+            let _held = hold_idle_latency()?;
+            let (q_per_s, q_p50) = ping()?;
+            println!("| zenoh ping-pong, {name} | {q_per_s:.0} round trips/s (p50 {q_p50:.0} µs; {:.2} × ping-pong) |", q_per_s / rt_per_s);
+        }
+    }
     Ok(())
+}
+
+/// A PM QoS request for 0 µs of CPU wake-up latency, in force while the file is open.
+fn hold_idle_latency() -> Result<std::fs::File> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .context("open /dev/cpu_dma_latency (root only)")?;
+    f.write_all(&0i32.to_ne_bytes())
+        .context("write the 0 µs request")?;
+    Ok(f)
 }
 
 /// The recorder's cost: runs without it, with it, and with it but no receipts
@@ -423,21 +480,17 @@ fn tune() -> Result<()> {
 /// each; the medians' rates and the slow-downs.
 fn recorder_cost() -> Result<()> {
     let mcap = std::env::temp_dir().join(format!("cosim-bench-{}.mcap", std::process::id()));
-    let (mut plain, mut recorded, mut bare) = (Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..5 {
-        plain.push(lockstep(None)?);
-        recorded.push(lockstep(Some(mcap.clone()))?);
-        std::env::set_var("COSIM_RECEIPTS", "off");
-        let got = lockstep(Some(mcap.clone()));
-        std::env::remove_var("COSIM_RECEIPTS");
-        bare.push(got?);
-    }
+    let m = alternate(
+        5,
+        &mut [
+            &mut || lockstep(None),
+            &mut || lockstep(Some(mcap.clone())),
+            &mut || with_env("COSIM_RECEIPTS", "off", || lockstep(Some(mcap.clone()))),
+        ],
+    );
     let _ = std::fs::remove_file(&mcap);
-    let rate = |runs: &mut Vec<(u64, f64, f64)>| {
-        let (steps, stepping, _) = median(runs);
-        steps as f64 / stepping
-    };
-    let (p, r, b) = (rate(&mut plain), rate(&mut recorded), rate(&mut bare));
+    let m = m?;
+    let (p, r, b) = (rate(&m[0]), rate(&m[1]), rate(&m[2]));
     println!("| lockstep paper circle, no recorder (median of 5, alternating) | {p:.0} steps/s |");
     println!(
         "| with the recorder | {r:.0} steps/s: {:+.1} % (target ≤ 10 %) |",
@@ -464,19 +517,19 @@ fn fmu_controller() -> Result<()> {
         "cosim fmu export: {}",
         String::from_utf8_lossy(&export.stderr)
     );
-    let (mut builtin_runs, mut fmu_runs) = (Vec::new(), Vec::new());
-    for _ in 0..3 {
-        builtin_runs.push(lockstep(None)?);
-        fmu_runs.push(lockstep_fmus(
-            None,
-            ZenohArgs::default(),
-            vec![(Node::Controller, fmu.clone())],
-        )?);
-    }
+    let m = alternate(
+        3,
+        &mut [&mut || lockstep(None), &mut || {
+            lockstep_fmus(
+                None,
+                ZenohArgs::default(),
+                vec![(Node::Controller, fmu.clone())],
+            )
+        }],
+    );
     let _ = std::fs::remove_file(&fmu);
-    let (bsteps, bstepping, _) = median(&mut builtin_runs);
-    let (fsteps, fstepping, _) = median(&mut fmu_runs);
-    let (builtin_rate, fmu_rate) = (bsteps as f64 / bstepping, fsteps as f64 / fstepping);
+    let m = m?;
+    let (builtin_rate, fmu_rate, fsteps) = (rate(&m[0]), rate(&m[1]), m[1].0);
     println!("| lockstep paper circle, built-in controller (median of 3, alternating with the FMU) | {builtin_rate:.0} steps/s |");
     println!("| lockstep paper circle, our controller FMU in fmu-node (median of 3) | {fmu_rate:.0} steps/s ({fsteps} steps) |");
     println!(
