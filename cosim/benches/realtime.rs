@@ -1,13 +1,60 @@
 //! Real time at RTF 20 on the paper circle (2.5 ms of wall time a step), with the recorder and
 //! one live Foxglove viewer: the deadline misses of three consecutive runs, and for each miss
 //! the part of its step that took the time (from the nodes' receipts: `analysis::latency`).
+//! Beside each run a probe thread sleeps 200 µs again and again (cyclictest's measure, at the
+//! nodes' own priority): a missed step whose window holds a probe wake-up 500 µs or more late
+//! was one in which this machine did not wake a sleeping thread on time. The plant's pacing is
+//! measured too: a measurement that goes out late leaves less of its step for the round trip.
 //!
 //! `cargo bench --profile release -p cosim --bench realtime [-- RTF [RUNS]]`. Prints a table.
 
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+/// The probe's sleep.
+const PROBE_PERIOD: Duration = Duration::from_micros(200);
+/// A probe wake-up this much past its time is kept (a fifth of RTF 20's 2.5 ms step).
+const PROBE_LATE_NS: u64 = 500_000;
+
+/// Late wake-ups of a sleeping thread while the run lasts: (when it should have woken, when it
+/// did), wall ns since the Unix epoch (the envelopes' clock), and the wake-ups counted.
+struct Probe {
+    stop: Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<(Vec<(u64, u64)>, u64)>,
+}
+
+impl Probe {
+    fn start() -> Probe {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let mut late = Vec::new();
+            let mut wakes = 0;
+            while !flag.load(Ordering::Relaxed) {
+                let due = protocol::wall_ns() + PROBE_PERIOD.as_nanos() as u64;
+                std::thread::sleep(PROBE_PERIOD);
+                let woke = protocol::wall_ns();
+                wakes += 1;
+                if woke >= due + PROBE_LATE_NS {
+                    late.push((due, woke));
+                }
+            }
+            (late, wakes)
+        });
+        Probe { stop, thread }
+    }
+
+    fn finish(self) -> Result<(Vec<(u64, u64)>, u64)> {
+        self.stop.store(true, Ordering::Relaxed);
+        self.thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("the probe thread panicked"))
+    }
+}
 
 const CIRCLE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
@@ -78,6 +125,18 @@ struct RunResult {
     /// p50 and p99 of each part over the run, µs.
     p50: [f64; 7],
     p99: [f64; 7],
+    /// The probe's wake-ups, its late ones, the latest (µs past its time), and the missed
+    /// steps whose window (measurement k published → its deadline) overlaps a late one.
+    probe_wakes: u64,
+    probe_late: usize,
+    probe_worst_us: f64,
+    missed_in_stall: usize,
+    /// The plant's pacing: how late measurement k went out against its wall time (the run's
+    /// earliest k·h/RTF offset taken as on time), p99 and max µs, and the missed steps whose
+    /// measurement went out 500 µs or more late (less of the step left for the round trip).
+    pace_p99_us: f64,
+    pace_max_us: f64,
+    missed_paced_late: usize,
 }
 
 /// A missed step none of whose parts was over its p99.
@@ -93,10 +152,12 @@ fn run_once(rtf: f64, dir: &Path, i: usize) -> Result<RunResult> {
         .stdout(std::process::Stdio::null())
         .spawn()
         .context("start cosim run")?;
+    let probe = Probe::start();
     // 800 s of run at RTF: its wall time, and a margin for the start and the end.
     let limit = Duration::from_secs_f64(800.0 / rtf + 60.0);
     let seen = std::thread::spawn(move || viewer(port, limit));
     let status = child.wait()?;
+    let (late, probe_wakes) = probe.finish()?;
     anyhow::ensure!(status.success(), "cosim run exited with {status}");
     let viewer_messages = seen
         .join()
@@ -122,6 +183,45 @@ fn run_once(rtf: f64, dir: &Path, i: usize) -> Result<RunResult> {
             Some((late, *parts.get(&late)?))
         })
         .collect();
+    // Step k's window: its measurement's publication to its deadline, one step of wall time.
+    let budget_ns = (rec.scenario.h / rtf * 1e9) as u64;
+    let published: BTreeMap<u64, u64> = rec
+        .log
+        .measurements
+        .iter()
+        .map(|m| (m.step, m.wall_ns))
+        .collect();
+    let missed_in_stall = held
+        .iter()
+        .filter_map(|&k| published.get(&k.checked_sub(1)?))
+        .filter(|&&from| {
+            let to = from + budget_ns;
+            late.iter().any(|&(due, woke)| due < to && woke > from)
+        })
+        .count();
+    let t0 = published
+        .iter()
+        .map(|(&k, &w)| w as i128 - (k * budget_ns) as i128)
+        .min()
+        .unwrap_or(0);
+    let pace_ns = |k: u64| -> Option<u64> {
+        let w = *published.get(&k)? as i128;
+        Some((w - (k * budget_ns) as i128 - t0).max(0) as u64)
+    };
+    let mut pace: Vec<u64> = published.keys().filter_map(|&k| pace_ns(k)).collect();
+    pace.sort_unstable();
+    let at = |q: usize| pace.get((pace.len() * q / 100).min(pace.len().saturating_sub(1)));
+    let pace_p99_us = at(99).map_or(0.0, |&n| n as f64 / 1e3);
+    let pace_max_us = pace.last().map_or(0.0, |&n| n as f64 / 1e3);
+    let missed_paced_late = held
+        .iter()
+        .filter_map(|&k| pace_ns(k.checked_sub(1)?))
+        .filter(|&n| n >= PROBE_LATE_NS)
+        .count();
+    let probe_worst_us = late
+        .iter()
+        .map(|&(due, woke)| (woke - due) as f64 / 1e3)
+        .fold(0.0, f64::max);
     let mut p50 = [0.0; 7];
     let mut p99 = [0.0; 7];
     for j in 0..7 {
@@ -139,6 +239,13 @@ fn run_once(rtf: f64, dir: &Path, i: usize) -> Result<RunResult> {
         missed,
         p50,
         p99,
+        probe_wakes,
+        probe_late: late.len(),
+        probe_worst_us,
+        missed_in_stall,
+        pace_p99_us,
+        pace_max_us,
+        missed_paced_late,
     })
 }
 
@@ -151,13 +258,17 @@ fn main() -> Result<()> {
     let runs: usize = args.get(1).map(|a| a.parse()).transpose()?.unwrap_or(3);
     let dir = std::env::temp_dir().join(format!("cosim-bench-rt-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    println!("| run (paper circle, RTF {rtf}, recorder and one live viewer) | deadline misses | viewer messages | causes: missed steps by the part of the step furthest over its p99, and the 5 worst (step, part, µs over) |");
-    println!("|---|---:|---:|---|");
+    println!("| run (paper circle, RTF {rtf}, recorder and one live viewer) | deadline misses | in a late wake-up (probe) | measurement ≥ 500 µs late (pacing) | pacing p99/max µs | probe: wake-ups ≥ 500 µs late of all, latest µs | viewer messages | causes: missed steps by the part of the step furthest over its p99, and the 5 worst (step, part, µs over) |");
+    println!("|---|---:|---:|---:|---:|---:|---:|---|");
     let mut total = 0;
+    let mut in_stall = 0;
+    let mut paced = 0;
     let mut causes: BTreeMap<&str, u64> = BTreeMap::new();
     for i in 1..=runs {
         let r = run_once(rtf, &dir, i)?;
         total += r.misses;
+        in_stall += r.missed_in_stall;
+        paced += r.missed_paced_late;
         // Per missed step, the part furthest over its own p99 (none over it: the lateness is
         // spread over the parts, or outside them, in the pacing sleep).
         let mut worst: Vec<(f64, u64, &str)> = Vec::new();
@@ -187,8 +298,15 @@ fn main() -> Result<()> {
             said.push(format!("worst steps: {}", top.join(", ")));
         }
         println!(
-            "| {i} | {} | {} | {} |",
+            "| {i} | {} | {} | {} | {:.0}/{:.0} | {} of {}, {:.0} | {} | {} |",
             r.misses,
+            r.missed_in_stall,
+            r.missed_paced_late,
+            r.pace_p99_us,
+            r.pace_max_us,
+            r.probe_late,
+            r.probe_wakes,
+            r.probe_worst_us,
             r.viewer_messages,
             if said.is_empty() {
                 "—".to_string()
@@ -207,12 +325,15 @@ fn main() -> Result<()> {
                     )
                 })
                 .collect();
-            println!("| run 1's parts, p50/p99 µs | | | {} |", parts.join("; "));
+            println!(
+                "| run 1's parts, p50/p99 µs | | | | | | | {} |",
+                parts.join("; ")
+            );
         }
     }
     let causes: Vec<String> = causes.iter().map(|(k, n)| format!("{k} {n}")).collect();
     println!(
-        "| all {runs} runs | {total} | | {} |",
+        "| all {runs} runs | {total} | {in_stall} | {paced} | | | | {} |",
         if causes.is_empty() {
             "—".to_string()
         } else {
