@@ -17,7 +17,7 @@ pub mod read;
 pub mod scene;
 pub mod writer;
 
-pub use read::{segment_path, segments, RecordedRun};
+pub use read::{is_empty_file, next_segment, segment_path, segments, RecordedRun};
 pub use writer::{
     Gap, LiveSink, McapRecorder, RecordError, RunInfo, TopicStats, FAULTS_TOPIC, RECOVERED_METADATA,
 };

@@ -62,6 +62,9 @@ pub struct RecordedRun {
     pub done_senders: BTreeMap<String, u64>,
     /// The files read: the first segment, then `<stem>.seg2.mcap`, … ([`segment_path`]).
     pub segments: Vec<std::path::PathBuf>,
+    /// Later segments that hold nothing: a restarted recorder that could not write even the
+    /// file's header (a disk still full) leaves an empty file. Skipped, not read.
+    pub empty_segments: Vec<std::path::PathBuf>,
 }
 
 /// Segment `n` of a recording whose first file is `first`: `first` itself for n = 1, else
@@ -83,6 +86,24 @@ pub fn segments(first: &Path) -> Vec<std::path::PathBuf> {
         .map(|n| segment_path(first, n))
         .take_while(|p| p.is_file())
         .collect()
+}
+
+/// A file of no bytes (a segment whose recorder failed before it wrote the header).
+pub fn is_empty_file(path: &Path) -> bool {
+    std::fs::metadata(path).is_ok_and(|m| m.len() == 0)
+}
+
+/// Where a restarted recorder writes: after the last segment that exists, or into it again
+/// when it is empty (its recorder could not begin it), so that a run of failed restarts
+/// leaves no trail of empty files. `None` when the recording has no first segment.
+pub fn next_segment(first: &Path) -> Option<std::path::PathBuf> {
+    let existing = segments(first);
+    let n = existing.len() as u32;
+    match existing.last() {
+        None => None,
+        Some(last) if n > 1 && is_empty_file(last) => Some(last.clone()),
+        Some(_) => Some(segment_path(first, n + 1)),
+    }
 }
 
 /// A log that cannot be read at all.
@@ -107,6 +128,10 @@ impl RecordedRun {
             let next = segment_path(path, n);
             if !next.is_file() {
                 break;
+            }
+            if is_empty_file(&next) {
+                run.empty_segments.push(next);
+                continue;
             }
             let later = Self::open_one(&next)?;
             run.append(later);

@@ -829,6 +829,86 @@ fn sigterm_finishes_the_recording() {
     assert_eq!(run.measurements.len() as u64, measurements.received);
 }
 
+/// A 1 MiB tmpfs in `dir` (unmounted when the guard drops); `None`, said on stderr, where it
+/// cannot be mounted (needs root).
+fn small_disk(dir: &Scratch, test: &str) -> Option<(std::path::PathBuf, impl Drop)> {
+    let disk = dir.path("disk");
+    std::fs::create_dir_all(&disk).unwrap();
+    let mounted = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=1m", "tmpfs"])
+        .arg(&disk)
+        .output();
+    if !mounted.as_ref().is_ok_and(|o| o.status.success()) {
+        eprintln!("SKIPPED {test}: cannot mount a tmpfs (needs root): {mounted:?}");
+        return None;
+    }
+    let at = disk.clone();
+    let unmount = scopeguard(move || {
+        let _ = std::process::Command::new("umount").arg(&at).status();
+    });
+    Some((disk, unmount))
+}
+
+/// The same full disk with `restart = { recorder = "on-failure" }`: each restarted recorder
+/// finds the disk still full and says so; the launcher restarts it up to `max_restarts` and
+/// then ends the run as failed. The failed restarts leave one empty segment at most (each
+/// writes into it again), and the recording still reads, report included, up to where the
+/// disk filled.
+#[test]
+fn a_full_disk_with_recorder_restarts_ends_failed_and_keeps_what_was_written() {
+    let _g = serial();
+    let dir = Scratch::new("enospc-restart");
+    let Some((disk, _unmount)) = small_disk(&dir, "a_full_disk_with_recorder_restarts…") else {
+        return;
+    };
+    let base = dir.scenario("paper-circle", &[]);
+    let mut text = std::fs::read_to_string(&base).unwrap();
+    text.push_str("\n[supervisor]\nrestart = { recorder = \"on-failure\" }\nmax_restarts = 2\n");
+    std::fs::write(&base, text).unwrap();
+    let mcap = disk.join("full.mcap");
+    let out = output(
+        cosim()
+            .args(["run", base.to_str().unwrap(), "--quiet", "--out"])
+            .arg(&mcap),
+        RUN_TIMEOUT,
+    );
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!err.contains("not an MCAP file"), "{err}");
+    for n in 1..=2 {
+        assert!(
+            err.contains(&format!(
+                "restart {n} of at most 2 ([supervisor] restart = on-failure)"
+            )),
+            "{err}"
+        );
+    }
+    assert!(
+        err.lines()
+            .filter(|l| l.starts_with("recorder: error: disk full writing"))
+            .count()
+            >= 2,
+        "{err}"
+    );
+    let seg2 = recorder::segment_path(&mcap, 2);
+    assert!(recorder::is_empty_file(&seg2), "{}", seg2.display());
+    assert!(!recorder::segment_path(&mcap, 3).exists());
+    let run = recorder::RecordedRun::open(&mcap).unwrap();
+    assert_eq!(run.segments, vec![mcap.clone()]);
+    assert_eq!(run.empty_segments, vec![seg2]);
+    let n = run.measurements.len();
+    assert!(n > 100 && n < 16_001, "{n} measurements read back");
+    for (i, m) in run.measurements.iter().enumerate() {
+        assert_eq!(m.step, i as u64, "measurements are contiguous from step 0");
+    }
+    let report = output(cosim().arg("report").arg(&mcap), Duration::from_secs(30));
+    assert_ok(
+        &report,
+        "report of a recording cut by a full disk, restarts included",
+    );
+}
+
 /// The recorder's disk fills up (ENOSPC) in the middle of a lockstep run: a 1 MiB tmpfs holds
 /// about a tenth of the paper circle's recording. The recorder says so in one line and leaves
 /// its last words as an event, the launcher's error names the full disk, the run ends as
@@ -838,21 +918,9 @@ fn sigterm_finishes_the_recording() {
 fn a_full_disk_ends_the_run_with_one_clear_line_and_a_readable_file() {
     let _g = serial();
     let dir = Scratch::new("enospc");
-    let disk = dir.path("disk");
-    std::fs::create_dir_all(&disk).unwrap();
-    let mounted = std::process::Command::new("mount")
-        .args(["-t", "tmpfs", "-o", "size=1m", "tmpfs"])
-        .arg(&disk)
-        .output();
-    if !mounted.as_ref().is_ok_and(|o| o.status.success()) {
-        eprintln!(
-            "SKIPPED a_full_disk_ends_the_run…: cannot mount a tmpfs (needs root): {mounted:?}"
-        );
+    let Some((disk, _unmount)) = small_disk(&dir, "a_full_disk_ends_the_run…") else {
         return;
-    }
-    let _unmount = scopeguard(|| {
-        let _ = std::process::Command::new("umount").arg(&disk).status();
-    });
+    };
     let mcap = disk.join("full.mcap");
     let out = output(
         cosim()

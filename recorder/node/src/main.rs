@@ -53,13 +53,12 @@ fn run(args: Args) -> Result<ExitCode> {
     // A restarted recorder writes the next segment and goes on from what the earlier ones
     // hold (the gap is filled from the publishers' caches).
     let rejoined = args.node.rejoin || args.node.rejoin_step.is_some();
-    let (out, earlier) = match recorder::segments(&args.out).len() {
-        n if rejoined && n > 0 => {
+    let (out, earlier) = match recorder::next_segment(&args.out) {
+        Some(out) if rejoined => {
             let earlier = recorder::RecordedRun::open(&args.out)?;
-            let out = recorder::segment_path(&args.out, n as u32 + 1);
             bus::eline!(
                 "recorder: restarted: {} segment(s) so far; writing {}",
-                n,
+                earlier.segments.len(),
                 out.display()
             );
             (out, earlier.seqs)
