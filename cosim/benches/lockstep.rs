@@ -434,9 +434,7 @@ fn tune() -> Result<()> {
                 }
             }],
         )?;
-        let (b, c) = (rate(&m[0]), rate(&m[1]));
-        println!("| lockstep paper circle, default (median of 3, alternating) | {b:.0} steps/s ({:.2} × ping-pong) |", b / rt_per_s);
-        println!("| lockstep paper circle, {name} (median of 3) | {c:.0} steps/s ({:.2} × ping-pong; {:.3} × default) |", c / rt_per_s, c / b);
+        against_default(name, &m, rt_per_s);
     }
     // Idle vCPUs that poll instead of halting (a wake-up without the hypervisor): a PM QoS
     // request for 0 µs of wake-up latency, held while /dev/cpu_dma_latency is open (root).
@@ -452,15 +450,21 @@ fn tune() -> Result<()> {
                     lockstep(None)
                 }],
             )?;
-            let (b, c) = (rate(&m[0]), rate(&m[1]));
-            println!("| lockstep paper circle, default (median of 3, alternating) | {b:.0} steps/s ({:.2} × ping-pong) |", b / rt_per_s);
-            println!("| lockstep paper circle, {name} (median of 3) | {c:.0} steps/s ({:.2} × ping-pong; {:.3} × default) |", c / rt_per_s, c / b);
+            against_default(name, &m, rt_per_s);
             let _held = hold_idle_latency()?;
             let (q_per_s, q_p50) = ping()?;
             println!("| zenoh ping-pong, {name} | {q_per_s:.0} round trips/s (p50 {q_p50:.0} µs; {:.2} × ping-pong) |", q_per_s / rt_per_s);
         }
     }
     Ok(())
+}
+
+/// The rows of one `-- tune` setting: the default's median and the setting's (`m`: default
+/// first), each against ping-pong, and the setting against the default.
+fn against_default(name: &str, m: &[Run], rt_per_s: f64) {
+    let (b, c) = (rate(&m[0]), rate(&m[1]));
+    println!("| lockstep paper circle, default (median of 3, alternating) | {b:.0} steps/s ({:.2} × ping-pong) |", b / rt_per_s);
+    println!("| lockstep paper circle, {name} (median of 3) | {c:.0} steps/s ({:.2} × ping-pong; {:.3} × default) |", c / rt_per_s, c / b);
 }
 
 /// A PM QoS request for 0 µs of CPU wake-up latency, in force while the file is open.

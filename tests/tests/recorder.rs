@@ -894,19 +894,23 @@ fn a_full_disk_with_recorder_restarts_ends_failed_and_keeps_what_was_written() {
     let seg2 = recorder::segment_path(&mcap, 2);
     assert!(recorder::is_empty_file(&seg2), "{}", seg2.display());
     assert!(!recorder::segment_path(&mcap, 3).exists());
-    let run = recorder::RecordedRun::open(&mcap).unwrap();
+    let run = reads_back_up_to_the_full_disk(&mcap);
     assert_eq!(run.segments, vec![mcap.clone()]);
     assert_eq!(run.empty_segments, vec![seg2]);
+}
+
+/// A recording cut by a full disk reads back: contiguous measurements from step 0, far fewer
+/// than the run's, and `cosim report` reads it. The run read, for more checks.
+fn reads_back_up_to_the_full_disk(mcap: &std::path::Path) -> recorder::RecordedRun {
+    let run = recorder::RecordedRun::open(mcap).unwrap();
     let n = run.measurements.len();
     assert!(n > 100 && n < 16_001, "{n} measurements read back");
     for (i, m) in run.measurements.iter().enumerate() {
         assert_eq!(m.step, i as u64, "measurements are contiguous from step 0");
     }
-    let report = output(cosim().arg("report").arg(&mcap), Duration::from_secs(30));
-    assert_ok(
-        &report,
-        "report of a recording cut by a full disk, restarts included",
-    );
+    let report = output(cosim().arg("report").arg(mcap), Duration::from_secs(30));
+    assert_ok(&report, "report of a recording cut by a full disk");
+    run
 }
 
 /// The recorder's disk fills up (ENOSPC) in the middle of a lockstep run: a 1 MiB tmpfs holds
@@ -958,14 +962,6 @@ fn a_full_disk_ends_the_run_with_one_clear_line_and_a_readable_file() {
             && l.contains("; recorder: disk full writing")),
         "{err}"
     );
-    // The file reads back: contiguous measurements from step 0, far fewer than the run's.
-    let run = recorder::RecordedRun::open(&mcap).unwrap();
+    let run = reads_back_up_to_the_full_disk(&mcap);
     assert!(!run.finished);
-    let n = run.measurements.len();
-    assert!(n > 100 && n < 16_001, "{n} measurements read back");
-    for (i, m) in run.measurements.iter().enumerate() {
-        assert_eq!(m.step, i as u64, "measurements are contiguous from step 0");
-    }
-    let report = output(cosim().arg("report").arg(&mcap), Duration::from_secs(30));
-    assert_ok(&report, "report of a recording cut by a full disk");
 }
